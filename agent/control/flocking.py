@@ -1,0 +1,258 @@
+"""Chapter 2 flocking laws: No-CoM (2.38), Single-CoM (2.42), Multi-CoM (2.43).
+
+A law is written once over "rows + neighbour edges" so that both engines call the very
+same code:
+
+* the batch engine passes every agent's state, ``n_out = n`` and the radio's directed
+  edge list ``(ei, ej)`` sorted by ``(i, j)``;
+* a distributed node passes ``[self, neighbours sorted by id]``, ``n_out = 1`` and the
+  edges ``(0, 1), (0, 2), ...``.
+
+Pairwise terms are computed per edge and summed per row with ``np.bincount`` (a
+sequential sum in edge order), so both engines add the same floats in the same order.
+Obstacle terms are accumulated obstacle by obstacle for the same reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from agent.control.primitives import (
+    bump,
+    beta_agents,
+    phi_alpha,
+    phi_beta,
+    sigma_grad,
+    sigma_norm,
+    sigma_norm_scalar,
+)
+
+__all__ = [
+    "FlockingParams",
+    "Edges",
+    "LawInputs",
+    "Law",
+    "LAWS",
+    "alpha_term",
+    "beta_term",
+    "tracking_term",
+    "local_com",
+    "row_sum",
+    "get_law",
+]
+
+
+def _c2(c1: float, c2: float | None) -> float:
+    return 2.0 * float(np.sqrt(c1)) if c2 is None else float(c2)
+
+
+@dataclass(frozen=True)
+class FlockingParams:
+    """Gains and geometry of the flocking laws (units: metres, seconds)."""
+
+    d_m: float
+    """Desired inter-agent distance d of the alpha-lattice (2.19)."""
+    k: float = 1.2
+    """Ratio r / d (interaction range over lattice distance)."""
+    eps: float = 0.1
+    """epsilon of the sigma-norm (2.24)."""
+    a: float = 5.0
+    b: float = 5.0
+    h_alpha: float = 0.2
+    """Bump parameter h of phi_alpha and a_ij."""
+    h_beta: float = 0.9
+    """Bump parameter h of phi_beta and b_ik."""
+    r_prime_ratio: float = 0.6
+    """r' = r_prime_ratio * r: obstacle sensing range of the beta-agents (2.31)."""
+    c1_alpha: float = 1500.0
+    c1_beta: float = 10000.0
+    c1_mt: float = 3.0
+    """Gain of the agent's own target-tracking feedback."""
+    c1_sc: float = 3.0
+    """Gain of the global CoM feedback (Single-CoM, 2.42)."""
+    c1_mc: float = 3.0
+    """Gain of the local CoM feedback (Multi-CoM, 2.43)."""
+    c2_alpha: float | None = None
+    c2_beta: float | None = None
+    c2_mt: float | None = None
+    c2_sc: float | None = None
+    c2_mc: float | None = None
+    r_m: float = field(init=False)
+    r_alpha: float = field(init=False)
+    d_alpha: float = field(init=False)
+    r_prime_m: float = field(init=False)
+    d_beta: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.d_m <= 0 or self.k <= 1.0:
+            raise ValueError(f"need d_m > 0 and k > 1, got d_m={self.d_m}, k={self.k}")
+        r = self.k * self.d_m
+        set_ = object.__setattr__
+        set_(self, "r_m", r)
+        set_(self, "r_alpha", sigma_norm_scalar(r, self.eps))
+        set_(self, "d_alpha", sigma_norm_scalar(self.d_m, self.eps))
+        set_(self, "r_prime_m", self.r_prime_ratio * r)
+        set_(self, "d_beta", sigma_norm_scalar(self.r_prime_ratio * r, self.eps))
+        for name in ("alpha", "beta", "mt", "sc", "mc"):
+            set_(self, f"c2_{name}", _c2(getattr(self, f"c1_{name}"), getattr(self, f"c2_{name}")))
+
+
+@dataclass(frozen=True)
+class Edges:
+    """Directed neighbour edges: row ``i[e]`` hears agent ``j[e]`` (sorted by (i, j))."""
+
+    i: np.ndarray
+    j: np.ndarray
+
+    @staticmethod
+    def star(k: int) -> "Edges":
+        """Edges of a node's local view [self, k neighbours]: (0, 1), ..., (0, k)."""
+        return Edges(np.zeros(k, dtype=np.intp), np.arange(1, k + 1, dtype=np.intp))
+
+
+def row_sum(rows: np.ndarray, values: np.ndarray, n_out: int) -> np.ndarray:
+    """Sum ``values`` (E, dim) into ``n_out`` rows, sequentially in edge order."""
+    dim = values.shape[1]
+    out = np.empty((n_out, dim))
+    for axis in range(dim):
+        out[:, axis] = np.bincount(rows, weights=values[:, axis], minlength=n_out)[:n_out]
+    return out
+
+
+def _alpha_edges(q: np.ndarray, e: Edges, prm: FlockingParams) -> tuple[np.ndarray, np.ndarray]:
+    """Per-edge offsets z_ij = q_j - q_i and the mask ||z_ij|| <= r (2.23)."""
+    z = q[e.j] - q[e.i]
+    dist = np.sqrt(np.einsum("ek,ek->e", z, z))
+    return z, dist <= prm.r_m
+
+
+def alpha_term(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> np.ndarray:
+    """f_i^alpha (2.22): gradient term plus velocity consensus over alpha-neighbours."""
+    z, mask = _alpha_edges(q, e, prm)
+    sn = sigma_norm(z, prm.eps)
+    grad = phi_alpha(sn, prm.r_alpha, prm.d_alpha, prm.h_alpha, prm.a, prm.b)[:, None] * sigma_grad(z, prm.eps)
+    a_ij = bump(sn / prm.r_alpha, prm.h_alpha)
+    cons = a_ij[:, None] * (p[e.j] - p[e.i])
+    per_edge = prm.c1_alpha * grad + prm.c2_alpha * cons
+    per_edge[~mask] = 0.0
+    return row_sum(e.i, per_edge, n_out)
+
+
+def beta_term(
+    q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray, prm: FlockingParams
+) -> np.ndarray:
+    """f_i^beta (2.30) over circular/spherical obstacles, accumulated obstacle by obstacle."""
+    acc = np.zeros_like(q)
+    for center, radius in zip(centers, radii):
+        q_hat, p_hat = beta_agents(q, p, center, float(radius))
+        z = q_hat - q
+        dist = np.sqrt(np.einsum("ik,ik->i", z, z))
+        sn = sigma_norm(z, prm.eps)
+        rep = phi_beta(sn, prm.d_beta, prm.h_beta)[:, None] * sigma_grad(z, prm.eps)
+        b_ik = bump(sn / prm.d_beta, prm.h_beta)
+        term = prm.c1_beta * rep + prm.c2_beta * b_ik[:, None] * (p_hat - p)
+        term[dist > prm.r_prime_m] = 0.0
+        acc = acc + term
+    return acc
+
+
+def tracking_term(
+    q: np.ndarray, p: np.ndarray, q_t: np.ndarray, p_t: np.ndarray, known: np.ndarray, c1: float, c2: float
+) -> np.ndarray:
+    """Linear feedback -c1 (q - q_t) - c2 (p - p_t); zero where the target is unknown."""
+    out = -c1 * (q - q_t) - c2 * (p - p_t)
+    out[~known] = 0.0
+    return out
+
+
+def local_com(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> tuple[np.ndarray, np.ndarray]:
+    """CoM of N_i^alpha u {i} (2.44): own state plus alpha-neighbours within r."""
+    _, mask = _alpha_edges(q, e, prm)
+    w = mask.astype(float)[:, None]
+    count = 1.0 + np.bincount(e.i, weights=mask.astype(float), minlength=n_out)[:n_out]
+    q_sum = q[:n_out] + row_sum(e.i, q[e.j] * w, n_out)
+    p_sum = p[:n_out] + row_sum(e.i, p[e.j] * w, n_out)
+    return q_sum / count[:, None], p_sum / count[:, None]
+
+
+@dataclass(frozen=True)
+class LawInputs:
+    """Everything a flocking law may read. Rows ``[:n_out]`` are the agents to control."""
+
+    q: np.ndarray
+    """Positions [m], shape (n_rows, dim): the controlled rows first, then others."""
+    p: np.ndarray
+    """Velocities [m/s], same shape as q."""
+    edges: Edges
+    n_out: int
+    target_q: np.ndarray
+    """Target position estimate per controlled row [m], (n_out, dim)."""
+    target_p: np.ndarray
+    """Target velocity estimate per controlled row [m/s], (n_out, dim)."""
+    target_known: np.ndarray
+    """(n_out,) bool: whether the row has any target estimate."""
+    obstacle_centers: np.ndarray
+    """(K, dim) obstacle centres [m] the rows can see."""
+    obstacle_radii: np.ndarray
+    """(K,) radii [m]."""
+    global_com: tuple[np.ndarray, np.ndarray] | None = None
+    """(q_bar, p_bar) of the whole network; only Single-CoM needs it (all-to-all)."""
+
+
+class Law(Protocol):
+    """A control law: inputs -> acceleration (n_out, dim) [m/s^2]."""
+
+    name: str
+    needs_global_com: bool
+
+    def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class _FlockingLaw:
+    name: str
+    needs_global_com: bool
+    extra: Callable[[LawInputs, FlockingParams], np.ndarray] | None
+    equation: str
+
+    def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        n = x.n_out
+        qo, po = x.q[:n], x.p[:n]
+        u = alpha_term(x.q, x.p, x.edges, n, prm)
+        u = u + beta_term(qo, po, x.obstacle_centers, x.obstacle_radii, prm)
+        u = u + tracking_term(qo, po, x.target_q, x.target_p, x.target_known, prm.c1_mt, prm.c2_mt)
+        if self.extra is not None:
+            u = u + self.extra(x, prm)
+        return u
+
+
+def _single_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
+    if x.global_com is None:
+        raise ValueError("single_com needs the global CoM (all-to-all channel)")
+    q_bar, p_bar = x.global_com
+    n = x.n_out
+    q_b = np.broadcast_to(q_bar, (n, q_bar.shape[-1]))
+    p_b = np.broadcast_to(p_bar, (n, p_bar.shape[-1]))
+    return tracking_term(q_b, p_b, x.target_q, x.target_p, x.target_known, prm.c1_sc, prm.c2_sc)
+
+
+def _multi_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
+    q_c, p_c = local_com(x.q, x.p, x.edges, x.n_out, prm)
+    return tracking_term(q_c, p_c, x.target_q, x.target_p, x.target_known, prm.c1_mc, prm.c2_mc)
+
+
+LAWS: dict[str, Law] = {
+    "no_com": _FlockingLaw("no_com", False, None, "2.38"),
+    "single_com": _FlockingLaw("single_com", True, _single_com_extra, "2.42"),
+    "multi_com": _FlockingLaw("multi_com", False, _multi_com_extra, "2.43"),
+}
+
+
+def get_law(name: str) -> Law:
+    try:
+        return LAWS[name]
+    except KeyError:
+        raise ValueError(f"unknown control law {name!r}; known: {', '.join(sorted(LAWS))}") from None

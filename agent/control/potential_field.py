@@ -1,0 +1,47 @@
+"""Single-sensor potential-field tracker (Section 2.1, equations 2.6-2.11), 2-D.
+
+The sensor is velocity-commanded in the dissertation; on the double-integrator world
+(2.18) the law returns the acceleration that reaches the commanded velocity in one
+step, u = (p_r - p) / dt.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["potential_field_velocity", "potential_field_accel"]
+
+
+def potential_field_velocity(
+    q_r: np.ndarray, q_mt: np.ndarray, p_mt: np.ndarray, lambda1: float, p_max: float | None,
+    target_speed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Commanded velocity p_r (2.9)-(2.11) for rows of 2-D sensors.
+
+    ``target_speed`` overrides ||p_mt|| (the dissertation's literal parameter set uses
+    ||[3, 3]|| with heading theta_mt); by default it is the target's real speed.
+    """
+    q_rt = q_mt - q_r
+    dist = np.hypot(q_rt[:, 0], q_rt[:, 1])
+    phi = np.arctan2(q_rt[:, 1], q_rt[:, 0])
+    theta_mt = np.arctan2(p_mt[:, 1], p_mt[:, 0])
+    speed_mt = np.hypot(p_mt[:, 0], p_mt[:, 1]) if target_speed is None else target_speed
+    rad = speed_mt**2 + 2.0 * lambda1 * dist * speed_mt * np.cos(theta_mt - phi) + (lambda1 * dist) ** 2
+    speed = np.sqrt(np.maximum(rad, 0.0))
+    if p_max is not None:
+        speed = np.minimum(p_max, speed)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(speed > 0, speed_mt * np.sin(theta_mt - phi) / speed, 0.0)
+    theta_r = phi + np.arcsin(np.clip(ratio, -1.0, 1.0))
+    return np.stack([speed * np.cos(theta_r), speed * np.sin(theta_r)], axis=1)
+
+
+def potential_field_accel(
+    q: np.ndarray, p: np.ndarray, q_mt: np.ndarray, p_mt: np.ndarray, known: np.ndarray,
+    lambda1: float, p_max: float | None, dt_s: float, target_speed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Acceleration that realises (2.11)'s velocity in one step; zero where the target is unknown."""
+    p_r = potential_field_velocity(q, q_mt, p_mt, lambda1, p_max, target_speed)
+    u = (p_r - p) / dt_s
+    u[~known] = 0.0
+    return u

@@ -1,0 +1,466 @@
+"""The wire schema: every message on the Zenoh network and every key expression.
+
+This module is the only place that knows how bytes on the wire look. It is pure (no
+transport, no clocks): `agent/node.py`, `world/process.py` and the bridges import it.
+
+Messages are tagged, array-like msgspec Structs (the tag is the class name, first element of
+the msgpack array). Each channel has one tagged union and one typed `Decoder`
+(`CHANNELS[name]`). `decode()` never raises on bad input: a payload that does not decode, holds
+NaN/inf anywhere, carries an unexpected tick or an unknown agent id is dropped and counted in a
+`DropCounter`.
+
+Key expressions all live under ``swarm/<run>/`` (see docs in DESIGN.md section 2):
+
+=================================  ==========================================================
+``agent/<id>/obs|cmd|belief``      world/bridge <-> one agent
+``nbr/<cell>/<id>/<channel>``      state and protocol rounds to agents near ``<cell>``
+``all/<id>/<channel>``             explicit all-to-all (Single-CoM only; NOT scalable: O(N^2))
+``alive/<id>``                     liveliness token
+``world/truth``                    ground truth for observers (agents never read it)
+``ctl``                            world -> all control (``Control(kind="stop")``)
+``hist/<id>/<channel>/<tick>``     queryable recent-message recovery
+=================================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Collection, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import msgspec
+
+__all__ = [
+    "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate",
+    "Obs", "State", "Round", "Cmd", "Belief", "Truth", "Control",
+    "ObsMsg", "NbrMsg", "CmdMsg", "BeliefMsg", "TruthMsg", "CtlMsg",
+    "Channel", "CHANNELS", "DropCounter", "DROP_REASONS", "encode", "decode",
+    "obs_key", "cmd_key", "belief_key", "nbr_key", "nbr_cell_sub", "all_key", "all_sub",
+    "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable",
+    "render_cell", "parse_cell", "parse_nbr_key", "alive_id",
+    "cell_of", "cells_covering",
+]
+
+Cell = tuple[int, ...]
+
+
+# --------------------------------------------------------------------------- messages
+
+class _Part(msgspec.Struct, array_like=True, forbid_unknown_fields=True, frozen=True):
+    """Untagged nested record (never sent alone)."""
+
+
+class Msg(msgspec.Struct, array_like=True, tag=True, forbid_unknown_fields=True, frozen=True):
+    """Base of every top-level wire message. Tag = class name."""
+
+
+class TargetSeen(_Part):
+    """A target inside the agent's sensing range, as its sensor reports it."""
+
+    target: int
+    """Target id."""
+    pos_m: list[float]
+    """Target position [m; world frame]."""
+    vel_mps: list[float]
+    """Target velocity [m/s; world frame]."""
+
+
+class ObstacleSeen(_Part):
+    """A (spherical / circular) obstacle inside sensing range."""
+
+    center_m: list[float]
+    """Obstacle centre [m; world frame]."""
+    radius_m: float
+    """Obstacle radius [m]."""
+
+
+class TargetEstimate(_Part):
+    """Target information relayed between neighbours (uninformed agents learn it this way)."""
+
+    target: int
+    """Target id."""
+    pos_m: list[float]
+    """Estimated target position [m; world frame] at `stamp_tick`."""
+    vel_mps: list[float]
+    """Estimated target velocity [m/s; world frame]."""
+    stamp_tick: int
+    """Tick at which the estimate was sensed (its age = now - stamp_tick)."""
+    source: int
+    """Id of the agent that sensed it first-hand."""
+
+
+class Obs(Msg):
+    """World (or bridge) -> agent: what agent `id` senses at `tick`."""
+
+    tick: int
+    id: int
+    t_s: float
+    """Simulation / wall time of the observation [s]."""
+    pos_m: list[float]
+    """Own (noisy) position [m; world frame]."""
+    vel_mps: list[float]
+    """Own (noisy) velocity [m/s; world frame]."""
+    links: list[int]
+    """Ids the agent can hear this tick (lockstep radio link set)."""
+    targets: list[TargetSeen]
+    obstacles: list[ObstacleSeen]
+
+
+class State(Msg):
+    """Agent -> neighbours: state broadcast of tick `tick`."""
+
+    tick: int
+    id: int
+    pos_m: list[float]
+    """Position [m; world frame]."""
+    vel_mps: list[float]
+    """Velocity [m/s; world frame]."""
+    target: TargetEstimate | None = None
+    """Best known target estimate (own or relayed), if any."""
+
+
+class Round(Msg):
+    """Agent -> neighbours: one protocol round (consensus, Q values, MAF, SGGP...)."""
+
+    tick: int
+    id: int
+    round: int
+    """Round number within the tick (0-based)."""
+    channel: str
+    """Protocol name, equal to the key's `<channel>` chunk (e.g. ``"cf"``, ``"q"``)."""
+    values: list[float]
+    ints: list[int]
+
+
+class Cmd(Msg):
+    """Agent -> world (or bridge): control input for tick `tick`."""
+
+    tick: int
+    id: int
+    accel_mps2: list[float]
+    """Commanded acceleration u [m/s^2; world frame]."""
+
+
+class Belief(Msg):
+    """Agent -> observers (dashboard, metrics)."""
+
+    tick: int
+    id: int
+    com_m: list[float]
+    """Local centre-of-mass estimate [m; world frame]."""
+    n_neighbors: int
+    target: TargetEstimate | None
+    dropped: int
+    """Total messages this agent dropped so far."""
+    extra: dict[str, float] = {}
+    """Free-form named scalars (Q summary, d_i, ...)."""
+
+
+class Truth(Msg):
+    """World -> observers: ground truth of tick `tick`."""
+
+    tick: int
+    t_s: float
+    """Simulation time [s]."""
+    ids: list[int]
+    pos_m: list[list[float]]
+    """Agent positions [m; world frame], row i belongs to ids[i]."""
+    vel_mps: list[list[float]]
+    """Agent velocities [m/s; world frame]."""
+    targets: list[list[float]]
+    """Per target: position then velocity, flattened ([x, y, (z,) vx, vy, (vz)])."""
+
+
+class Control(Msg):
+    """World -> all on ``ctl``: run control (``kind="stop"``)."""
+
+    kind: str
+    tick: int
+
+
+# One tagged union per channel. Unions of one type keep the tag so new types can be added.
+ObsMsg = Obs
+NbrMsg = State | Round
+CmdMsg = Cmd
+BeliefMsg = Belief
+TruthMsg = Truth
+CtlMsg = Control
+
+_ENCODER = msgspec.msgpack.Encoder()
+
+
+def encode(msg: Msg) -> bytes:
+    """Encode any wire message to msgpack bytes."""
+    return _ENCODER.encode(msg)
+
+
+# --------------------------------------------------------------------------- validation
+
+DROP_REASONS = ("undecodable", "nonfinite", "wrong_tick", "unknown_id")
+
+
+@dataclass
+class DropCounter:
+    """Counts dropped inbound messages per channel (and per channel and reason)."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    """Dropped messages per channel name."""
+    by_reason: dict[str, dict[str, int]] = field(default_factory=dict)
+    """channel -> reason (one of `DROP_REASONS`) -> count."""
+
+    def add(self, channel: str, reason: str) -> None:
+        self.counts[channel] = self.counts.get(channel, 0) + 1
+        per = self.by_reason.setdefault(channel, {})
+        per[reason] = per.get(reason, 0) + 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready snapshot (for metrics.json ``dropped``)."""
+        return {"counts": dict(self.counts),
+                "by_reason": {k: dict(v) for k, v in self.by_reason.items()}}
+
+
+def _all_finite(value: Any) -> bool:
+    """True if no float anywhere inside `value` (Struct, list, dict, scalar) is NaN or inf."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, msgspec.Struct):
+        return all(_all_finite(getattr(value, f)) for f in value.__struct_fields__)
+    if isinstance(value, list):
+        return all(_all_finite(v) for v in value)
+    if isinstance(value, dict):
+        return all(_all_finite(v) for v in value.values())
+    return True  # int, str, bool, None
+
+
+def _ids_in(msg: Msg) -> Iterable[int]:
+    """Every agent id a message refers to (sender and ids it names)."""
+    if (i := getattr(msg, "id", None)) is not None:
+        yield i
+    yield from getattr(msg, "links", ())
+    yield from getattr(msg, "ids", ())
+    target = getattr(msg, "target", None)
+    if isinstance(target, TargetEstimate):
+        yield target.source
+
+
+M = TypeVar("M")
+
+
+@dataclass(frozen=True)
+class Channel(Generic[M]):
+    """A channel's union type and its typed decoder."""
+
+    name: str
+    type: Any
+    decoder: msgspec.msgpack.Decoder = field(repr=False)
+
+    @classmethod
+    def of(cls, name: str, type_: Any) -> Channel:
+        return cls(name, type_, msgspec.msgpack.Decoder(type_))
+
+    def encode(self, msg: M) -> bytes:
+        return _ENCODER.encode(msg)
+
+    def decode(self, payload: bytes, drops: DropCounter | None = None, *,
+               expect_tick: Callable[[int], bool] | None = None,
+               known_ids: Collection[int] | None = None,
+               count_as: str | None = None) -> M | None:
+        """Decode and validate; on any problem count it in `drops` and return None.
+
+        Never raises for bad input (garbage, wrong type, NaN/inf, a tick `expect_tick`
+        rejects, an id outside `known_ids`). Drops are counted under `count_as` (e.g. the
+        logical channel ``"cf"`` of a ``nbr`` message) or else the channel's name.
+        """
+        reason = None
+        msg = None
+        try:
+            msg = self.decoder.decode(payload)
+        except Exception:  # msgspec.DecodeError, ValidationError, TypeError on non-bytes
+            reason = "undecodable"
+        else:
+            if not _all_finite(msg):
+                reason = "nonfinite"
+            elif expect_tick is not None and not _safe_pred(expect_tick, msg.tick):
+                reason = "wrong_tick"
+            elif known_ids is not None and any(i not in known_ids for i in _ids_in(msg)):
+                reason = "unknown_id"
+        if reason is not None:
+            if drops is not None:
+                drops.add(count_as or self.name, reason)
+            return None
+        return msg
+
+
+def _safe_pred(pred: Callable[[int], bool], tick: int) -> bool:
+    try:
+        return bool(pred(tick))
+    except Exception:
+        return False
+
+
+CHANNELS: dict[str, Channel] = {
+    c.name: c for c in (
+        Channel.of("obs", ObsMsg),
+        Channel.of("nbr", NbrMsg),     # nbr/<cell>/<id>/<any channel>, all/..., hist/...
+        Channel.of("cmd", CmdMsg),
+        Channel.of("belief", BeliefMsg),
+        Channel.of("truth", TruthMsg),
+        Channel.of("ctl", CtlMsg),
+    )
+}
+
+
+def decode(kind: str, payload: bytes, drops: DropCounter | None = None, *,
+           expect_tick: Callable[[int], bool] | None = None,
+           known_ids: Collection[int] | None = None,
+           count_as: str | None = None) -> Any | None:
+    """Decode `payload` as channel `kind` (a key of `CHANNELS`); None if dropped.
+
+    Raises KeyError only for an unknown `kind` (a programming error, not bad input).
+    """
+    return CHANNELS[kind].decode(payload, drops, expect_tick=expect_tick,
+                                 known_ids=known_ids, count_as=count_as)
+
+
+# --------------------------------------------------------------------------- key expressions
+
+_FORBIDDEN = set("/*$?#")
+
+
+def _chunk(s: str, what: str) -> str:
+    if not s or _FORBIDDEN & set(s):
+        raise ValueError(f"{what} {s!r} must be a non-empty key chunk without / * $ ? #")
+    return s
+
+
+def _id(i: int) -> str:
+    if isinstance(i, bool) or not isinstance(i, int) or i < 0:
+        raise ValueError(f"agent id must be a non-negative int, got {i!r}")
+    return str(i)
+
+
+def _root(run: str) -> str:
+    return f"swarm/{_chunk(run, 'run')}"
+
+
+def render_cell(cell: Sequence[int]) -> str:
+    """``(3, -2)`` -> ``"3_-2"``; ``(3, -2, 0)`` -> ``"3_-2_0"``."""
+    if not cell:
+        raise ValueError("cell must have at least one coordinate")
+    return "_".join(str(int(c)) for c in cell)
+
+
+def parse_cell(s: str) -> Cell:
+    """Inverse of `render_cell`."""
+    return tuple(int(c) for c in s.split("_"))
+
+
+def obs_key(run: str, id: int) -> str:
+    return f"{_root(run)}/agent/{_id(id)}/obs"
+
+
+def cmd_key(run: str, id: int) -> str:
+    return f"{_root(run)}/agent/{_id(id)}/cmd"
+
+
+def belief_key(run: str, id: int) -> str:
+    return f"{_root(run)}/agent/{_id(id)}/belief"
+
+
+def nbr_key(run: str, cell: Sequence[int], id: int, channel: str) -> str:
+    """Where agent `id`, standing in `cell`, publishes on `channel`."""
+    return f"{_root(run)}/nbr/{render_cell(cell)}/{_id(id)}/{_chunk(channel, 'channel')}"
+
+
+def nbr_cell_sub(run: str, cell: Sequence[int], channel: str) -> str:
+    """Subscription to every agent publishing `channel` from `cell`."""
+    return f"{_root(run)}/nbr/{render_cell(cell)}/*/{_chunk(channel, 'channel')}"
+
+
+def parse_nbr_key(key: str) -> tuple[str, Cell, int, str] | None:
+    """``swarm/<run>/nbr/<cell>/<id>/<channel>`` -> (run, cell, id, channel); None if not one."""
+    parts = key.split("/")
+    if len(parts) != 6 or parts[0] != "swarm" or parts[2] != "nbr":
+        return None
+    try:
+        return parts[1], parse_cell(parts[3]), int(parts[4]), parts[5]
+    except ValueError:
+        return None
+
+
+def all_key(run: str, id: int, channel: str) -> str:
+    """Explicit all-to-all channel (Single-CoM). Not scalable: every agent hears every agent."""
+    return f"{_root(run)}/all/{_id(id)}/{_chunk(channel, 'channel')}"
+
+
+def all_sub(run: str, channel: str) -> str:
+    """Subscription to everyone's all-to-all `channel` (O(N) inbound per agent)."""
+    return f"{_root(run)}/all/*/{_chunk(channel, 'channel')}"
+
+
+def alive_key(run: str, id: int) -> str:
+    return f"{_root(run)}/alive/{_id(id)}"
+
+
+def alive_sub(run: str) -> str:
+    return f"{_root(run)}/alive/*"
+
+
+def alive_id(key: str) -> int | None:
+    """``swarm/<run>/alive/<id>`` -> id (None if the key is not an alive key)."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != "swarm" or parts[2] != "alive":
+        return None
+    try:
+        return int(parts[3])
+    except ValueError:
+        return None
+
+
+def truth_key(run: str) -> str:
+    return f"{_root(run)}/world/truth"
+
+
+def ctl_key(run: str) -> str:
+    return f"{_root(run)}/ctl"
+
+
+def hist_key(run: str, id: int, channel: str, tick: int) -> str:
+    """Key of agent `id`'s recent `channel` message of `tick`, served by its queryable."""
+    if isinstance(tick, bool) or not isinstance(tick, int) or tick < 0:
+        raise ValueError(f"tick must be a non-negative int, got {tick!r}")
+    return f"{_root(run)}/hist/{_id(id)}/{_chunk(channel, 'channel')}/{tick}"
+
+
+def hist_queryable(run: str, id: int) -> str:
+    return f"{_root(run)}/hist/{_id(id)}/**"
+
+
+# --------------------------------------------------------------------------- spatial cells
+
+def cell_of(pos_m: Sequence[float], side_m: float) -> Cell:
+    """Grid cell holding `pos_m` (floor division; cell i covers [i*side, (i+1)*side)).
+
+    Raises ValueError for a non-positive side or a non-finite coordinate.
+    """
+    if not side_m > 0:
+        raise ValueError(f"side_m must be > 0, got {side_m!r}")
+    return tuple(int(float(p) // side_m) for p in pos_m)
+
+
+def cells_covering(pos_m: Sequence[float], half_width_m: float, side_m: float) -> set[Cell]:
+    """All cells intersecting the closed axis-aligned box ``pos_m ± half_width_m``.
+
+    With ``side_m >= half_width_m`` this is at most 3^d cells (9 in 2-D, 27 in 3-D).
+    """
+    if half_width_m < 0:
+        raise ValueError(f"half_width_m must be >= 0, got {half_width_m!r}")
+    lo = cell_of([p - half_width_m for p in pos_m], side_m)
+    hi = cell_of([p + half_width_m for p in pos_m], side_m)
+    return set(itertools.product(*(range(a, b + 1) for a, b in zip(lo, hi))))

@@ -1,0 +1,114 @@
+"""The batch engine: every agent in one process, the same law code as the nodes.
+
+Neighbour search with scipy's cKDTree (world/radio.py); each tick builds one global view
+(all agents, the radio's edge list) and calls ``agent.control.decide.decide`` on it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from agent.control.decide import DecideConfig, View, decide, global_com
+from agent.control.registry import NEEDS_GLOBAL_COM
+from agent.control.target_info import TargetBeliefs
+from world.metrics import Recorder
+from world.observe import observe, target_truth
+from world.physics import TargetPath, initial_state, integrate, obstacle_arrays
+from world.scenario import Scenario, flocking_params
+
+__all__ = ["RunResult", "run_batch", "decide_config", "make_recorder", "target_paths"]
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    engine: str
+    wall_s: float
+    recorder: Recorder
+    t_s: list[float] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+    """Recorded ground-truth positions, one (n, dim) array per recorded step."""
+    targets: list[list[list[float] | None]] = field(default_factory=list)
+    """Recorded target positions per recorded step (None: absent)."""
+    final_q: np.ndarray | None = None
+    final_p: np.ndarray | None = None
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+def decide_config(sc: Scenario) -> DecideConfig:
+    c = sc.control
+    literal = None
+    if c.law == "potential_field" and c.target_speed_mode == "literal":
+        literal = float(np.linalg.norm(c.literal_target_velocity_mps))
+    return DecideConfig(law=c.law, params=flocking_params(sc), dt_s=sc.sim.dt_s, lambda1=c.lambda1,
+                        p_max_mps=c.p_max_mps, literal_target_speed_mps=literal)
+
+
+def target_paths(sc: Scenario) -> list[TargetPath]:
+    return [TargetPath(t, sc.sim.dim, sc.sim.dt_s) for t in sc.targets]
+
+
+def make_recorder(sc: Scenario) -> Recorder:
+    centers, radii = obstacle_arrays(sc)
+    prm = flocking_params(sc)
+    gate = tuple(sc.metrics.gate.obstacles) if sc.metrics.gate is not None else None
+    return Recorder(r_m=prm.r_m, d_m=prm.d_m, r_prime_m=prm.r_prime_m, collision_m=sc.metrics.collision_distance_m,
+                    centers=centers, radii=radii, gate=gate)
+
+
+def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath]) -> None:
+    truth = target_truth(paths, t_s)
+    tq = truth[0][0] if truth and truth[0] is not None else None
+    res.recorder.observe(step, t_s, q, p, tq)
+    res.t_s.append(t_s)
+    res.positions.append(q.copy())
+    res.targets.append([tr[0].tolist() if tr is not None else None for tr in truth])
+
+
+def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
+              q0: np.ndarray | None = None, p0: np.ndarray | None = None) -> RunResult:
+    """Run ``sc.sim.steps`` lockstep ticks; record every ``sim.record_every`` and the last."""
+    start = time.perf_counter()
+    cfg = decide_config(sc)
+    paths = target_paths(sc)
+    centers, radii = obstacle_arrays(sc)
+    q, p = initial_state(sc)
+    if q0 is not None:
+        q, p = q0.copy(), p0.copy()
+    n, dim = q.shape
+    dt, steps = sc.sim.dt_s, sc.sim.steps
+    target_of = np.zeros(n, dtype=np.intp)
+    ids = np.arange(n)
+    beliefs = TargetBeliefs.empty(n, dim)
+    needs_com = cfg.law in NEEDS_GLOBAL_COM
+    res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc))
+    for k in range(steps):
+        t = k * dt
+        if record_steps and k % sc.sim.record_every == 0:
+            record(res, k, t, q, p, paths)
+        obs = observe(sc, q, p, t, paths, target_of)
+        sent = beliefs
+        if obs.sensed.any():
+            sent = TargetBeliefs(beliefs.pos_m.copy(), beliefs.vel_mps.copy(), beliefs.stamp.copy(), beliefs.source.copy())
+            sent.pos_m[obs.sensed] = obs.target_q[obs.sensed]
+            sent.vel_mps[obs.sensed] = obs.target_p[obs.sensed]
+            sent.stamp[obs.sensed] = k
+            sent.source[obs.sensed] = ids[obs.sensed]
+        view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
+                    obstacle_centers=centers, obstacle_radii=radii,
+                    global_com=global_com(obs.q, obs.p) if needs_com else None)
+        u, beliefs = decide(cfg, view)
+        q, p = integrate(q, p, u, dt)
+        if progress is not None:
+            progress(k + 1, steps)
+    if record_steps:
+        record(res, steps, steps * dt, q, p, paths)
+    res.final_q, res.final_p = q, p
+    res.wall_s = time.perf_counter() - start
+    return res

@@ -1,0 +1,173 @@
+"""Run metrics (documented in docs/metrics.md). Pure functions over ground truth."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "connectivity",
+    "com_error",
+    "velocity_mismatch",
+    "min_pair_distance",
+    "close_pairs",
+    "obstacle_clearance",
+    "deviation_energy",
+    "past_gate",
+    "Recorder",
+]
+
+
+def _components(q: np.ndarray, r: float) -> int:
+    n = len(q)
+    pairs = cKDTree(q).query_pairs(r, output_type="ndarray")
+    adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    return int(connected_components(adj, directed=False)[0])
+
+
+def connectivity(q: np.ndarray, r: float) -> float:
+    """C(t) = rank(L(t)) / (n - 1); rank(L) = n - (number of connected components)."""
+    n = len(q)
+    if n <= 1:
+        return 1.0
+    return (n - _components(q, r)) / (n - 1)
+
+
+def com_error(q: np.ndarray, q_target: np.ndarray) -> float:
+    """||q_bar - q_target||: distance from the network's CoM to the target [m]."""
+    return float(np.linalg.norm(q.mean(axis=0) - q_target))
+
+
+def velocity_mismatch(p: np.ndarray) -> float:
+    """(1/n) sum_i ||p_i - p_bar||^2 [m^2/s^2]: zero when all velocities agree."""
+    dev = p - p.mean(axis=0)
+    return float(np.einsum("ik,ik->", dev, dev) / len(p))
+
+
+def min_pair_distance(q: np.ndarray) -> float:
+    if len(q) < 2:
+        return math.inf
+    dist, _ = cKDTree(q).query(q, k=2)
+    return float(dist[:, 1].min())
+
+
+def close_pairs(q: np.ndarray, threshold: float) -> set[tuple[int, int]]:
+    return {(int(a), int(b)) for a, b in cKDTree(q).query_pairs(threshold, output_type="ndarray")}
+
+
+def obstacle_clearance(q: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(n,) distance of each agent to the nearest obstacle boundary [m] (inf if none)."""
+    if len(radii) == 0:
+        return np.full(len(q), math.inf)
+    d = np.linalg.norm(q[:, None, :] - centers[None, :, :], axis=2) - radii[None, :]
+    return d.min(axis=1)
+
+
+def deviation_energy(q: np.ndarray, r: float, d: float) -> float:
+    """Lattice deviation energy 1/(|E|+1) sum_{(i,j) in E} (||q_j - q_i|| - d)^2 [m^2]."""
+    pairs = cKDTree(q).query_pairs(r, output_type="ndarray")
+    if len(pairs) == 0:
+        return 0.0
+    dist = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1)
+    return float(np.sum((dist - d) ** 2) / (len(pairs) + 1))
+
+
+def past_gate(q: np.ndarray, a: np.ndarray, b: np.ndarray, side_of_start: float) -> int:
+    """Agents on the far side of the line through obstacle centres a and b (2-D: x, y)."""
+    ab = b[:2] - a[:2]
+    rel = q[:, :2] - a[:2]
+    cross = ab[0] * rel[:, 1] - ab[1] * rel[:, 0]
+    return int(np.sum(np.sign(cross) == -np.sign(side_of_start)))
+
+
+@dataclass
+class Recorder:
+    """Collects per-step metrics and a few snapshots; turns them into the summary."""
+
+    r_m: float
+    d_m: float
+    r_prime_m: float
+    collision_m: float
+    centers: np.ndarray
+    radii: np.ndarray
+    gate: tuple[int, int] | None = None
+    rows: list[dict[str, float]] = field(default_factory=list)
+    collided: set[tuple[int, int]] = field(default_factory=set)
+    min_dist: float = math.inf
+    initial_min_dist: float = math.inf
+    min_clear: float = math.inf
+    _gate_side: float | None = None
+    _obstacle_steps: list[float] = field(default_factory=list)
+    _all_errors: list[float] = field(default_factory=list)
+
+    def observe(self, step: int, t_s: float, q: np.ndarray, p: np.ndarray, target_q: np.ndarray | None,
+                extra: dict[str, float] | None = None) -> dict[str, float]:
+        err = com_error(q, target_q) if target_q is not None else math.nan
+        clear = obstacle_clearance(q, self.centers, self.radii)
+        near = bool(np.any(clear <= self.r_prime_m))
+        row = {
+            "step": step,
+            "t": t_s,
+            "com_error": err,
+            "connectivity": connectivity(q, self.r_m),
+            "velocity_mismatch": velocity_mismatch(p),
+            "min_distance": min_pair_distance(q),
+            "min_obstacle_clearance": float(clear.min()) if len(clear) else math.inf,
+            "deviation_energy": deviation_energy(q, self.r_m, self.d_m),
+            "near_obstacle": float(near),
+        }
+        if self.gate is not None:
+            a, b = self.centers[self.gate[0]], self.centers[self.gate[1]]
+            if self._gate_side is None:
+                ab, rel = b[:2] - a[:2], q.mean(axis=0)[:2] - a[:2]
+                self._gate_side = float(ab[0] * rel[1] - ab[1] * rel[0]) or 1.0
+            row["past_gap"] = past_gate(q, a, b, self._gate_side)
+        if extra:
+            row.update(extra)
+        if self.rows:  # the random initial placement is not a collision of the controller
+            self.collided |= close_pairs(q, self.collision_m)
+            self.min_dist = min(self.min_dist, row["min_distance"])
+        else:
+            self.initial_min_dist = row["min_distance"]
+        self.min_clear = min(self.min_clear, row["min_obstacle_clearance"])
+        if not math.isnan(err):
+            self._all_errors.append(err)
+            if near:
+                self._obstacle_steps.append(err)
+        self.rows.append(row)
+        return row
+
+    def summary(self) -> dict[str, object]:
+        conn = np.array([r["connectivity"] for r in self.rows])
+        last = self.rows[-1]
+        errs = self._all_errors
+
+        def fin(x: float) -> float | None:
+            return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else float(x)
+
+        out: dict[str, object] = {
+            "com_error_mean": fin(float(np.mean(errs))) if errs else None,
+            "com_error_final": fin(last["com_error"]),
+            "com_error_obstacle_mean": fin(float(np.mean(self._obstacle_steps))) if self._obstacle_steps else None,
+            "connectivity_min": float(conn.min()),
+            "connectivity_final": float(conn[-1]),
+            "connected_fraction": float(np.mean(conn >= 1.0 - 1e-12)),
+            "min_inter_agent_distance": fin(self.min_dist),
+            "initial_min_distance": fin(self.initial_min_dist),
+            "collisions": len(self.collided),
+            "min_obstacle_clearance": fin(self.min_clear),
+            "velocity_mismatch_final": fin(last["velocity_mismatch"]),
+            "deviation_energy_final": fin(last["deviation_energy"]),
+            "obstacle_window_steps": len(self._obstacle_steps),
+        }
+        if self.gate is not None:
+            past = [r["past_gap"] for r in self.rows]
+            window = [r["past_gap"] for r in self.rows if r["near_obstacle"]]
+            out["past_gap_final"] = int(past[-1])
+            out["past_gap_obstacle_mean"] = float(np.mean(window)) if window else None
+        return out

@@ -1,0 +1,332 @@
+"""Strict TOML scenario schema (contract: read by tools outside the repo).
+
+A scenario is decoded into msgspec Structs with ``forbid_unknown_fields=True``: a typo
+is an error naming the key. ``--set a.b=value`` overrides any key before validation.
+See docs/scenarios.md for every field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "scenario_names",
+    "apply_override",
+    "flocking_params",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message is one line naming the key."""
+
+
+class _S(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+Vec = list[float]
+NonNeg = Annotated[float, msgspec.Meta(ge=0)]
+Pos = Annotated[float, msgspec.Meta(gt=0)]
+
+
+class Sim(_S):
+    dt_s: Pos = 0.002
+    """Integration step [s] (the dissertation's Delta_t)."""
+    steps: Annotated[int, msgspec.Meta(ge=1)] = 1000
+    dim: Literal[2, 3] = 2
+    record_every: Annotated[int, msgspec.Meta(ge=1)] = 10
+    """Record metrics/timeseries every this many steps."""
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    realtime_hz: Pos = 50.0
+    """Tick rate of the realtime clock [Hz]."""
+
+
+class Swarm(_S):
+    n: Annotated[int, msgspec.Meta(ge=1, le=100000)] = 20
+    init: Literal["uniform_box", "grid"] = "uniform_box"
+    box_min_m: Vec = msgspec.field(default_factory=lambda: [0.0, 0.0])
+    box_max_m: Vec = msgspec.field(default_factory=lambda: [90.0, 90.0])
+    init_speed_mps: NonNeg = 0.0
+    """Initial speeds are uniform in [-init_speed, init_speed] per axis (0: at rest)."""
+
+
+class Control(_S):
+    law: str = "multi_com"
+    """One of agent.control registry names (no_com, single_com, multi_com, potential_field)."""
+    d_m: Pos = 7.5
+    k: Annotated[float, msgspec.Meta(gt=1)] = 1.2
+    eps: Pos = 0.1
+    a: Pos = 5.0
+    b: Pos = 5.0
+    h_alpha: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.2
+    h_beta: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.9
+    r_prime_ratio: Pos = 0.6
+    c1_alpha: NonNeg = 1500.0
+    c1_beta: NonNeg = 10000.0
+    c1_mt: NonNeg = 3.0
+    c1_sc: NonNeg = 3.0
+    c1_mc: NonNeg = 3.0
+    c2_alpha: NonNeg | None = None
+    c2_beta: NonNeg | None = None
+    c2_mt: NonNeg | None = None
+    c2_sc: NonNeg | None = None
+    c2_mc: NonNeg | None = None
+    lambda1: Pos = 9.0
+    """Potential-field gain (2.6), single-sensor law only."""
+    p_max_mps: NonNeg | None = None
+    """Speed cap ||p_mt^max|| of (2.9), single-sensor law only (None: no cap)."""
+    target_speed_mode: Literal["true", "literal"] = "true"
+    """Single-sensor law: 'literal' uses the dissertation's |p_mt| = |[3, 3]| with heading
+    theta_mt (Section 2.1.3); 'true' uses the target's real velocity."""
+    literal_target_velocity_mps: Vec = msgspec.field(default_factory=lambda: [3.0, 3.0])
+
+
+class Target(_S):
+    kind: Literal["sine", "circle", "line", "static", "path"]
+    offset_m: Vec | None = None
+    """sine: q = offset + velocity t + amplitude sin(omega t + phase)."""
+    velocity_mps: Vec | None = None
+    """sine and line: constant drift velocity."""
+    amplitude_m: Vec | None = None
+    omega_rps: float = 1.0
+    phase_rad: float = 0.0
+    center_m: Vec | None = None
+    """circle: q = [cx - R cos(omega t + phase), cy + R sin(omega t + phase), (cz)]."""
+    radius_m: Pos | None = None
+    start_m: Vec | None = None
+    """line: q = start + velocity t."""
+    pos_m: Vec | None = None
+    """static: fixed position."""
+    waypoints_m: list[Vec] | None = None
+    """path: piecewise-linear through waypoints at times_s (held at both ends)."""
+    times_s: list[float] | None = None
+    appear_s: NonNeg = 0.0
+    disappear_s: float = math.inf
+
+
+class Obstacle(_S):
+    center_m: Vec
+    radius_m: Pos
+
+
+class Radio(_S):
+    range_m: Pos | None = None
+    """Communication range [m]; None: equal to the interaction range r = k d."""
+    loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+    """Per-message loss probability (hook; the noise issue fills it in)."""
+    delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+
+class Sensing(_S):
+    target_range_m: float = math.inf
+    """An agent senses a target within this distance; others learn of it by relaying."""
+    obstacle_range_m: float = math.inf
+    """An agent is told about obstacles whose boundary is within this distance."""
+    noise_pos_sigma_m: NonNeg = 0.0
+    noise_vel_sigma_mps: NonNeg = 0.0
+    noise_target_sigma_m: NonNeg = 0.0
+
+
+class Gate(_S):
+    """The obstacle gap: agents past the line through two obstacle centres."""
+
+    obstacles: list[int] = msgspec.field(default_factory=lambda: [0, 1])
+
+
+class Metrics(_S):
+    collision_distance_m: Pos = 0.5
+    """Two agents closer than this count as a collision."""
+    gate: Gate | None = None
+
+
+class Process(_S):
+    agents_per_process: Annotated[int, msgspec.Meta(ge=1)] = 1
+    startup_timeout_s: Pos = 120.0
+    round_deadline_s: Pos = 10.0
+    """Lockstep: a neighbour still missing after recovery for this long is dropped."""
+    recovery_after_s: Pos = 0.25
+    """Lockstep: ask a silent neighbour's history queryable after this long."""
+
+
+class Scenario(_S):
+    name: str
+    description: str = ""
+    chapter: int = 2
+    seed: int = 0
+    sim: Sim = msgspec.field(default_factory=Sim)
+    swarm: Swarm = msgspec.field(default_factory=Swarm)
+    control: Control = msgspec.field(default_factory=Control)
+    targets: list[Target] = msgspec.field(default_factory=list)
+    obstacles: list[Obstacle] = msgspec.field(default_factory=list)
+    radio: Radio = msgspec.field(default_factory=Radio)
+    sensing: Sensing = msgspec.field(default_factory=Sensing)
+    metrics: Metrics = msgspec.field(default_factory=Metrics)
+    process: Process = msgspec.field(default_factory=Process)
+
+    @property
+    def r_m(self) -> float:
+        return self.control.k * self.control.d_m
+
+    @property
+    def radio_range_m(self) -> float:
+        return self.radio.range_m if self.radio.range_m is not None else self.r_m
+
+
+_REQUIRED = {
+    "sine": ("offset_m", "velocity_mps", "amplitude_m"),
+    "circle": ("center_m", "radius_m"),
+    "line": ("start_m", "velocity_mps"),
+    "static": ("pos_m",),
+    "path": ("waypoints_m", "times_s"),
+}
+
+
+def _validate(sc: Scenario) -> None:
+    from agent.control import registry
+
+    dim = sc.sim.dim
+
+    def vec(key: str, v: Vec | None) -> None:
+        if v is not None and len(v) != dim:
+            raise ScenarioError(f"{key}: expected {dim} components (sim.dim = {dim}), got {len(v)}")
+
+    vec("swarm.box_min_m", sc.swarm.box_min_m)
+    vec("swarm.box_max_m", sc.swarm.box_max_m)
+    if any(lo > hi for lo, hi in zip(sc.swarm.box_min_m, sc.swarm.box_max_m)):
+        raise ScenarioError("swarm.box_min_m: must be <= swarm.box_max_m on every axis")
+    if sc.control.law not in registry.LAW_NAMES:
+        raise ScenarioError(f"control.law: unknown law {sc.control.law!r}; known: {', '.join(registry.LAW_NAMES)}")
+    for idx, t in enumerate(sc.targets):
+        for f in _REQUIRED[t.kind]:
+            if getattr(t, f) is None:
+                raise ScenarioError(f"targets[{idx}].{f}: required for kind {t.kind!r}")
+        for f in ("offset_m", "velocity_mps", "amplitude_m", "start_m", "pos_m"):
+            vec(f"targets[{idx}].{f}", getattr(t, f))
+        if t.center_m is not None and len(t.center_m) not in (2, dim):
+            raise ScenarioError(f"targets[{idx}].center_m: expected 2 or {dim} components")
+        if t.kind == "path":
+            assert t.waypoints_m is not None and t.times_s is not None
+            if len(t.waypoints_m) != len(t.times_s) or not t.times_s:
+                raise ScenarioError(f"targets[{idx}].times_s: one time per waypoint needed")
+            if any(b <= a for a, b in zip(t.times_s, t.times_s[1:])):
+                raise ScenarioError(f"targets[{idx}].times_s: must increase strictly")
+            for w, wp in enumerate(t.waypoints_m):
+                vec(f"targets[{idx}].waypoints_m[{w}]", wp)
+        if t.disappear_s <= t.appear_s:
+            raise ScenarioError(f"targets[{idx}].disappear_s: must be after appear_s")
+    for idx, o in enumerate(sc.obstacles):
+        vec(f"obstacles[{idx}].center_m", o.center_m)
+    if sc.metrics.gate is not None:
+        g = sc.metrics.gate.obstacles
+        if len(g) != 2 or any(not 0 <= k < len(sc.obstacles) for k in g):
+            raise ScenarioError("metrics.gate.obstacles: two valid obstacle indices needed")
+    if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
+        raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``a.b.c=value`` (value parsed as TOML, else taken as a string) in place."""
+    if "=" not in assignment:
+        raise ScenarioError(f"--set {assignment!r}: expected key=value")
+    key, raw = assignment.split("=", 1)
+    key = key.strip()
+    parts = key.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            try:
+                node = node[int(part)]
+            except (ValueError, IndexError):
+                raise ScenarioError(f"{key}: no element {part!r}") from None
+            continue
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, (dict, list)):
+            raise ScenarioError(f"{key}: {'.'.join(parts[: depth + 1])} is not a table")
+        node = nxt
+    last = parts[-1]
+    if isinstance(node, list):
+        try:
+            node[int(last)] = _parse_value(raw)
+        except (ValueError, IndexError):
+            raise ScenarioError(f"{key}: no element {last!r}") from None
+    else:
+        node[last] = _parse_value(raw)
+
+
+def scenario_names() -> list[str]:
+    pkg = resources.files("world") / "scenarios"
+    return sorted(p.name[:-5] for p in pkg.iterdir() if p.name.endswith(".toml"))
+
+
+def _read(name_or_path: str) -> tuple[str, str]:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" and path.exists():
+        return path.read_text(), str(path)
+    base = name_or_path[:-5] if name_or_path.endswith(".toml") else name_or_path
+    res = resources.files("world") / "scenarios" / f"{base}.toml"
+    if res.is_file():
+        return res.read_text(), base
+    raise ScenarioError(f"scenario {name_or_path!r} not found (neither a file nor one of: {', '.join(scenario_names())})")
+
+
+def _msgspec_key(err: str) -> str:
+    """Turn msgspec's '... - at `$.swarm.n`' into 'swarm.n: ...'."""
+    if " - at `$" in err:
+        msg, at = err.rsplit(" - at `$", 1)
+        path = at.rstrip("`").lstrip(".")
+        return f"{path}: {msg}" if path else msg
+    return err
+
+
+def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None = None) -> Scenario:
+    """Load a named scenario (package data) or a TOML path, apply overrides, validate."""
+    text, _ = _read(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{name_or_path}: invalid TOML: {exc}") from None
+    for assignment in overrides:
+        apply_override(data, assignment)
+    if seed is not None:
+        data["seed"] = seed
+    try:
+        sc = msgspec.convert(data, Scenario, strict=True)
+    except msgspec.ValidationError as exc:
+        msg = str(exc)
+        if msg.startswith("Object contains unknown field"):
+            field_name = msg.split("`")[1]
+            where = _msgspec_key(msg).split(":")[0]
+            path = where if where.startswith("Object") else f"{where}.{field_name}"
+            raise ScenarioError(f"{path.replace('Object contains unknown field `' + field_name + '`', field_name)}: unknown key") from None
+        raise ScenarioError(_msgspec_key(msg)) from None
+    _validate(sc)
+    return sc
+
+
+def flocking_params(sc: Scenario):
+    """FlockingParams from the scenario's control table."""
+    from agent.control.flocking import FlockingParams
+
+    c = sc.control
+    return FlockingParams(
+        d_m=c.d_m, k=c.k, eps=c.eps, a=c.a, b=c.b, h_alpha=c.h_alpha, h_beta=c.h_beta,
+        r_prime_ratio=c.r_prime_ratio, c1_alpha=c.c1_alpha, c1_beta=c.c1_beta, c1_mt=c.c1_mt,
+        c1_sc=c.c1_sc, c1_mc=c.c1_mc, c2_alpha=c.c2_alpha, c2_beta=c.c2_beta, c2_mt=c.c2_mt,
+        c2_sc=c.c2_sc, c2_mc=c.c2_mc,
+    )
