@@ -339,6 +339,11 @@ def _chunk(s: str, what: str) -> str:
     return s
 
 
+def _sub_chunk(s: str, what: str) -> str:
+    """A chunk of a subscription: a plain chunk or the single-chunk wildcard ``*``."""
+    return s if s == "*" else _chunk(s, what)
+
+
 def _id(i: int) -> str:
     if isinstance(i, bool) or not isinstance(i, int) or i < 0:
         raise ValueError(f"agent id must be a non-negative int, got {i!r}")
@@ -379,8 +384,8 @@ def nbr_key(run: str, cell: Sequence[int], id: int, channel: str) -> str:
 
 
 def nbr_cell_sub(run: str, cell: Sequence[int], channel: str) -> str:
-    """Subscription to every agent publishing `channel` from `cell`."""
-    return f"{_root(run)}/nbr/{render_cell(cell)}/*/{_chunk(channel, 'channel')}"
+    """Subscription to every agent publishing `channel` (``"*"``: every channel) from `cell`."""
+    return f"{_root(run)}/nbr/{render_cell(cell)}/*/{_sub_chunk(channel, 'channel')}"
 
 
 def parse_nbr_key(key: str) -> tuple[str, Cell, int, str] | None:
@@ -400,8 +405,8 @@ def all_key(run: str, id: int, channel: str) -> str:
 
 
 def all_sub(run: str, channel: str) -> str:
-    """Subscription to everyone's all-to-all `channel` (O(N) inbound per agent)."""
-    return f"{_root(run)}/all/*/{_chunk(channel, 'channel')}"
+    """Subscription to everyone's all-to-all `channel` (O(N) inbound per agent; ``"*"`` ok)."""
+    return f"{_root(run)}/all/*/{_sub_chunk(channel, 'channel')}"
 
 
 def alive_key(run: str, id: int) -> str:
@@ -464,3 +469,38 @@ def cells_covering(pos_m: Sequence[float], half_width_m: float, side_m: float) -
     lo = cell_of([p - half_width_m for p in pos_m], side_m)
     hi = cell_of([p + half_width_m for p in pos_m], side_m)
     return set(itertools.product(*(range(a, b + 1) for a, b in zip(lo, hi))))
+
+
+# --------------------------------------------------------------------------- run statistics
+
+class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """Agent -> world on ``agent/<id>/stats`` when the run stops: its message counters."""
+
+    id: int
+    sent: dict[str, int]
+    """Messages published per channel."""
+    received: dict[str, int]
+    """Messages accepted per channel."""
+    dropped: dict[str, int]
+    """Dropped inbound messages per ``channel:reason``."""
+    recovered: int
+    """Missing neighbour messages recovered from a history queryable."""
+    deadline_drops: int
+    """Neighbours dropped from a round at the deadline."""
+    dead_drops: int
+    """Neighbours dropped from a round because their liveliness token vanished."""
+
+
+STATS_DECODER = msgspec.msgpack.Decoder(Stats)
+
+
+def stats_key(run: str, id: int) -> str:
+    return f"{_root(run)}/agent/{_id(id)}/stats"
+
+
+def stats_sub(run: str) -> str:
+    return f"{_root(run)}/agent/*/stats"
+
+
+def cmd_sub(run: str) -> str:
+    return f"{_root(run)}/agent/*/cmd"

@@ -3,6 +3,14 @@
 The sensor is velocity-commanded in the dissertation; on the double-integrator world
 (2.18) the law returns the acceleration that reaches the commanded velocity in one
 step, u = (p_r - p) / dt.
+
+Heading branch: (2.10) takes the principal ``arcsin``, which puts theta_r within
++-pi/2 of phi (the sensor always moves towards the target). (2.6) is equivalent to
+(2.7)-(2.8) only with the branch whose along-q_rt component has the sign of
+||p_mt|| cos(theta_mt - phi) + lambda1 ||q_rt||, the along component of (2.6). We take
+that branch; it differs from the printed one only when the target comes at the sensor
+faster than lambda1 ||q_rt|| (e.g. a sensor on the target while the target heads into
+the left half-plane, where the principal branch would mirror the velocity).
 """
 
 from __future__ import annotations
@@ -16,10 +24,13 @@ def potential_field_velocity(
     q_r: np.ndarray, q_mt: np.ndarray, p_mt: np.ndarray, lambda1: float, p_max: float | None,
     target_speed: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Commanded velocity p_r (2.9)-(2.11) for rows of 2-D sensors.
+    """Commanded velocity p_r (2.9)-(2.11) for rows of 2-D sensors [m/s; world frame].
 
-    ``target_speed`` overrides ||p_mt|| (the dissertation's literal parameter set uses
-    ||[3, 3]|| with heading theta_mt); by default it is the target's real speed.
+    ``q_r``, ``q_mt``: (n, 2) sensor and target positions [m]; ``p_mt``: (n, 2) target
+    velocity [m/s] (its heading is theta_mt). ``target_speed`` (n,) overrides ||p_mt||
+    (the dissertation's literal parameter set uses ||[3, 3]|| with heading theta_mt); by
+    default it is the target's real speed. ``p_max``: the cap ||p_mt^max|| of (2.9).
+    Uncapped the result equals (2.6), p_mt + lambda1 q_rt.
     """
     q_rt = q_mt - q_r
     dist = np.hypot(q_rt[:, 0], q_rt[:, 1])
@@ -27,13 +38,16 @@ def potential_field_velocity(
     theta_mt = np.arctan2(p_mt[:, 1], p_mt[:, 0])
     speed_mt = np.hypot(p_mt[:, 0], p_mt[:, 1]) if target_speed is None else target_speed
     rad = speed_mt**2 + 2.0 * lambda1 * dist * speed_mt * np.cos(theta_mt - phi) + (lambda1 * dist) ** 2
-    speed = np.sqrt(np.maximum(rad, 0.0))
+    speed = np.sqrt(np.maximum(rad, 0.0))  # (2.8)
     if p_max is not None:
-        speed = np.minimum(p_max, speed)
+        speed = np.minimum(p_max, speed)  # (2.9)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(speed > 0, speed_mt * np.sin(theta_mt - phi) / speed, 0.0)
-    theta_r = phi + np.arcsin(np.clip(ratio, -1.0, 1.0))
-    return np.stack([speed * np.cos(theta_r), speed * np.sin(theta_r)], axis=1)
+    rel = np.arcsin(np.clip(ratio, -1.0, 1.0))  # (2.10), principal branch
+    along = speed_mt * np.cos(theta_mt - phi) + lambda1 * dist  # along-q_rt component of (2.6)
+    rel = np.where(along < 0.0, np.pi - rel, rel)
+    theta_r = phi + rel
+    return np.stack([speed * np.cos(theta_r), speed * np.sin(theta_r)], axis=1)  # (2.11)
 
 
 def potential_field_accel(

@@ -1,0 +1,368 @@
+"""The asyncio sensor node: obs in, neighbour exchange, protocol rounds, law, cmd out.
+
+One ``Node`` is one agent. Several nodes may share one OS process and one Zenoh session
+(``Host``), but each still talks to the others only through Zenoh key expressions.
+
+Lockstep (DESIGN.md section 3): on ``obs`` of tick k the node broadcasts its state on
+``nbr/<cell>/<id>/state`` and waits for the states of exactly the ids in its link set.
+A missing message is first asked for from the sender's history queryable
+(``hist/<id>/<channel>/<tick>``) after ``recovery_after_s``; only if that also fails by
+``round_deadline_s`` is the neighbour dropped for the tick, and counted. A neighbour whose
+liveliness token vanished is dropped at once.
+
+Realtime: the node acts on each ``obs`` with the freshest neighbour states no older than
+``stale_ticks``, never waiting.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import Counter, OrderedDict
+from dataclasses import dataclass, field
+from typing import Callable, Literal
+
+import numpy as np
+
+from agent import protocol as proto
+from agent.control.decide import DecideConfig, View, decide, global_com
+from agent.control.flocking import Edges, local_com
+from agent.control.target_info import NO_STAMP, TargetBeliefs
+from agent.transport import Transport
+
+__all__ = ["NodeSettings", "Node", "Host", "run_host"]
+
+log = logging.getLogger("swarm.node")
+
+HISTORY_TICKS = 32
+"""How many ticks of sent messages a node keeps for recovery queries."""
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    run: str
+    id: int
+    n_agents: int
+    dim: int
+    decide: DecideConfig
+    needs_global_com: bool
+    cell_side_m: float
+    """Side of a spatial cell of ``nbr/<cell>/...`` (>= comm range)."""
+    listen_radius_m: float
+    """Subscribe to every cell within this distance (comm range plus a margin)."""
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    recovery_after_s: float = 0.25
+    round_deadline_s: float = 10.0
+    belief_every: int = 10
+    target_index: int = 0
+    stale_ticks: int = 5
+
+
+@dataclass
+class _Gather:
+    """Per-tick inbox of one channel: sender id -> message."""
+
+    msgs: dict[int, proto.Msg] = field(default_factory=dict)
+
+
+class Node:
+    def __init__(self, host: "Host", s: NodeSettings, clock: Callable[[], float] = time.monotonic) -> None:
+        self.host = host
+        self.tr: Transport = host.tr
+        self.s = s
+        self.clock = clock
+        self.drops = proto.DropCounter()
+        self.sent: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.recovered = 0
+        self.deadline_drops = 0
+        self.dead_drops = 0
+        self.tick = -1
+        self.belief: proto.TargetEstimate | None = None
+        self._inbox: dict[tuple[str, int], dict[int, proto.Msg]] = {}
+        self._latest: dict[int, proto.State] = {}
+        self._history: OrderedDict[tuple[str, int], bytes] = OrderedDict()
+        self._wake = asyncio.Event()
+        self._cells: dict[tuple[int, ...], proto.Msg] = {}
+        self._cell_subs: dict[tuple[int, ...], object] = {}
+        self._known = range(s.n_agents)
+        self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
+
+    # ------------------------------------------------------------------ wiring
+    def start(self) -> None:
+        s = self.s
+        self.tr.subscribe(proto.obs_key(s.run, s.id), self._on_obs)
+        self.tr.queryable(proto.hist_queryable(s.run, s.id), self._serve_history)
+        if s.needs_global_com:
+            self.tr.subscribe(proto.all_sub(s.run, "state"), self._on_all)
+        self.tr.declare_token(proto.alive_key(s.run, s.id))
+
+    def _on_obs(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("obs", payload, self.drops, known_ids=self._known)
+        if msg is None or msg.id != self.s.id:
+            return
+        self.received["obs"] += 1
+        try:
+            self._obs.put_nowait(msg)
+        except asyncio.QueueFull:
+            self.drops.add("obs", "overflow")
+
+    def _file(self, channel: str, msg: proto.Msg) -> None:
+        if msg.id == self.s.id:
+            return
+        if msg.tick < self.tick - 1:
+            self.drops.add(channel, "late")
+            return
+        self.received[channel] += 1
+        self._inbox.setdefault((channel, msg.tick), {})[msg.id] = msg
+        if isinstance(msg, proto.State):
+            prev = self._latest.get(msg.id)
+            if prev is None or prev.tick <= msg.tick:
+                self._latest[msg.id] = msg
+        self._wake.set()
+
+    def _on_nbr(self, key: str, payload: bytes) -> None:
+        parsed = proto.parse_nbr_key(key)
+        channel = parsed[3] if parsed else "nbr"
+        msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as=channel)
+        if msg is not None:
+            self._file(channel, msg)
+
+    def _on_all(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as="all")
+        if msg is not None:
+            self._file("all", msg)
+
+    def _serve_history(self, key: str) -> bytes | None:
+        """Zenoh thread: answer ``hist/<id>/<channel>/<tick>`` from the in-memory ring."""
+        parts = key.rsplit("/", 2)
+        if len(parts) != 3:
+            return None
+        try:
+            return self._history.get((parts[1], int(parts[2])))
+        except ValueError:
+            return None
+
+    def _remember(self, channel: str, tick: int, payload: bytes) -> None:
+        self._history[(channel, tick)] = payload
+        while len(self._history) > HISTORY_TICKS * 4:
+            self._history.popitem(last=False)
+
+    def _update_cells(self, pos: list[float]) -> None:
+        """Subscribe to every cell within listen radius, before neighbours need it."""
+        want = proto.cells_covering(pos, self.s.listen_radius_m, self.s.cell_side_m)
+        for cell in want - self._cell_subs.keys():
+            self._cell_subs[cell] = self.tr.subscribe(proto.nbr_cell_sub(self.s.run, cell, "*"), self._on_nbr)
+        # Keep a hysteresis: drop a cell only once it is well outside the radius.
+        keep = proto.cells_covering(pos, self.s.listen_radius_m + self.s.cell_side_m, self.s.cell_side_m)
+        for cell in [c for c in self._cell_subs if c not in keep]:
+            self._cell_subs.pop(cell).close()
+
+    def _publish(self, channel: str, tick: int, msg: proto.Msg, pos: list[float]) -> bytes:
+        payload = proto.encode(msg)
+        self._remember(channel, tick, payload)
+        cell = proto.cell_of(pos, self.s.cell_side_m)
+        self.tr.put(proto.nbr_key(self.s.run, cell, self.s.id, channel), payload)
+        self.sent[channel] += 1
+        return payload
+
+    # ------------------------------------------------------------------ rounds
+    async def _recover(self, channel: str, tick: int, j: int) -> None:
+        src = "state" if channel == "all" else channel
+        try:
+            replies = await self.tr.get(proto.hist_key(self.s.run, j, src, tick), timeout_s=1.0)
+        except Exception as exc:  # a failed query is just no reply
+            log.debug("recovery query failed: %s", exc)
+            return
+        for _, payload in replies:
+            msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as=channel)
+            if msg is not None and msg.id == j and msg.tick == tick:
+                if j not in self._inbox.get((channel, tick), {}):
+                    self.recovered += 1
+                self._file(channel, msg)
+
+    async def gather(self, channel: str, tick: int, expected: list[int]) -> dict[int, proto.Msg]:
+        """Wait for the tick-``tick`` messages of exactly ``expected`` (a round).
+
+        Never hangs: dead senders are dropped at once, silent ones are asked for from their
+        history queryable, and whoever is still missing at the deadline is dropped.
+        """
+        start = self.clock()
+        asked: set[int] = set()
+        tasks: list[asyncio.Task] = []
+        dropped: set[int] = set()
+        try:
+            while True:
+                box = self._inbox.get((channel, tick), {})
+                missing = [j for j in expected if j not in box and j not in dropped]
+                for j in missing:
+                    if j not in self.host.alive:
+                        dropped.add(j)
+                        self.dead_drops += 1
+                missing = [j for j in missing if j not in dropped]
+                if not missing:
+                    return {j: box[j] for j in expected if j in box}
+                elapsed = self.clock() - start
+                if elapsed >= self.s.round_deadline_s:
+                    self.deadline_drops += len(missing)
+                    self.drops.add(channel, "deadline")
+                    log.warning("node %d tick %d: %s from %s missing at the deadline", self.s.id, tick, channel, missing)
+                    return {j: box[j] for j in expected if j in box}
+                if elapsed >= self.s.recovery_after_s:
+                    for j in missing:
+                        if j not in asked:
+                            asked.add(j)
+                            tasks.append(asyncio.create_task(self._recover(channel, tick, j)))
+                    wait = self.s.round_deadline_s - elapsed
+                else:
+                    wait = self.s.recovery_after_s - elapsed
+                self._wake.clear()
+                try:
+                    await asyncio.wait_for(self._wake.wait(), timeout=min(wait, 0.5))
+                except TimeoutError:
+                    pass
+        finally:
+            for t in tasks:
+                t.cancel()
+
+    # ------------------------------------------------------------------ tick
+    def _sent_estimate(self, obs: proto.Obs) -> proto.TargetEstimate | None:
+        for seen in obs.targets:
+            if seen.target == self.s.target_index:
+                return proto.TargetEstimate(seen.target, seen.pos_m, seen.vel_mps, obs.tick, self.s.id)
+        return self.belief
+
+    def _view(self, obs: proto.Obs, own: proto.TargetEstimate | None, nbrs: list[proto.State],
+              gcom: tuple[np.ndarray, np.ndarray] | None) -> View:
+        rows = [(obs.pos_m, obs.vel_mps, own)] + [(m.pos_m, m.vel_mps, m.target) for m in nbrs]
+        n, dim = len(rows), self.s.dim
+        q = np.array([r[0] for r in rows], dtype=float)
+        p = np.array([r[1] for r in rows], dtype=float)
+        sent = TargetBeliefs.empty(n, dim)
+        for k, (_, _, est) in enumerate(rows):
+            if est is not None:
+                sent.pos_m[k] = est.pos_m
+                sent.vel_mps[k] = est.vel_mps
+                sent.stamp[k] = est.stamp_tick
+                sent.source[k] = est.source
+        if obs.obstacles:
+            centers = np.array([o.center_m for o in obs.obstacles], dtype=float)
+            radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
+        else:
+            centers, radii = np.zeros((0, dim)), np.zeros(0)
+        return View(tick=obs.tick, q=q, p=p, edges=Edges.star(len(nbrs)), n_out=1, sent=sent,
+                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom)
+
+    async def _global_com(self, obs: proto.Obs) -> tuple[np.ndarray, np.ndarray]:
+        others = sorted(j for j in self.host.alive if j != self.s.id)
+        got = await self.gather("all", obs.tick, others)
+        states = {j: (m.pos_m, m.vel_mps) for j, m in got.items()}
+        states[self.s.id] = (obs.pos_m, obs.vel_mps)
+        order = sorted(states)
+        q = np.array([states[j][0] for j in order], dtype=float)
+        p = np.array([states[j][1] for j in order], dtype=float)
+        return global_com(q, p)
+
+    async def step(self, obs: proto.Obs) -> None:
+        s = self.s
+        k = self.tick = obs.tick
+        self._update_cells(obs.pos_m)
+        if k < 0:  # start-up handshake: subscriptions are declared before this ack leaves
+            self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
+            return
+        own = self._sent_estimate(obs)
+        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, own)
+        payload = self._publish("state", k, state, obs.pos_m)
+        if s.needs_global_com:
+            self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
+            self.sent["all"] += 1
+        if s.clock == "lockstep":
+            got = await self.gather("state", k, sorted(obs.links))
+            nbrs = [got[j] for j in sorted(got)]
+            gcom = await self._global_com(obs) if s.needs_global_com else None
+        else:
+            links = set(obs.links)
+            nbrs = [m for j, m in sorted(self._latest.items()) if j in links and m.tick >= k - s.stale_ticks]
+            gcom = None
+            if s.needs_global_com:
+                fresh = {j: m for j, m in self._latest.items() if m.tick >= k - s.stale_ticks}
+                fresh_q = {j: (m.pos_m, m.vel_mps) for j, m in fresh.items()}
+                fresh_q[s.id] = (obs.pos_m, obs.vel_mps)
+                order = sorted(fresh_q)
+                gcom = global_com(np.array([fresh_q[j][0] for j in order]), np.array([fresh_q[j][1] for j in order]))
+        view = self._view(obs, own, nbrs, gcom)
+        u, beliefs = decide(s.decide, view)
+        if beliefs.known[0]:
+            self.belief = proto.TargetEstimate(
+                s.target_index, beliefs.pos_m[0].tolist(), beliefs.vel_mps[0].tolist(),
+                int(beliefs.stamp[0]), int(beliefs.source[0]))
+        cmd = proto.Cmd(k, s.id, u[0].tolist())
+        cmd_payload = proto.encode(cmd)
+        self._remember("cmd", k, cmd_payload)
+        self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
+        self.sent["cmd"] += 1
+        if k % s.belief_every == 0:
+            com_q, _ = local_com(view.q, view.p, view.edges, 1, s.decide.params)
+            self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
+                k, s.id, com_q[0].tolist(), len(nbrs), self.belief, self.drops.total,
+                {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops)})))
+        for key in [key for key in self._inbox if key[1] < k - 1]:
+            del self._inbox[key]
+
+    def stats(self) -> proto.Stats:
+        return proto.Stats(
+            id=self.s.id, sent=dict(self.sent), received=dict(self.received),
+            dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
+            recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
+        )
+
+    def stop(self) -> None:
+        self._obs.put_nowait(None)
+
+    async def run(self) -> None:
+        while (obs := await self._obs.get()) is not None:
+            await self.step(obs)
+        self.tr.put(proto.stats_key(self.s.run, self.s.id), proto.encode(self.stats()))
+
+
+class Host:
+    """One OS process: one Zenoh session shared by one or more node actors."""
+
+    def __init__(self, tr: Transport, run: str) -> None:
+        self.tr = tr
+        self.run = run
+        self.alive: set[int] = set()
+        self.stopped = asyncio.Event()
+        self.nodes: list[Node] = []
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        j = proto.alive_id(key)
+        if j is None:
+            return
+        (self.alive.add if alive else self.alive.discard)(j)
+
+    def _on_ctl(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("ctl", payload)
+        if msg is not None and msg.kind == "stop" and not self.stopped.is_set():
+            self.stopped.set()
+            for node in self.nodes:
+                node.stop()
+
+    async def serve(self, settings: list[NodeSettings]) -> None:
+        self.tr.watch_alive(proto.alive_sub(self.run), self._on_alive)
+        self.tr.subscribe(proto.ctl_key(self.run), self._on_ctl)
+        self.nodes = [Node(self, s) for s in settings]
+        for node in self.nodes:
+            node.start()
+        async with asyncio.TaskGroup() as tg:
+            for node in self.nodes:
+                tg.create_task(node.run())
+        await asyncio.sleep(0.2)  # let the stats leave before the session closes
+
+
+async def run_host(connect: list[str], run: str, settings: list[NodeSettings]) -> None:
+    from agent.transport import make_config
+
+    async with Transport(make_config("client", connect)) as tr:
+        await Host(tr, run).serve(settings)

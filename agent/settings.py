@@ -1,0 +1,24 @@
+"""NodeSettings from a scenario (what an agent needs to know to run its part)."""
+
+from __future__ import annotations
+
+from agent.control.registry import NEEDS_GLOBAL_COM
+from agent.node import NodeSettings
+
+__all__ = ["node_settings", "CELL_MARGIN"]
+
+CELL_MARGIN = 0.5
+"""Listen radius = comm range * (1 + CELL_MARGIN): subscriptions run ahead of motion."""
+
+
+def node_settings(sc, run: str, agent_id: int) -> NodeSettings:
+    from world.batch import decide_config  # scenario -> DecideConfig, shared with the batch engine
+
+    comm = sc.radio_range_m
+    return NodeSettings(
+        run=run, id=agent_id, n_agents=sc.swarm.n, dim=sc.sim.dim, decide=decide_config(sc),
+        needs_global_com=sc.control.law in NEEDS_GLOBAL_COM, cell_side_m=comm,
+        listen_radius_m=comm * (1.0 + CELL_MARGIN), clock=sc.sim.clock,
+        recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
+        belief_every=sc.sim.record_every,
+    )

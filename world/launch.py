@@ -1,0 +1,110 @@
+"""The processes engine: a Zenoh router, the world, and N agent nodes as OS processes.
+
+Start-up is staggered (one agent process at a time, a short pause between them); every
+agent announces itself with a liveliness token and the world waits for all of them. An
+agent process that dies, or a swarm that does not come up in ``process.startup_timeout_s``,
+is a clear error and everything started is torn down.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import msgspec
+
+from world.batch import RunResult
+from world.process import StartupError, serve_world
+from world.router import Router
+from world.scenario import Scenario
+
+__all__ = ["run_processes", "LaunchError", "free_port"]
+
+STAGGER_S = 0.02
+"""Pause between starting two agent processes."""
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _groups(n: int, per: int) -> list[list[int]]:
+    return [list(range(a, min(a + per, n))) for a in range(0, n, per)]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    # Small Zenoh runtimes: many sessions share 2 cores (TECH-NOTES: ~10% faster lockstep).
+    env.setdefault("ZENOH_RUNTIME", "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1))")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
+                  log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
+                  extra_agent_args: list[str] | None = None) -> RunResult:
+    """Run ``sc`` with one world and ``sc.swarm.n`` agent nodes over Zenoh on loopback."""
+    per = agents_per_process or sc.process.agents_per_process
+    say = log or (lambda _m: None)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = f"{sc.name}-{secrets.token_hex(3)}"
+    procs: list[tuple[list[int], subprocess.Popen]] = []
+    with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]):
+        spec = Path(tmp) / "scenario.msgpack"
+        spec.write_bytes(msgspec.msgpack.encode(sc))
+        logs = Path(tmp)
+        try:
+            groups = _groups(sc.swarm.n, per)
+            say(f"swarm: router on {endpoint}; starting {sc.swarm.n} agents in {len(groups)} processes "
+                f"({per} node actors each), run {run!r}")
+            t0 = time.perf_counter()
+            for ids in groups:
+                err = open(logs / f"agent-{ids[0]}.log", "wb")
+                cmd = [sys.executable, "-m", "agent.cli", "--ids", f"{ids[0]}-{ids[-1]}", "--connect", endpoint,
+                       "--run", run, "--scenario", str(spec), *(extra_agent_args or [])]
+                procs.append((ids, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err, env=_env())))
+                time.sleep(STAGGER_S)
+
+            def check() -> None:
+                for ids, pr in procs:
+                    code = pr.poll()
+                    if code is not None:
+                        tail = (logs / f"agent-{ids[0]}.log").read_text(errors="replace")[-800:]
+                        raise LaunchError(f"agent process for ids {ids[0]}-{ids[-1]} exited with status {code} "
+                                          f"during start-up:\n{tail}")
+
+            res = asyncio.run(serve_world([endpoint], sc, run, progress, check=check))
+            res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
+            res.extra["agents_per_process"] = per
+            res.extra["processes"] = len(groups)
+            return res
+        except StartupError as exc:
+            raise LaunchError(str(exc)) from None
+        finally:
+            deadline = time.monotonic() + 10.0
+            for _, pr in procs:
+                try:
+                    pr.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pr.terminate()
+            for _, pr in procs:
+                try:
+                    pr.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    pr.kill()
+                    pr.wait()

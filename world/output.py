@@ -1,0 +1,62 @@
+"""Run outputs (contract): metrics.json, timeseries.csv, plots/*.png in the run folder."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from agent.control.registry import EQUATION
+from world.batch import RunResult
+
+__all__ = ["metrics_document", "write_outputs"]
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def metrics_document(res: RunResult) -> dict[str, Any]:
+    sc = res.scenario
+    doc: dict[str, Any] = {
+        "scenario": sc.name,
+        "engine": res.engine,
+        "agents": sc.swarm.n,
+        "steps": sc.sim.steps,
+        "dt": sc.sim.dt_s,
+        "seed": sc.seed,
+        "wall_s": round(res.wall_s, 3),
+        "law": sc.control.law,
+        "equation": EQUATION.get(sc.control.law),
+        "summary": res.recorder.summary(),
+        "groups": [],
+    }
+    doc.update(res.extra)
+    return _clean(doc)
+
+
+def write_outputs(res: RunResult, out: Path, plots: bool = True) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    doc = metrics_document(res)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+    rows = res.recorder.rows
+    if rows:
+        cols = list(rows[0].keys())
+        with (out / "timeseries.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()})
+    if plots:
+        from world.plots import make_plots
+
+        make_plots(res, out / "plots")
+    return doc

@@ -1,0 +1,286 @@
+"""`swarm-world`: the simulator as a Zenoh process (lockstep or realtime).
+
+Lockstep tick k: publish every live agent's ``obs`` (own state, the radio's link set, the
+target if sensed, obstacles in range), wait for every live agent's ``cmd`` of tick k
+(recovering a missing one from the agent's history queryable, dropping a dead agent),
+integrate (2.18), publish ``world/truth``. Realtime: the same at a fixed wall-clock rate
+with the latest command per agent (zero-order hold, zero when stale).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+
+from agent import protocol as proto
+from agent.transport import Transport, make_config
+from world.batch import RunResult, make_recorder, record, target_paths
+from world.observe import observe, target_truth
+from world.physics import initial_state, integrate, obstacle_arrays
+from world.scenario import Scenario
+
+__all__ = ["WorldServer", "main"]
+
+log = logging.getLogger("swarm.world")
+
+Progress = Callable[[int, int], None]
+
+
+class StartupError(RuntimeError):
+    """Some agents never came up."""
+
+
+class WorldServer:
+    def __init__(self, tr: Transport, sc: Scenario, run: str, progress: Progress | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.tr, self.sc, self.run_id, self.progress, self.clock = tr, sc, run, progress, clock
+        self.n = sc.swarm.n
+        self.alive: set[int] = set()
+        self.drops = proto.DropCounter()
+        self.stats: dict[int, proto.Stats] = {}
+        self.cmd_recovered = 0
+        self.cmd_missing = 0
+        self._cmds: dict[int, dict[int, proto.Cmd]] = {}
+        self._latest_cmd: dict[int, proto.Cmd] = {}
+        self._wake = asyncio.Event()
+        self._known = range(self.n)
+
+    # ------------------------------------------------------------------ inbound
+    def _on_alive(self, key: str, alive: bool) -> None:
+        j = proto.alive_id(key)
+        if j is not None and j in self._known:
+            (self.alive.add if alive else self.alive.discard)(j)
+            self._wake.set()
+
+    def _on_cmd(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("cmd", payload, self.drops, known_ids=self._known)
+        if msg is None:
+            return
+        if len(msg.accel_mps2) != self.sc.sim.dim:
+            self.drops.add("cmd", "wrong_dim")
+            return
+        self._cmds.setdefault(msg.tick, {})[msg.id] = msg
+        prev = self._latest_cmd.get(msg.id)
+        if prev is None or prev.tick <= msg.tick:
+            self._latest_cmd[msg.id] = msg
+        self._wake.set()
+
+    def _on_stats(self, key: str, payload: bytes) -> None:
+        try:
+            msg = proto.STATS_DECODER.decode(payload)
+        except Exception:
+            self.drops.add("stats", "undecodable")
+            return
+        self.stats[msg.id] = msg
+        self._wake.set()
+
+    def start(self) -> None:
+        self.tr.watch_alive(proto.alive_sub(self.run_id), self._on_alive)
+        self.tr.subscribe(proto.cmd_sub(self.run_id), self._on_cmd)
+        self.tr.subscribe(proto.stats_sub(self.run_id), self._on_stats)
+
+    async def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = self.clock() + timeout_s
+        while not cond():
+            left = deadline - self.clock()
+            if left <= 0:
+                return False
+            self._wake.clear()
+            try:
+                await asyncio.wait_for(self._wake.wait(), timeout=min(left, 0.5))
+            except TimeoutError:
+                pass
+        return True
+
+    async def wait_for_agents(self, timeout_s: float, check: Callable[[], None] | None = None) -> None:
+        """Wait until all n liveliness tokens are up; ``check`` may raise (a process died)."""
+        deadline = self.clock() + timeout_s
+        while len(self.alive) < self.n:
+            if check is not None:
+                check()
+            if self.clock() > deadline:
+                missing = sorted(set(self._known) - self.alive)
+                raise StartupError(f"{len(missing)} of {self.n} agents did not come up within {timeout_s:.0f} s: "
+                                   f"{missing[:20]}{' ...' if len(missing) > 20 else ''}")
+            await self._wait(lambda: len(self.alive) >= self.n, 0.5)
+
+    async def _collect_cmds(self, tick: int, ids: list[int]) -> dict[int, proto.Cmd]:
+        s = self.sc.process
+        start = self.clock()
+        asked: set[int] = set()
+        while True:
+            box = self._cmds.get(tick, {})
+            missing = [i for i in ids if i not in box and i in self.alive]
+            if not missing:
+                return box
+            elapsed = self.clock() - start
+            if elapsed >= s.round_deadline_s:
+                self.cmd_missing += len(missing)
+                log.warning("tick %d: no cmd from %s by the deadline; they get u = 0", tick, missing)
+                return box
+            if elapsed >= s.recovery_after_s:
+                for i in missing:
+                    if i not in asked:
+                        asked.add(i)
+                        for _, payload in await self.tr.get(proto.hist_key(self.run_id, i, "cmd", tick), timeout_s=1.0):
+                            msg = proto.decode("cmd", payload, self.drops, known_ids=self._known)
+                            if msg is not None and msg.tick == tick and msg.id == i and i not in box:
+                                self.cmd_recovered += 1
+                                self._cmds.setdefault(tick, {})[i] = msg
+            await self._wait(lambda: all(i in self._cmds.get(tick, {}) or i not in self.alive for i in ids), 0.05
+                             if elapsed >= s.recovery_after_s else s.recovery_after_s - elapsed)
+
+    def _publish_obs(self, tick: int, t_s: float, obs, centers: np.ndarray, radii: np.ndarray,
+                     live: list[int]) -> None:
+        n, edges = self.n, obs.edges
+        bounds = np.searchsorted(edges.i, np.arange(n + 1))
+        live_set = set(live)
+        sensing_obstacles = self.sc.sensing.obstacle_range_m
+        for i in live:
+            links = [j for j in edges.j[bounds[i]:bounds[i + 1]].tolist() if j in live_set]
+            targets = []
+            if obs.sensed[i]:
+                targets.append(proto.TargetSeen(0, obs.target_q[i].tolist(), obs.target_p[i].tolist()))
+            seen = []
+            if len(radii):
+                clear = np.linalg.norm(centers - obs.q[i], axis=1) - radii
+                seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
+                        for k in np.flatnonzero(clear <= sensing_obstacles)]
+            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen)
+            self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
+
+    def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths) -> None:
+        truth = target_truth(paths, t_s)
+        targets = [np.concatenate(tr).tolist() if tr is not None else [] for tr in truth]
+        self.tr.put(proto.truth_key(self.run_id), proto.encode(
+            proto.Truth(tick, t_s, list(range(self.n)), q.tolist(), p.tolist(), targets)))
+
+    async def run(self) -> RunResult:
+        sc = self.sc
+        start = time.perf_counter()
+        paths = target_paths(sc)
+        centers, radii = obstacle_arrays(sc)
+        q, p = initial_state(sc)
+        n, dim = q.shape
+        dt, steps = sc.sim.dt_s, sc.sim.steps
+        target_of = np.zeros(n, dtype=np.intp)
+        res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc))
+        period = 1.0 / sc.sim.realtime_hz
+        # Handshake tick -1: every agent subscribes to the cells around its start position and
+        # acks; Zenoh keeps a session's declarations and puts in order, so after the acks the
+        # router knows every subscription and tick 0 loses nothing.
+        self._publish_obs(-1, 0.0, observe(sc, q, p, 0.0, paths, target_of), centers, radii, sorted(self.alive))
+        await self._collect_cmds(-1, sorted(self.alive))
+        next_tick = self.clock()
+        for k in range(steps):
+            t = k * dt
+            if k % sc.sim.record_every == 0:
+                record(res, k, t, q, p, paths)
+                self._publish_truth(k, t, q, p, paths)
+            live = sorted(self.alive)
+            obs = observe(sc, q, p, t, paths, target_of)
+            self._publish_obs(k, t, obs, centers, radii, live)
+            u = np.zeros((n, dim))
+            if sc.sim.clock == "lockstep":
+                cmds = await self._collect_cmds(k, live)
+                for i, c in cmds.items():
+                    u[i] = c.accel_mps2
+                self._cmds.pop(k, None)
+            else:
+                next_tick += period
+                await asyncio.sleep(max(0.0, next_tick - self.clock()))
+                for i, c in self._latest_cmd.items():
+                    if c.tick >= k - 5:
+                        u[i] = c.accel_mps2
+            q, p = integrate(q, p, u, dt)
+            if self.progress is not None:
+                self.progress(k + 1, steps)
+        record(res, steps, steps * dt, q, p, paths)
+        self._publish_truth(steps, steps * dt, q, p, paths)
+        res.final_q, res.final_p = q, p
+        res.wall_s = time.perf_counter() - start
+        res.extra["ticks_per_s"] = round(steps / res.wall_s, 2)
+        return res
+
+    async def stop_agents(self, timeout_s: float = 10.0) -> None:
+        """Broadcast stop and wait for every agent's final stats (or the timeout)."""
+        self.tr.put(proto.ctl_key(self.run_id), proto.encode(proto.Control("stop", -1)))
+        await self._wait(lambda: len(self.stats) >= len(self.alive) or not self.alive, timeout_s)
+
+    def message_counts(self) -> dict[str, object]:
+        sent: dict[str, int] = {}
+        received: dict[str, int] = {}
+        dropped: dict[str, int] = dict(self.drops.counts)
+        for st in self.stats.values():
+            for c, v in st.sent.items():
+                sent[c] = sent.get(c, 0) + v
+            for c, v in st.received.items():
+                received[c] = received.get(c, 0) + v
+            for c, v in st.dropped.items():
+                dropped[c] = dropped.get(c, 0) + v
+        return {
+            "messages": {"sent": sent, "received": received},
+            "dropped": dropped,
+            "recovered": sum(st.recovered for st in self.stats.values()) + self.cmd_recovered,
+            "deadline_drops": sum(st.deadline_drops for st in self.stats.values()) + self.cmd_missing,
+            "stats_from_agents": len(self.stats),
+        }
+
+
+async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,
+                      startup_timeout_s: float | None = None, check: Callable[[], None] | None = None) -> RunResult:
+    async with Transport(make_config("client", connect)) as tr:
+        world = WorldServer(tr, sc, run, progress)
+        world.start()
+        try:
+            await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
+            res = await world.run()
+        finally:
+            await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
+        res.extra.update(world.message_counts())
+        return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    from agent.cli import load_any_scenario
+    from world.scenario import ScenarioError
+
+    ap = argparse.ArgumentParser(prog="swarm-world", description="the swarmsense world simulator as a Zenoh process")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    ap.add_argument("--run", default="default")
+    ap.add_argument("--out", default=None, help="write metrics.json, timeseries.csv, plots/ here")
+    args = ap.parse_args(argv)
+    try:
+        sc = load_any_scenario(args.scenario, args.overrides)
+    except ScenarioError as exc:
+        print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 2
+    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
+    try:
+        res = asyncio.run(serve_world(connect, sc, args.run))
+    except StartupError as exc:
+        print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    if args.out:
+        from pathlib import Path
+
+        from world.output import write_outputs
+
+        write_outputs(res, Path(args.out))
+        print(f"swarm-world: results in {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
