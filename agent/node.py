@@ -85,7 +85,7 @@ class Node:
         self._history: OrderedDict[tuple[str, int], bytes] = OrderedDict()
         self._wake = asyncio.Event()
         self._cells: dict[tuple[int, ...], proto.Msg] = {}
-        self._cell_subs: dict[tuple[int, ...], object] = {}
+        self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
 
@@ -94,8 +94,6 @@ class Node:
         s = self.s
         self.tr.subscribe(proto.obs_key(s.run, s.id), self._on_obs)
         self.tr.queryable(proto.hist_queryable(s.run, s.id), self._serve_history)
-        if s.needs_global_com:
-            self.tr.subscribe(proto.all_sub(s.run, "state"), self._on_all)
         self.tr.declare_token(proto.alive_key(s.run, s.id))
 
     def _on_obs(self, key: str, payload: bytes) -> None:
@@ -122,18 +120,6 @@ class Node:
                 self._latest[msg.id] = msg
         self._wake.set()
 
-    def _on_nbr(self, key: str, payload: bytes) -> None:
-        parsed = proto.parse_nbr_key(key)
-        channel = parsed[3] if parsed else "nbr"
-        msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as=channel)
-        if msg is not None:
-            self._file(channel, msg)
-
-    def _on_all(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as="all")
-        if msg is not None:
-            self._file("all", msg)
-
     def _serve_history(self, key: str) -> bytes | None:
         """Zenoh thread: answer ``hist/<id>/<channel>/<tick>`` from the in-memory ring."""
         parts = key.rsplit("/", 2)
@@ -152,12 +138,14 @@ class Node:
     def _update_cells(self, pos: list[float]) -> None:
         """Subscribe to every cell within listen radius, before neighbours need it."""
         want = proto.cells_covering(pos, self.s.listen_radius_m, self.s.cell_side_m)
-        for cell in want - self._cell_subs.keys():
-            self._cell_subs[cell] = self.tr.subscribe(proto.nbr_cell_sub(self.s.run, cell, "*"), self._on_nbr)
-        # Keep a hysteresis: drop a cell only once it is well outside the radius.
+        for cell in want - self._cells_held:
+            self.host.hold_cell(cell, self)
+        self._cells_held |= want
+        # Hysteresis: let go of a cell only once it is well outside the radius.
         keep = proto.cells_covering(pos, self.s.listen_radius_m + self.s.cell_side_m, self.s.cell_side_m)
-        for cell in [c for c in self._cell_subs if c not in keep]:
-            self._cell_subs.pop(cell).close()
+        for cell in [c for c in self._cells_held if c not in keep]:
+            self._cells_held.discard(cell)
+            self.host.release_cell(cell, self)
 
     def _publish(self, channel: str, tick: int, msg: proto.Msg, pos: list[float]) -> bytes:
         payload = proto.encode(msg)
@@ -327,7 +315,12 @@ class Node:
 
 
 class Host:
-    """One OS process: one Zenoh session shared by one or more node actors."""
+    """One OS process: one Zenoh session shared by one or more node actors.
+
+    The host holds one Zenoh subscription per spatial cell that any of its actors listens
+    to and hands each decoded message to exactly those actors: actors in one process share
+    the session's inbound work instead of each decoding the same sample.
+    """
 
     def __init__(self, tr: Transport, run: str) -> None:
         self.tr = tr
@@ -335,6 +328,42 @@ class Host:
         self.alive: set[int] = set()
         self.stopped = asyncio.Event()
         self.nodes: list[Node] = []
+        self._cells: dict[tuple[int, ...], tuple[object, set[Node]]] = {}
+        self._global: list[Node] = []
+        self._known = range(0)
+
+    def hold_cell(self, cell: tuple[int, ...], node: Node) -> None:
+        entry = self._cells.get(cell)
+        if entry is None:
+            listeners: set[Node] = set()
+            sub = self.tr.subscribe(proto.nbr_cell_sub(self.run, cell, "*"),
+                                    lambda key, payload, ls=listeners: self._dispatch(key, payload, ls))
+            entry = self._cells[cell] = (sub, listeners)
+        entry[1].add(node)
+
+    def release_cell(self, cell: tuple[int, ...], node: Node) -> None:
+        entry = self._cells.get(cell)
+        if entry is None:
+            return
+        entry[1].discard(node)
+        if not entry[1]:
+            entry[0].close()
+            del self._cells[cell]
+
+    def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
+        if channel is None:
+            parsed = proto.parse_nbr_key(key)
+            channel = parsed[3] if parsed else "nbr"
+        drops = proto.DropCounter()
+        msg = proto.decode("nbr", payload, drops, known_ids=self._known, count_as=channel)
+        for node in listeners:
+            if msg is None:
+                node.drops.add(channel, next(iter(drops.by_reason[channel])))
+            else:
+                node._file(channel, msg)
+
+    def _on_all(self, key: str, payload: bytes) -> None:
+        self._dispatch(key, payload, self._global, "all")
 
     def _on_alive(self, key: str, alive: bool) -> None:
         j = proto.alive_id(key)
@@ -353,6 +382,10 @@ class Host:
         self.tr.watch_alive(proto.alive_sub(self.run), self._on_alive)
         self.tr.subscribe(proto.ctl_key(self.run), self._on_ctl)
         self.nodes = [Node(self, s) for s in settings]
+        self._known = range(max(s.n_agents for s in settings))
+        self._global = [node for node in self.nodes if node.s.needs_global_com]
+        if self._global:
+            self.tr.subscribe(proto.all_sub(self.run, "state"), self._on_all)
         for node in self.nodes:
             node.start()
         async with asyncio.TaskGroup() as tg:

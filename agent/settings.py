@@ -7,7 +7,7 @@ from agent.node import NodeSettings
 
 __all__ = ["node_settings", "CELL_MARGIN"]
 
-CELL_MARGIN = 0.5
+CELL_MARGIN = 0.25
 """Listen radius = comm range * (1 + CELL_MARGIN): subscriptions run ahead of motion."""
 
 

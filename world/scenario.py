@@ -153,7 +153,7 @@ class Process(_S):
     startup_timeout_s: Pos = 120.0
     round_deadline_s: Pos = 10.0
     """Lockstep: a neighbour still missing after recovery for this long is dropped."""
-    recovery_after_s: Pos = 0.25
+    recovery_after_s: Pos = 1.0
     """Lockstep: ask a silent neighbour's history queryable after this long."""
 
 
