@@ -59,7 +59,8 @@ def make_recorder(sc: Scenario) -> Recorder:
     prm = flocking_params(sc)
     gate = tuple(sc.metrics.gate.obstacles) if sc.metrics.gate is not None else None
     return Recorder(r_m=prm.r_m, d_m=prm.d_m, r_prime_m=prm.r_prime_m, collision_m=sc.metrics.collision_distance_m,
-                    centers=centers, radii=radii, gate=gate)
+                    centers=centers, radii=radii, gate=gate,
+                    gate_after_s=sc.metrics.gate.after_s if sc.metrics.gate is not None else 1.0)
 
 
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath]) -> None:

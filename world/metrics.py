@@ -96,6 +96,8 @@ class Recorder:
     centers: np.ndarray
     radii: np.ndarray
     gate: tuple[int, int] | None = None
+    gate_after_s: float = 1.0
+    """Count agents past the gap this long after the target crossed it (the same time for every law)."""
     rows: list[dict[str, float]] = field(default_factory=list)
     collided: set[tuple[int, int]] = field(default_factory=set)
     min_dist: float = math.inf
@@ -127,6 +129,8 @@ class Recorder:
                 ab, rel = b[:2] - a[:2], q.mean(axis=0)[:2] - a[:2]
                 self._gate_side = float(ab[0] * rel[1] - ab[1] * rel[0]) or 1.0
             row["past_gap"] = past_gate(q, a, b, self._gate_side)
+            if target_q is not None:
+                row["target_past_gap"] = float(past_gate(target_q[None, :], a, b, self._gate_side))
         if extra:
             row.update(extra)
         if self.rows:  # the random initial placement is not a collision of the controller
@@ -170,4 +174,11 @@ class Recorder:
             window = [r["past_gap"] for r in self.rows if r["near_obstacle"]]
             out["past_gap_final"] = int(past[-1])
             out["past_gap_obstacle_mean"] = float(np.mean(window)) if window else None
+            crossed = [r["t"] for r in self.rows if r.get("target_past_gap")]
+            out["past_gap_after_target"] = None
+            if crossed and crossed[0] + self.gate_after_s <= self.rows[-1]["t"] + 1e-9:
+                t_at = crossed[0] + self.gate_after_s
+                row = min(self.rows, key=lambda r: abs(r["t"] - t_at))
+                out["past_gap_after_target"] = int(row["past_gap"])
+            out["target_gap_crossing_s"] = crossed[0] if crossed else None
         return out

@@ -140,6 +140,8 @@ class Gate(_S):
     """The obstacle gap: agents past the line through two obstacle centres."""
 
     obstacles: list[int] = msgspec.field(default_factory=lambda: [0, 1])
+    after_s: NonNeg = 1.0
+    """Summary key past_gap_after_target counts agents past the gap this long after the target."""
 
 
 class Metrics(_S):
@@ -229,6 +231,13 @@ def _validate(sc: Scenario) -> None:
         g = sc.metrics.gate.obstacles
         if len(g) != 2 or any(not 0 <= k < len(sc.obstacles) for k in g):
             raise ScenarioError("metrics.gate.obstacles: two valid obstacle indices needed")
+    if sc.control.a > sc.control.b:
+        raise ScenarioError("control.a: must be <= control.b (phi(0) = 0 needs 0 < a <= b, eq. 2.26)")
+    if sc.control.law == "potential_field" and dim != 2:
+        raise ScenarioError("sim.dim: the potential_field law (2.6-2.11) is planar; use dim = 2")
+    if sc.sensing.obstacle_range_m < sc.control.r_prime_ratio * sc.r_m:
+        raise ScenarioError("sensing.obstacle_range_m: must be >= r' = r_prime_ratio * k * d_m (the beta "
+                            "term looks that far; the batch engine assumes it)")
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
 
