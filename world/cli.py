@@ -87,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
+    bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
+    bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
+    bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
     args = ap.parse_args(argv)
 
     try:
@@ -94,6 +97,10 @@ def main(argv: list[str] | None = None) -> int:
             for name in scenario_names():
                 print(f"{name:24s} {load_scenario(name).description}")
             return 0
+        if args.verb == "bench":
+            from bench.suite import main as bench_main
+
+            return bench_main(quick=args.quick, out=args.out)
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")

@@ -54,6 +54,8 @@ def decide(cfg: DecideConfig, v: View) -> tuple[np.ndarray, TargetBeliefs]:
     beliefs = relay_update(v.sent, v.edges, v.n_out)
     t_q, t_p = beliefs.at(v.tick, cfg.dt_s)
     known = beliefs.known
+    if cfg.law == "idle":
+        return np.zeros((v.n_out, v.q.shape[1])), beliefs
     if cfg.law == "potential_field":
         speed = None
         if cfg.literal_target_speed_mps is not None:

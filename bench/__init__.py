@@ -1,0 +1,1 @@
+"""The benchmark suite (``swarm bench``). Performance targets live here, never in tests."""

@@ -1,0 +1,91 @@
+"""`swarm bench`: runtime throughput, measured side by side in one run.
+
+* processes engine, lockstep ticks/s at N = 20, 50, 120 for the Multi-CoM law and for the
+  ``idle`` law (full message exchange, u = 0): the ratio is the law's share of the cost;
+* processes engine at N = 20 with one OS process per node vs node actors packed per process;
+* batch engine agent-steps/s at N = 120 and 10,000, and the batch/processes speed ratio.
+
+Machines here are noisy: compare ratios taken in the same run, not absolute numbers across runs.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from world.scenario import load_scenario
+
+__all__ = ["run_suite", "main"]
+
+
+def _box(n: int) -> str:
+    side = max(30.0, 8.2 * n**0.5)  # ~ the 120-agent [0, 90]^2 density
+    return f"swarm.box_max_m=[{side:.1f}, {side:.1f}]"
+
+
+def _processes(n: int, steps: int, law: str, per: int) -> dict:
+    from world.launch import run_processes
+
+    sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n), f"sim.steps={steps}", f"control.law={law!r}",
+                                    "sim.record_every=1000000"])
+    res = run_processes(sc, agents_per_process=per)
+    return {"engine": "processes", "n": n, "steps": steps, "law": law, "agents_per_process": per,
+            "ticks_per_s": round(steps / res.wall_s, 2), "startup_s": res.extra.get("startup_s"),
+            "recovered": res.extra.get("recovered"), "deadline_drops": res.extra.get("deadline_drops")}
+
+
+def _batch(n: int, steps: int, law: str = "multi_com") -> dict:
+    from world.batch import run_batch
+
+    sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n), f"sim.steps={steps}", f"control.law={law!r}",
+                                    "sim.record_every=1000000"])
+    t0 = time.perf_counter()
+    run_batch(sc, record_steps=False)
+    wall = time.perf_counter() - t0
+    return {"engine": "batch", "n": n, "steps": steps, "law": law, "ticks_per_s": round(steps / wall, 2),
+            "agent_steps_per_s": round(n * steps / wall)}
+
+
+def run_suite(quick: bool = False, log=print) -> dict:
+    sizes = [20] if quick else [20, 50, 120]
+    steps = {20: 100 if quick else 300, 50: 200, 120: 150}
+    rows: list[dict] = []
+    ratios: dict[str, float] = {}
+    for n in sizes:
+        per = 10 if n <= 20 else 30
+        law_row = _processes(n, steps[n], "multi_com", per)
+        idle_row = _processes(n, steps[n], "idle", per)
+        rows += [law_row, idle_row]
+        ratios[f"processes_n{n}_law_over_idle"] = round(law_row["ticks_per_s"] / idle_row["ticks_per_s"], 3)
+        b = _batch(n, 500)
+        rows.append(b)
+        ratios[f"batch_over_processes_n{n}"] = round(b["ticks_per_s"] / law_row["ticks_per_s"], 1)
+        log(f"  N={n}: processes {law_row['ticks_per_s']} ticks/s (idle {idle_row['ticks_per_s']}), "
+            f"batch {b['ticks_per_s']} ticks/s")
+    one = _processes(20, steps[20], "multi_com", 1)
+    rows.append(one)
+    packed = next(r for r in rows if r["engine"] == "processes" and r["n"] == 20 and r["law"] == "multi_com")
+    ratios["processes_n20_packed_over_one_per_process"] = round(packed["ticks_per_s"] / one["ticks_per_s"], 2)
+    log(f"  N=20, one OS process per node: {one['ticks_per_s']} ticks/s")
+    for n, st in ([(10000, 10)] if quick else [(120, 2000), (10000, 50)]):
+        b = _batch(n, st)
+        rows.append(b)
+        log(f"  batch N={n}: {b['agent_steps_per_s']} agent-steps/s")
+    return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "python": sys.version.split()[0], "machine": platform.machine(), "rows": rows, "ratios": ratios}
+
+
+def main(quick: bool = False, out: Path | None = None) -> int:
+    print(f"swarm bench{' --quick' if quick else ''}: lockstep over Zenoh on 127.0.0.1, then the batch engine")
+    doc = run_suite(quick)
+    out = out or Path("bench") / "results" / f"bench-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print("ratios (same run):")
+    for k, v in doc["ratios"].items():
+        print(f"  {k}: {v}")
+    print(f"written {out}")
+    return 0
