@@ -52,7 +52,9 @@ class NodeSettings:
     listen_radius_m: float
     """Subscribe to every cell within this distance (comm range plus a margin)."""
     clock: Literal["lockstep", "realtime"] = "lockstep"
-    recovery_after_s: float = 0.25
+    comm_range_m: float = float("inf")
+    """Realtime: neighbours are the agents heard recently within this range."""
+    recovery_after_s: float = 1.0
     round_deadline_s: float = 10.0
     belief_every: int = 10
     target_index: int = 0
@@ -78,7 +80,8 @@ class Node:
         self.recovered = 0
         self.deadline_drops = 0
         self.dead_drops = 0
-        self.tick = -1
+        self.tick = -2
+        self._last_obs_tick = -2
         self.belief: proto.TargetEstimate | None = None
         self._inbox: dict[tuple[str, int], dict[int, proto.Msg]] = {}
         self._latest: dict[int, proto.State] = {}
@@ -97,10 +100,12 @@ class Node:
         self.tr.declare_token(proto.alive_key(s.run, s.id))
 
     def _on_obs(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("obs", payload, self.drops, known_ids=self._known)
+        msg = proto.decode("obs", payload, self.drops, known_ids=self._known,
+                           expect_tick=lambda t: t > self._last_obs_tick)
         if msg is None or msg.id != self.s.id:
             return
         self.received["obs"] += 1
+        self._last_obs_tick = msg.tick
         try:
             self._obs.put_nowait(msg)
         except asyncio.QueueFull:
@@ -270,8 +275,9 @@ class Node:
             nbrs = [got[j] for j in sorted(got)]
             gcom = await self._global_com(obs) if s.needs_global_com else None
         else:
-            links = set(obs.links)
-            nbrs = [m for j, m in sorted(self._latest.items()) if j in links and m.tick >= k - s.stale_ticks]
+            here = np.asarray(obs.pos_m)
+            nbrs = [m for j, m in sorted(self._latest.items())
+                    if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
             gcom = None
             if s.needs_global_com:
                 fresh = {j: m for j, m in self._latest.items() if m.tick >= k - s.stale_ticks}

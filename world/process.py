@@ -216,7 +216,7 @@ class WorldServer:
     def message_counts(self) -> dict[str, object]:
         sent: dict[str, int] = {}
         received: dict[str, int] = {}
-        dropped: dict[str, int] = dict(self.drops.counts)
+        dropped: dict[str, int] = {f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()}
         for st in self.stats.values():
             for c, v in st.sent.items():
                 sent[c] = sent.get(c, 0) + v
