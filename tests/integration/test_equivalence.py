@@ -31,3 +31,34 @@ def test_processes_equal_batch(law):
     assert proc.extra["stats_from_agents"] == 20
     # the agents really exchanged states through Zenoh, one per agent per tick
     assert proc.extra["messages"]["sent"]["state"] == 20 * sc.sim.steps
+
+
+def test_processes_engine_runs_the_papers_120_agents():
+    """C2.2's 120 agents as 120 Zenoh nodes (4 OS processes of 30 actors), still exact."""
+    sc = load_scenario("ch2_sine", ["sim.steps=40", "sim.record_every=20"])
+    assert sc.swarm.n == 120
+    proc = run_processes(sc, agents_per_process=30)
+    assert proc.extra["stats_from_agents"] == 120
+    assert proc.extra["deadline_drops"] == 0
+    assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("ch2_single_sensor", ["sim.steps=20"]),
+    ("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=30", "control.law='idle'"]),
+    ("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60", "sensing.target_range_m=12.0"]),
+])
+def test_every_law_and_relaying_match_across_engines(name, overrides):
+    sc = load_scenario(name, overrides)
+    proc = run_processes(sc, agents_per_process=5)
+    assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
+
+
+def test_three_dimensional_flock_matches_across_engines():
+    sc = load_scenario("ch2_sine", [
+        "sim.dim=3", "swarm.n=12", "swarm.box_min_m=[0.0, 0.0, 0.0]", "swarm.box_max_m=[20.0, 20.0, 20.0]",
+        "sim.steps=60", "targets.0.offset_m=[50.0, 295.0, 10.0]", "targets.0.velocity_mps=[35.0, 0.0, 0.0]",
+        "targets.0.amplitude_m=[0.0, -35.0, 0.0]", "obstacles.0.center_m=[20.0, 30.0, 10.0]",
+        "obstacles.1.center_m=[220.0, 360.0, 0.0]"])
+    proc = run_processes(sc, agents_per_process=6)
+    assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M

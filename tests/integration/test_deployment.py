@@ -1,0 +1,55 @@
+"""The deployment path: swarm-router, swarm-world and one `swarm-agent --id K` process per
+node, each a separate program connected by explicit loopback endpoints."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import free_port
+
+pytestmark = pytest.mark.integration
+
+SET = ["--set", "swarm.n=3", "--set", "swarm.box_max_m=[10.0, 10.0]", "--set", "sim.steps=40",
+       "--set", "sim.record_every=10"]
+
+
+def test_router_world_and_single_node_agents(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    run = "deploytest"
+    procs = []
+    try:
+        router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs.append(router)
+        assert "listening" in router.stdout.readline()
+        world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
+                                  "--connect", ep, "--run", run, "--out", str(tmp_path / "out")],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(world)
+        agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep,
+                                    "--run", run, "--scenario", "ch2_sine", *SET],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(3)]
+        procs += agents
+        _, err = world.communicate(timeout=90)
+        assert world.returncode == 0, err
+        for a in agents:
+            a.wait(timeout=20)
+            assert a.returncode == 0
+        doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
+        assert doc["engine"] == "processes" and doc["agents"] == 3
+        assert doc["messages"]["sent"]["state"] == 3 * 40
+        assert doc["stats_from_agents"] == 3
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
+
+
+def test_agent_rejects_an_id_outside_the_swarm():
+    out = subprocess.run([sys.executable, "-m", "agent.cli", "--id", "7", "--scenario", "ch2_sine", *SET],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "outside 0..2" in out.stderr and "Traceback" not in out.stderr
