@@ -20,9 +20,30 @@ from world.observe import observe, target_truth
 from world.physics import TargetPath, initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario, flocking_params
 
-__all__ = ["RunResult", "run_batch", "decide_config", "make_recorder", "target_paths"]
+__all__ = ["RunResult", "Frame", "Observer", "run_batch", "decide_config", "make_recorder", "target_paths", "record"]
 
 Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One recorded step, handed to observers (dashboard, recorders) by either engine."""
+
+    step: int
+    t_s: float
+    q: np.ndarray
+    """(n, dim) ground-truth positions [m]."""
+    p: np.ndarray
+    """(n, dim) ground-truth velocities [m/s]."""
+    targets: list[tuple[np.ndarray, np.ndarray] | None]
+    """(q, p) per target, None while absent."""
+    row: dict[str, float]
+    """The metrics row of this step (world/metrics.py Recorder)."""
+    groups: np.ndarray | None = None
+    """(n,) target/group index per agent, when groups exist."""
+
+
+Observer = Callable[[Frame], None]
 
 
 @dataclass
@@ -39,6 +60,8 @@ class RunResult:
     final_q: np.ndarray | None = None
     final_p: np.ndarray | None = None
     extra: dict[str, object] = field(default_factory=dict)
+    observers: list[Observer] = field(default_factory=list)
+    """Called at every recorded step (outside the control loop's maths)."""
 
 
 def decide_config(sc: Scenario) -> DecideConfig:
@@ -66,14 +89,19 @@ def make_recorder(sc: Scenario) -> Recorder:
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath]) -> None:
     truth = target_truth(paths, t_s)
     tq = truth[0][0] if truth and truth[0] is not None else None
-    res.recorder.observe(step, t_s, q, p, tq)
+    row = res.recorder.observe(step, t_s, q, p, tq)
     res.t_s.append(t_s)
     res.positions.append(q.copy())
     res.targets.append([tr[0].tolist() if tr is not None else None for tr in truth])
+    if res.observers:
+        frame = Frame(step, t_s, q.copy(), p.copy(), truth, row)
+        for obs in res.observers:
+            obs(frame)
 
 
 def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
-              q0: np.ndarray | None = None, p0: np.ndarray | None = None) -> RunResult:
+              q0: np.ndarray | None = None, p0: np.ndarray | None = None,
+              observers: list[Observer] = ()) -> RunResult:
     """Run ``sc.sim.steps`` lockstep ticks; record every ``sim.record_every`` and the last."""
     start = time.perf_counter()
     cfg = decide_config(sc)
@@ -88,7 +116,7 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     ids = np.arange(n)
     beliefs = TargetBeliefs.empty(n, dim)
     needs_com = cfg.law in NEEDS_GLOBAL_COM
-    res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc))
+    res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:

@@ -56,7 +56,7 @@ def _env() -> dict[str, str]:
 
 def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
-                  extra_agent_args: list[str] | None = None) -> RunResult:
+                  extra_agent_args: list[str] | None = None, observers: list | None = None) -> RunResult:
     """Run ``sc`` with one world and ``sc.swarm.n`` agent nodes over Zenoh on loopback."""
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
@@ -88,7 +88,7 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
                         raise LaunchError(f"agent process for ids {ids[0]}-{ids[-1]} exited with status {code} "
                                           f"during start-up:\n{tail}")
 
-            res = asyncio.run(serve_world([endpoint], sc, run, progress, check=check))
+            res = asyncio.run(serve_world([endpoint], sc, run, progress, check=check, observers=observers))
             res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
             res.extra["agents_per_process"] = per
             res.extra["processes"] = len(groups)

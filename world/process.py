@@ -38,7 +38,8 @@ class StartupError(RuntimeError):
 
 class WorldServer:
     def __init__(self, tr: Transport, sc: Scenario, run: str, progress: Progress | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, observers: list | None = None) -> None:
+        self.observers = list(observers or [])
         self.tr, self.sc, self.run_id, self.progress, self.clock = tr, sc, run, progress, clock
         self.n = sc.swarm.n
         self.alive: set[int] = set()
@@ -170,7 +171,8 @@ class WorldServer:
         n, dim = q.shape
         dt, steps = sc.sim.dt_s, sc.sim.steps
         target_of = np.zeros(n, dtype=np.intp)
-        res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc))
+        res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc),
+                        observers=self.observers)
         period = 1.0 / sc.sim.realtime_hz
         # Handshake tick -1: every agent subscribes to the cells around its start position and
         # acks; Zenoh keeps a session's declarations and puts in order, so after the acks the
@@ -234,9 +236,10 @@ class WorldServer:
 
 
 async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,
-                      startup_timeout_s: float | None = None, check: Callable[[], None] | None = None) -> RunResult:
+                      startup_timeout_s: float | None = None, check: Callable[[], None] | None = None,
+                      observers: list | None = None) -> RunResult:
     async with Transport(make_config("client", connect)) as tr:
-        world = WorldServer(tr, sc, run, progress)
+        world = WorldServer(tr, sc, run, progress, observers=observers)
         world.start()
         try:
             await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
