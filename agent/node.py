@@ -20,15 +20,16 @@ import asyncio
 import logging
 import time
 from collections import Counter, OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Literal
 
 import numpy as np
 
 from agent import protocol as proto
-from agent.control.decide import DecideConfig, View, decide, global_com
+from agent.control.decide import DecideConfig, Sensed, View, decide, global_com, pre_exchange, round_values
 from agent.control.flocking import Edges, local_com
-from agent.control.target_info import NO_STAMP, TargetBeliefs
+from agent.control.registry import NEEDS_GLOBAL_COM
+from agent.control.target_info import TargetBeliefs
 from agent.transport import Transport
 
 __all__ = ["NodeSettings", "Node", "Host", "run_host"]
@@ -57,7 +58,7 @@ class NodeSettings:
     recovery_after_s: float = 1.0
     round_deadline_s: float = 10.0
     belief_every: int = 10
-    target_index: int = 0
+    n_targets: int = 1
     stale_ticks: int = 5
 
 
@@ -82,7 +83,14 @@ class Node:
         self.dead_drops = 0
         self.tick = -2
         self._last_obs_tick = -2
-        self.belief: proto.TargetEstimate | None = None
+        self.beliefs = TargetBeliefs.empty(1, s.dim)
+        self.group = np.zeros(1, dtype=np.int64)
+        """Index of the target this agent tracks (its group)."""
+        self.assigned = np.zeros(1, dtype=bool)
+        """Whether the group was assigned by a partition protocol (else: the target it senses)."""
+        self.memory: dict[str, np.ndarray] = {}
+        self._ids = np.array([s.id])
+        self._latest_round: dict[tuple[str, int], proto.Round] = {}
         self._inbox: dict[tuple[str, int], dict[int, proto.Msg]] = {}
         self._latest: dict[int, proto.State] = {}
         self._history: OrderedDict[tuple[str, int], bytes] = OrderedDict()
@@ -106,10 +114,11 @@ class Node:
             return
         self.received["obs"] += 1
         self._last_obs_tick = msg.tick
-        try:
-            self._obs.put_nowait(msg)
-        except asyncio.QueueFull:
+        if self._obs.full():
+            # Lockstep never gets here (one obs per tick); a slow realtime node acts on the newest.
+            self._obs.get_nowait()
             self.drops.add("obs", "overflow")
+        self._obs.put_nowait(msg)
 
     def _file(self, channel: str, msg: proto.Msg) -> None:
         if msg.id == self.s.id:
@@ -123,6 +132,8 @@ class Node:
             prev = self._latest.get(msg.id)
             if prev is None or prev.tick <= msg.tick:
                 self._latest[msg.id] = msg
+        elif isinstance(msg, proto.Round):
+            self._latest_round[(channel, msg.id)] = msg
         self._wake.set()
 
     def _serve_history(self, key: str) -> bytes | None:
@@ -220,32 +231,44 @@ class Node:
                 t.cancel()
 
     # ------------------------------------------------------------------ tick
-    def _sent_estimate(self, obs: proto.Obs) -> proto.TargetEstimate | None:
+    def _sensed(self, obs: proto.Obs) -> Sensed:
+        m, dim = self.s.n_targets, self.s.dim
+        mask = np.zeros((1, m), dtype=bool)
+        pos = np.zeros((1, m, dim))
+        vel = np.zeros((1, m, dim))
         for seen in obs.targets:
-            if seen.target == self.s.target_index:
-                return proto.TargetEstimate(seen.target, seen.pos_m, seen.vel_mps, obs.tick, self.s.id)
-        return self.belief
+            if 0 <= seen.target < m:
+                mask[0, seen.target] = True
+                pos[0, seen.target] = seen.pos_m
+                vel[0, seen.target] = seen.vel_mps
+        return Sensed(mask, pos, vel)
 
-    def _view(self, obs: proto.Obs, own: proto.TargetEstimate | None, nbrs: list[proto.State],
+    @staticmethod
+    def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:
+        if not b.known[row]:
+            return None
+        return proto.TargetEstimate(int(b.target[row]), b.pos_m[row].tolist(), b.vel_mps[row].tolist(),
+                                    int(b.stamp[row]), int(b.source[row]))
+
+    def _view(self, obs: proto.Obs, sent: TargetBeliefs, nbrs: list[proto.State],
               gcom: tuple[np.ndarray, np.ndarray] | None) -> View:
-        rows = [(obs.pos_m, obs.vel_mps, own)] + [(m.pos_m, m.vel_mps, m.target) for m in nbrs]
-        n, dim = len(rows), self.s.dim
-        q = np.array([r[0] for r in rows], dtype=float)
-        p = np.array([r[1] for r in rows], dtype=float)
-        sent = TargetBeliefs.empty(n, dim)
-        for k, (_, _, est) in enumerate(rows):
-            if est is not None:
-                sent.pos_m[k] = est.pos_m
-                sent.vel_mps[k] = est.vel_mps
-                sent.stamp[k] = est.stamp_tick
-                sent.source[k] = est.source
+        n, dim = 1 + len(nbrs), self.s.dim
+        q = np.array([obs.pos_m] + [m.pos_m for m in nbrs], dtype=float)
+        p = np.array([obs.vel_mps] + [m.vel_mps for m in nbrs], dtype=float)
+        rows = TargetBeliefs.empty(n, dim)
+        rows.pos_m[0], rows.vel_mps[0] = sent.pos_m[0], sent.vel_mps[0]
+        rows.stamp[0], rows.source[0], rows.target[0] = sent.stamp[0], sent.source[0], sent.target[0]
+        for k, m in enumerate(nbrs, start=1):
+            if m.target is not None:
+                rows.pos_m[k], rows.vel_mps[k] = m.target.pos_m, m.target.vel_mps
+                rows.stamp[k], rows.source[k], rows.target[k] = m.target.stamp_tick, m.target.source, m.target.target
         if obs.obstacles:
             centers = np.array([o.center_m for o in obs.obstacles], dtype=float)
             radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
         else:
             centers, radii = np.zeros((0, dim)), np.zeros(0)
-        return View(tick=obs.tick, q=q, p=p, edges=Edges.star(len(nbrs)), n_out=1, sent=sent,
-                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom)
+        return View(tick=obs.tick, q=q, p=p, edges=Edges.star(len(nbrs)), n_out=1, sent=rows,
+                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=self.group)
 
     async def _global_com(self, obs: proto.Obs) -> tuple[np.ndarray, np.ndarray]:
         others = sorted(j for j in self.host.alive if j != self.s.id)
@@ -257,6 +280,23 @@ class Node:
         p = np.array([states[j][1] for j in order], dtype=float)
         return global_com(q, p)
 
+    async def _rounds(self, obs: proto.Obs, view: View, nbrs: list[proto.State]) -> dict[str, np.ndarray]:
+        """One protocol round per channel the law needs: send own values, gather the link set's."""
+        own = round_values(self.s.decide, view, self.memory)
+        out: dict[str, np.ndarray] = {}
+        for channel, values in own.items():
+            msg = proto.Round(obs.tick, self.s.id, 0, channel, values[0].tolist(), [])
+            self._publish(channel, obs.tick, msg, obs.pos_m)
+            if self.s.clock == "lockstep":
+                got = await self.gather(channel, obs.tick, [m.id for m in nbrs])
+            else:
+                got = {m.id: self._latest_round.get((channel, m.id)) for m in nbrs}
+            width = values.shape[1]
+            rows = [values[0]] + [np.asarray(got[m.id].values, dtype=float) if got.get(m.id) is not None
+                                  and len(got[m.id].values) == width else values[0] for m in nbrs]
+            out[channel] = np.array(rows, dtype=float)
+        return out
+
     async def step(self, obs: proto.Obs) -> None:
         s = self.s
         k = self.tick = obs.tick
@@ -264,33 +304,33 @@ class Node:
         if k < 0:  # start-up handshake: subscriptions are declared before this ack leaves
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             return
-        own = self._sent_estimate(obs)
-        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, own)
+        sent, self.group = pre_exchange(k, self._ids, self.beliefs, self.group, self.assigned, self._sensed(obs))
+        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, self._estimate(sent))
         payload = self._publish("state", k, state, obs.pos_m)
-        if s.needs_global_com:
+        needs_com = s.decide.law_at(k) in NEEDS_GLOBAL_COM
+        if needs_com:
             self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
             self.sent["all"] += 1
         if s.clock == "lockstep":
             got = await self.gather("state", k, sorted(obs.links))
             nbrs = [got[j] for j in sorted(got)]
-            gcom = await self._global_com(obs) if s.needs_global_com else None
+            gcom = await self._global_com(obs) if needs_com else None
         else:
             here = np.asarray(obs.pos_m)
             nbrs = [m for j, m in sorted(self._latest.items())
                     if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
             gcom = None
-            if s.needs_global_com:
+            if needs_com:
                 fresh = {j: m for j, m in self._latest.items() if m.tick >= k - s.stale_ticks}
                 fresh_q = {j: (m.pos_m, m.vel_mps) for j, m in fresh.items()}
                 fresh_q[s.id] = (obs.pos_m, obs.vel_mps)
                 order = sorted(fresh_q)
                 gcom = global_com(np.array([fresh_q[j][0] for j in order]), np.array([fresh_q[j][1] for j in order]))
-        view = self._view(obs, own, nbrs, gcom)
-        u, beliefs = decide(s.decide, view)
-        if beliefs.known[0]:
-            self.belief = proto.TargetEstimate(
-                s.target_index, beliefs.pos_m[0].tolist(), beliefs.vel_mps[0].tolist(),
-                int(beliefs.stamp[0]), int(beliefs.source[0]))
+        view = self._view(obs, sent, nbrs, gcom)
+        rounds = await self._rounds(obs, view, nbrs)
+        if rounds:
+            view = replace(view, rounds=rounds)
+        u, self.beliefs, self.memory = decide(s.decide, view, self.memory)
         cmd = proto.Cmd(k, s.id, u[0].tolist())
         cmd_payload = proto.encode(cmd)
         self._remember("cmd", k, cmd_payload)
@@ -298,9 +338,13 @@ class Node:
         self.sent["cmd"] += 1
         if k % s.belief_every == 0:
             com_q, _ = local_com(view.q, view.p, view.edges, 1, s.decide.params)
+            extra = {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops),
+                     "group": float(self.group[0])}
+            if "agreed" in self.memory:
+                extra["d_alpha_i"] = float(self.memory["agreed"][0, 0])
+                extra["r_i"] = float(self.memory["agreed"][0, 2])
             self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
-                k, s.id, com_q[0].tolist(), len(nbrs), self.belief, self.drops.total,
-                {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops)})))
+                k, s.id, com_q[0].tolist(), len(nbrs), self._estimate(self.beliefs), self.drops.total, extra)))
         for key in [key for key in self._inbox if key[1] < k - 1]:
             del self._inbox[key]
 
@@ -312,6 +356,8 @@ class Node:
         )
 
     def stop(self) -> None:
+        if self._obs.full():
+            self._obs.get_nowait()
         self._obs.put_nowait(None)
 
     async def run(self) -> None:

@@ -15,9 +15,11 @@ def node_settings(sc, run: str, agent_id: int) -> NodeSettings:
     from world.batch import decide_config  # scenario -> DecideConfig, shared with the batch engine
 
     comm = sc.radio_range_m
+    cfg = decide_config(sc)
     return NodeSettings(
-        run=run, id=agent_id, n_agents=sc.swarm.n, dim=sc.sim.dim, decide=decide_config(sc),
-        needs_global_com=sc.control.law in NEEDS_GLOBAL_COM, cell_side_m=comm,
+        run=run, id=agent_id, n_agents=sc.swarm.n, dim=sc.sim.dim, decide=cfg,
+        needs_global_com=bool(set(cfg.laws()) & NEEDS_GLOBAL_COM), n_targets=max(1, len(sc.targets)),
+        cell_side_m=comm,
         listen_radius_m=comm * (1.0 + CELL_MARGIN), clock=sc.sim.clock, comm_range_m=comm,
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,

@@ -7,16 +7,16 @@ Neighbour search with scipy's cKDTree (world/radio.py); each tick builds one glo
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
-from agent.control.decide import DecideConfig, View, decide, global_com
+from agent.control.decide import DecideConfig, View, decide, global_com, pre_exchange, round_values
 from agent.control.registry import NEEDS_GLOBAL_COM
 from agent.control.target_info import TargetBeliefs
 from world.metrics import Recorder
-from world.observe import observe, target_truth
+from world.observe import Sensors, target_truth
 from world.physics import TargetPath, initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario, flocking_params
 
@@ -69,8 +69,13 @@ def decide_config(sc: Scenario) -> DecideConfig:
     literal = None
     if c.law == "potential_field" and c.target_speed_mode == "literal":
         literal = float(np.linalg.norm(c.literal_target_velocity_mps))
+    timeout = None
+    if np.isfinite(sc.sensing.belief_timeout_s):
+        timeout = int(round(sc.sensing.belief_timeout_s / sc.sim.dt_s))
     return DecideConfig(law=c.law, params=flocking_params(sc), dt_s=sc.sim.dt_s, lambda1=c.lambda1,
-                        p_max_mps=c.p_max_mps, literal_target_speed_mps=literal)
+                        p_max_mps=c.p_max_mps, literal_target_speed_mps=literal,
+                        schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
+                        relay=sc.sensing.relay, belief_timeout_ticks=timeout)
 
 
 def target_paths(sc: Scenario) -> list[TargetPath]:
@@ -106,38 +111,38 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     start = time.perf_counter()
     cfg = decide_config(sc)
     paths = target_paths(sc)
+    sensors = Sensors(sc, paths)
     centers, radii = obstacle_arrays(sc)
     q, p = initial_state(sc)
     if q0 is not None:
         q, p = q0.copy(), p0.copy()
     n, dim = q.shape
     dt, steps = sc.sim.dt_s, sc.sim.steps
-    target_of = np.zeros(n, dtype=np.intp)
     ids = np.arange(n)
     beliefs = TargetBeliefs.empty(n, dim)
-    needs_com = cfg.law in NEEDS_GLOBAL_COM
+    group = np.zeros(n, dtype=np.int64)
+    assigned = np.zeros(n, dtype=bool)
+    memory: dict[str, np.ndarray] = {}
     res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
             record(res, k, t, q, p, paths)
-        obs = observe(sc, q, p, t, paths, target_of)
-        sent = beliefs
-        if obs.sensed.any():
-            sent = TargetBeliefs(beliefs.pos_m.copy(), beliefs.vel_mps.copy(), beliefs.stamp.copy(), beliefs.source.copy())
-            sent.pos_m[obs.sensed] = obs.target_q[obs.sensed]
-            sent.vel_mps[obs.sensed] = obs.target_p[obs.sensed]
-            sent.stamp[obs.sensed] = k
-            sent.source[obs.sensed] = ids[obs.sensed]
+        obs = sensors.observe(q, p, t)
+        sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
+        gcom = global_com(obs.q, obs.p) if cfg.law_at(k) in NEEDS_GLOBAL_COM else None
         view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
-                    obstacle_centers=centers, obstacle_radii=radii,
-                    global_com=global_com(obs.q, obs.p) if needs_com else None)
-        u, beliefs = decide(cfg, view)
+                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=group)
+        rounds = round_values(cfg, view, memory)
+        if rounds:
+            view = replace(view, rounds=rounds)
+        u, beliefs, memory = decide(cfg, view, memory)
         q, p = integrate(q, p, u, dt)
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
         record(res, steps, steps * dt, q, p, paths)
     res.final_q, res.final_p = q, p
+    res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     res.wall_s = time.perf_counter() - start
     return res

@@ -34,22 +34,74 @@ class _Bar:
             self._bar.close()
 
 
-def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool) -> dict:
+def _add_dashboard_args(p: argparse.ArgumentParser, default_serve: bool = False) -> None:
+    g = p.add_argument_group("dashboard (Rerun)")
+    if not default_serve:
+        g.add_argument("--dashboard", action="store_true",
+                       help="serve the live Rerun web viewer on 127.0.0.1 and print its URL")
+    g.add_argument("--spawn", action="store_true", help="open the native Rerun viewer instead (needs a display)")
+    g.add_argument("--dashboard-expose", action="store_true",
+                   help="bind the viewer's servers to all interfaces (0.0.0.0): reachable from other hosts")
+    g.add_argument("--web-port", type=int, default=0, help="web viewer HTTP port (default: a free one)")
+    g.add_argument("--grpc-port", type=int, default=0, help="Rerun gRPC port (default: a free one)")
+    g.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
+                   help="keep serving S seconds after the run (default 0; on a terminal: until Enter)")
+
+
+def _open_dashboard(sc: Scenario, rrd: Path, args: argparse.Namespace, serve_default: bool = False):
+    from world.dashboard import open_dashboard
+
+    serve = None
+    if getattr(args, "spawn", False):
+        serve = "native"
+    elif serve_default or getattr(args, "dashboard", False):
+        serve = "web"
+    bind = "0.0.0.0" if getattr(args, "dashboard_expose", False) else "127.0.0.1"
+    return open_dashboard(sc, rrd, serve=serve, bind=bind, web_port=getattr(args, "web_port", 0),
+                          grpc_port=getattr(args, "grpc_port", 0))
+
+
+def _linger(dash, seconds: float) -> None:
+    """Keep the viewer up after the run: until Enter on a terminal, else ``seconds`` (never hangs
+    without a terminal)."""
+    if dash.viewer is None or dash.viewer.web_url is None:
+        return
+    try:
+        if sys.stdin is not None and sys.stdin.isatty():
+            print(f"swarm: the viewer keeps serving at {dash.viewer.web_url} ; press Enter to stop", file=sys.stderr)
+            sys.stdin.readline()
+        elif seconds > 0:
+            print(f"swarm: the viewer keeps serving for {seconds:.0f} s at {dash.viewer.web_url}", file=sys.stderr)
+            time.sleep(seconds)
+    except KeyboardInterrupt:
+        pass
+
+
+def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
+         serve_default: bool = False) -> dict:
     from world.output import write_outputs
 
+    out.mkdir(parents=True, exist_ok=True)
+    dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     try:
         if engine == "batch":
             from world.batch import run_batch
 
-            res = run_batch(sc, progress=bar)
+            res = run_batch(sc, progress=bar, observers=[dash])
         else:
             from world.launch import run_processes
 
-            res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr))
+            res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                observers=[dash])
+        bar.close()
+        dash.close(keep_viewer=True)
+        doc = write_outputs(res, out, plots=plots)
+        _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
         bar.close()
-    return write_outputs(res, out, plots=plots)
+        dash.close()
+    return doc
 
 
 def _default_out(sc: Scenario, engine: str) -> Path:
@@ -62,7 +114,49 @@ def _print_summary(doc: dict, out: Path) -> None:
             "collisions", "min_inter_agent_distance", "past_gap_obstacle_mean")
     line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
     print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
-    print(f"results in {out}/ (metrics.json, timeseries.csv, plots/)")
+    print(f"results in {out}/ (metrics.json, timeseries.csv, recording.rrd, plots/)")
+
+
+def _report(args: argparse.Namespace) -> int:
+    from world.report import build_report, reproduce
+
+    if not args.reproduce and not args.dirs:
+        raise ScenarioError("swarm report: give run folders, or --reproduce")
+    if args.quick and not args.reproduce:
+        raise ScenarioError("swarm report: --quick only goes with --reproduce")
+    t0 = time.perf_counter()
+    dirs = list(args.dirs)
+    out = args.out
+    if args.reproduce:
+        out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
+        dirs += reproduce(out, quick=args.quick, quiet=args.quiet)
+    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0)
+    print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _dashboard(args: argparse.Namespace) -> int:
+    import asyncio
+
+    import msgspec
+
+    from world.dashboard import watch_live
+    from world.scenario import Scenario as _Sc
+
+    sc = load_scenario(args.scenario, args.overrides) if args.scenario else msgspec.convert({"name": "live"}, _Sc)
+    out = args.out or Path("runs") / f"dashboard-{args.run}-{time.strftime('%Y%m%d-%H%M%S')}"
+    dash = _open_dashboard(sc, out / "recording.rrd", args, serve_default=True)
+    try:
+        n = asyncio.run(watch_live(args.connect, args.run, sc, dash, duration_s=args.duration,
+                                   stop_on_end=not args.keep_after_stop))
+        dash.close(keep_viewer=True)
+        print(f"swarm dashboard: {n} frames; recording in {out / 'recording.rrd'}")
+        _linger(dash, args.dashboard_linger)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        dash.close()
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,11 +174,31 @@ def main(argv: list[str] | None = None) -> int:
                      help="processes engine: node actors per OS process (each still a separate Zenoh node)")
     run.add_argument("--no-plots", action="store_true")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_dashboard_args(run)
 
     demo = sub.add_parser("demo", help="the embedded demo: 30 Zenoh agent nodes, Multi-CoM through a gap")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
     demo.add_argument("--engine", choices=("batch", "processes"), default="processes")
     demo.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    _add_dashboard_args(demo)
+
+    dash = sub.add_parser("dashboard", help="watch a live deployment: subscribe to its truth and beliefs over Zenoh")
+    dash.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
+                      help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447")
+    dash.add_argument("--run", required=True, help="the run id (key prefix swarm/<run>/)")
+    dash.add_argument("--scenario", default=None, help="scenario of the run (obstacles, r = k d, metrics)")
+    dash.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    dash.add_argument("--out", type=Path, default=None, help="folder for recording.rrd (default runs/dashboard-<run>-<time>)")
+    dash.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    dash.add_argument("--keep-after-stop", action="store_true", help="do not end when the world broadcasts stop")
+    _add_dashboard_args(dash, default_serve=True)
+
+    rep = sub.add_parser("report", help="figures and report.md comparing run folders with CLAIMS.md")
+    rep.add_argument("dirs", nargs="*", type=Path, help="run folders (or folders holding them)")
+    rep.add_argument("--out", type=Path, default=None, help="report folder (default report/ or the --reproduce folder)")
+    rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
+    rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
+    rep.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
@@ -101,10 +215,14 @@ def main(argv: list[str] | None = None) -> int:
             from bench.suite import main as bench_main
 
             return bench_main(quick=args.quick, out=args.out)
+        if args.verb == "report":
+            return _report(args)
+        if args.verb == "dashboard":
+            return _dashboard(args)
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = _run(sc, args.engine, args.out, quiet=False, plots=True)
+            doc = _run(sc, args.engine, args.out, quiet=False, plots=True, args=args)
             _print_summary(doc, args.out)
             print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
@@ -115,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
             overrides.append(f"process.agents_per_process={args.agents_per_process}")
         sc = load_scenario(args.scenario, overrides, seed=args.seed)
         out = args.out or _default_out(sc, args.engine)
-        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots)
+        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
         _print_summary(doc, out)
         return 0
     except ScenarioError as exc:

@@ -67,7 +67,8 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
     with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]):
         spec = Path(tmp) / "scenario.msgpack"
         spec.write_bytes(msgspec.msgpack.encode(sc))
-        logs = Path(tmp)
+        logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
+        logs.mkdir(parents=True, exist_ok=True)
         try:
             groups = _groups(sc.swarm.n, per)
             say(f"swarm: router on {endpoint}; starting {sc.swarm.n} agents in {len(groups)} processes "

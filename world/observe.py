@@ -6,16 +6,17 @@ Noise hooks draw from per-agent streams (zero by default; the noise issue fills 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from agent.control.decide import Sensed
 from agent.control.flocking import Edges
 from world.physics import TargetPath
 from world.radio import link_edges
 from world.scenario import Scenario
 
-__all__ = ["Observation", "observe", "target_truth"]
+__all__ = ["Observation", "Sensors", "target_truth"]
 
 
 @dataclass(frozen=True)
@@ -26,12 +27,8 @@ class Observation:
     """(n, dim) own velocity as measured [m/s]."""
     edges: Edges
     """The radio's link set this tick (true positions)."""
-    sensed: np.ndarray
-    """(n,) bool: agent senses its target this tick."""
-    target_q: np.ndarray
-    """(n, dim) sensed target position (valid where ``sensed``)."""
-    target_p: np.ndarray
-    """(n, dim) sensed target velocity."""
+    sensed: Sensed
+    """Per agent and target: sensed or not, and what was measured."""
 
 
 def target_truth(paths: list[TargetPath], t_s: float) -> list[tuple[np.ndarray, np.ndarray] | None]:
@@ -39,25 +36,52 @@ def target_truth(paths: list[TargetPath], t_s: float) -> list[tuple[np.ndarray, 
     return [(tp.position(t_s), tp.velocity(t_s)) if tp.active(t_s) else None for tp in paths]
 
 
-def observe(sc: Scenario, q: np.ndarray, p: np.ndarray, t_s: float, paths: list[TargetPath],
-            target_of: np.ndarray) -> Observation:
-    """Observation of every agent; ``target_of[i]`` is the target index agent i tracks."""
-    n, dim = q.shape
-    edges = link_edges(q, sc.radio_range_m)
-    truth = target_truth(paths, t_s)
-    sensed = np.zeros(n, dtype=bool)
-    tq = np.zeros((n, dim))
-    tp = np.zeros((n, dim))
-    for k, tr in enumerate(truth):
-        if tr is None:
-            continue
-        rows = target_of == k
-        if not rows.any():
-            continue
-        dist = np.linalg.norm(q[rows] - tr[0], axis=1)
-        hit = np.zeros(n, dtype=bool)
-        hit[np.flatnonzero(rows)[dist <= sc.sensing.target_range_m]] = True
-        sensed |= hit
-        tq[hit] = tr[0]
-        tp[hit] = tr[1]
-    return Observation(q=q.copy(), p=p.copy(), edges=edges, sensed=sensed, target_q=tq, target_p=tp)
+@dataclass
+class Sensors:
+    """The world's sensing model: ranges, and which agents are informed of which target.
+
+    The informed set of a target with ``sensed_by = "informed"`` is fixed when the target
+    first appears (the ``informed.count`` agents closest to it then, or ``informed.ids``).
+    """
+
+    sc: Scenario
+    paths: list[TargetPath]
+    informed: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def _informed_mask(self, k: int, q: np.ndarray, target_q: np.ndarray) -> np.ndarray:
+        mask = self.informed.get(k)
+        if mask is None:
+            inf = self.sc.informed
+            mask = np.zeros(len(q), dtype=bool)
+            if inf.select == "ids":
+                mask[inf.ids] = True
+            else:
+                dist = np.linalg.norm(q - target_q, axis=1)
+                mask[np.argsort(dist, kind="stable")[: inf.count]] = True
+            self.informed[k] = mask
+        return mask
+
+    def observe(self, q: np.ndarray, p: np.ndarray, t_s: float) -> Observation:
+        n, dim = q.shape
+        m = len(self.paths)
+        edges = link_edges(q, self.sc.radio_range_m)
+        mask = np.zeros((n, m), dtype=bool)
+        tq = np.zeros((n, m, dim))
+        tp = np.zeros((n, m, dim))
+        for k, tr in enumerate(target_truth(self.paths, t_s)):
+            if tr is None:
+                continue
+            hit = np.linalg.norm(q - tr[0], axis=1) <= self.sc.sensing.target_range_m
+            if self.sc.targets[k].sensed_by == "informed":
+                hit &= self._informed_mask(k, q, tr[0])
+            mask[:, k] = hit
+            tq[hit, k] = tr[0]
+            tp[hit, k] = tr[1]
+        return Observation(q=q.copy(), p=p.copy(), edges=edges, sensed=Sensed(mask, tq, tp))
+
+    def informed_agents(self) -> np.ndarray:
+        """(n,) bool: agents informed of any 'informed' target so far."""
+        out = np.zeros(self.sc.swarm.n, dtype=bool)
+        for mask in self.informed.values():
+            out |= mask
+        return out

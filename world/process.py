@@ -21,7 +21,7 @@ import numpy as np
 from agent import protocol as proto
 from agent.transport import Transport, make_config
 from world.batch import RunResult, make_recorder, record, target_paths
-from world.observe import observe, target_truth
+from world.observe import Sensors, target_truth
 from world.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 
@@ -143,11 +143,11 @@ class WorldServer:
         bounds = np.searchsorted(edges.i, np.arange(n + 1))
         live_set = set(live)
         sensing_obstacles = self.sc.sensing.obstacle_range_m
+        sensed = obs.sensed
         for i in live:
             links = [j for j in edges.j[bounds[i]:bounds[i + 1]].tolist() if j in live_set]
-            targets = []
-            if obs.sensed[i]:
-                targets.append(proto.TargetSeen(0, obs.target_q[i].tolist(), obs.target_p[i].tolist()))
+            targets = [proto.TargetSeen(int(m), sensed.pos_m[i, m].tolist(), sensed.vel_mps[i, m].tolist())
+                       for m in np.flatnonzero(sensed.mask[i])]
             seen = []
             if len(radii):
                 clear = np.linalg.norm(centers - obs.q[i], axis=1) - radii
@@ -170,14 +170,14 @@ class WorldServer:
         q, p = initial_state(sc)
         n, dim = q.shape
         dt, steps = sc.sim.dt_s, sc.sim.steps
-        target_of = np.zeros(n, dtype=np.intp)
+        sensors = Sensors(sc, paths)
         res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc),
                         observers=self.observers)
         period = 1.0 / sc.sim.realtime_hz
         # Handshake tick -1: every agent subscribes to the cells around its start position and
         # acks; Zenoh keeps a session's declarations and puts in order, so after the acks the
         # router knows every subscription and tick 0 loses nothing.
-        self._publish_obs(-1, 0.0, observe(sc, q, p, 0.0, paths, target_of), centers, radii, sorted(self.alive))
+        self._publish_obs(-1, 0.0, Sensors(sc, paths).observe(q, p, 0.0), centers, radii, sorted(self.alive))
         await self._collect_cmds(-1, sorted(self.alive))
         next_tick = self.clock()
         for k in range(steps):
@@ -186,7 +186,7 @@ class WorldServer:
                 record(res, k, t, q, p, paths)
                 self._publish_truth(k, t, q, p, paths)
             live = sorted(self.alive)
-            obs = observe(sc, q, p, t, paths, target_of)
+            obs = sensors.observe(q, p, t)
             self._publish_obs(k, t, obs, centers, radii, live)
             u = np.zeros((n, dim))
             if sc.sim.clock == "lockstep":
@@ -208,12 +208,16 @@ class WorldServer:
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
         res.extra["ticks_per_s"] = round(steps / res.wall_s, 2)
+        res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
         return res
 
     async def stop_agents(self, timeout_s: float = 10.0) -> None:
         """Broadcast stop and wait for every agent's final stats (or the timeout)."""
         self.tr.put(proto.ctl_key(self.run_id), proto.encode(proto.Control("stop", -1)))
-        await self._wait(lambda: len(self.stats) >= len(self.alive) or not self.alive, timeout_s)
+        expected = set(self.alive)
+        # Every agent alive at the stop either reports or disappears (a crash); counting only
+        # len(stats) >= len(alive) would stop early when a faster process has already exited.
+        await self._wait(lambda: all(j in self.stats or j not in self.alive for j in expected), timeout_s)
 
     def message_counts(self) -> dict[str, object]:
         sent: dict[str, int] = {}

@@ -88,10 +88,33 @@ class Control(_S):
     """Single-sensor law: 'literal' uses the dissertation's |p_mt| = |[3, 3]| with heading
     theta_mt (Section 2.1.3); 'true' uses the target's real velocity."""
     literal_target_velocity_mps: Vec = msgspec.field(default_factory=lambda: [3.0, 3.0])
+    schedule: list[Phase] = msgspec.field(default_factory=list)
+    """Laws that run before control.law, e.g. a rendezvous with no_com (Algorithm 3, option 2)."""
+    K1: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.95
+    """MIA navigation term switch (Algorithm 1, 0.9 < K1 < 1)."""
+    K2: NonNeg = 1000.0
+    K3: NonNeg = 1000.0
+    K4: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.8
+    """MIA damping zone ||q - q_t|| < K4 r (Algorithm 2, 0 < K4 < 1)."""
+    K_dam: NonNeg = 10.0
+    c_a: Pos | None = None
+    """Adaptive flocking (3.3); None: d_alpha = ||d||_sigma."""
+    c1_alpha_weak: NonNeg | None = None
+    """Adaptive flocking c1_alpha' (3.7); None: c1_alpha / 2."""
+    c1_mt_weak: NonNeg | None = None
+    """Adaptive flocking c1_mt' (3.8); None: 2 c1_mt."""
+
+
+class Phase(_S):
+    until_s: NonNeg
+    """This law runs while t < until_s (phases in increasing order, then control.law)."""
+    law: str
 
 
 class Target(_S):
     kind: Literal["sine", "circle", "line", "static", "path"]
+    sensed_by: Literal["all", "informed"] = "all"
+    """'informed': only the agents chosen by [informed] (at the target's appearance) sense it."""
     offset_m: Vec | None = None
     """sine: q = offset + velocity t + amplitude sin(omega t + phase)."""
     velocity_mps: Vec | None = None
@@ -111,6 +134,15 @@ class Target(_S):
     times_s: list[float] | None = None
     appear_s: NonNeg = 0.0
     disappear_s: float = math.inf
+
+
+class Informed(_S):
+    """Which agents sense targets with sensed_by = 'informed' (Section 3.1)."""
+
+    count: Annotated[int, msgspec.Meta(ge=1)] = 2
+    select: Literal["closest", "ids"] = "closest"
+    """'closest': the count agents closest to the target when it appears; 'ids': these ids."""
+    ids: list[int] = msgspec.field(default_factory=list)
 
 
 class Obstacle(_S):
@@ -134,6 +166,10 @@ class Sensing(_S):
     noise_pos_sigma_m: NonNeg = 0.0
     noise_vel_sigma_mps: NonNeg = 0.0
     noise_target_sigma_m: NonNeg = 0.0
+    relay: bool = True
+    """Neighbours relay target estimates (Section 2.2.2); false: only own sensing counts."""
+    belief_timeout_s: float = math.inf
+    """Forget a target estimate this long after it was sensed."""
 
 
 class Gate(_S):
@@ -169,6 +205,7 @@ class Scenario(_S):
     control: Control = msgspec.field(default_factory=Control)
     targets: list[Target] = msgspec.field(default_factory=list)
     obstacles: list[Obstacle] = msgspec.field(default_factory=list)
+    informed: Informed = msgspec.field(default_factory=Informed)
     radio: Radio = msgspec.field(default_factory=Radio)
     sensing: Sensing = msgspec.field(default_factory=Sensing)
     metrics: Metrics = msgspec.field(default_factory=Metrics)
@@ -207,6 +244,13 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError("swarm.box_min_m: must be <= swarm.box_max_m on every axis")
     if sc.control.law not in registry.LAW_NAMES:
         raise ScenarioError(f"control.law: unknown law {sc.control.law!r}; known: {', '.join(registry.LAW_NAMES)}")
+    for idx, ph in enumerate(sc.control.schedule):
+        if ph.law not in registry.LAW_NAMES:
+            raise ScenarioError(f"control.schedule[{idx}].law: unknown law {ph.law!r}")
+        if idx and ph.until_s <= sc.control.schedule[idx - 1].until_s:
+            raise ScenarioError(f"control.schedule[{idx}].until_s: phases must be in increasing order")
+    if sc.informed.select == "ids" and any(not 0 <= i < sc.swarm.n for i in sc.informed.ids):
+        raise ScenarioError(f"informed.ids: ids must be in 0..{sc.swarm.n - 1}")
     for idx, t in enumerate(sc.targets):
         for f in _REQUIRED[t.kind]:
             if getattr(t, f) is None:
@@ -337,5 +381,6 @@ def flocking_params(sc: Scenario):
         d_m=c.d_m, k=c.k, eps=c.eps, a=c.a, b=c.b, h_alpha=c.h_alpha, h_beta=c.h_beta,
         r_prime_ratio=c.r_prime_ratio, c1_alpha=c.c1_alpha, c1_beta=c.c1_beta, c1_mt=c.c1_mt,
         c1_sc=c.c1_sc, c1_mc=c.c1_mc, c2_alpha=c.c2_alpha, c2_beta=c.c2_beta, c2_mt=c.c2_mt,
-        c2_sc=c.c2_sc, c2_mc=c.c2_mc,
+        c2_sc=c.c2_sc, c2_mc=c.c2_mc, K1=c.K1, K2=c.K2, K3=c.K3, K4=c.K4, K_dam=c.K_dam, c_a=c.c_a,
+        c1_alpha_weak=c.c1_alpha_weak, c1_mt_weak=c.c1_mt_weak,
     )

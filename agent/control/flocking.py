@@ -75,6 +75,19 @@ class FlockingParams:
     """Gain of the global CoM feedback (Single-CoM, 2.42)."""
     c1_mc: float = 3.0
     """Gain of the local CoM feedback (Multi-CoM, 2.43)."""
+    K1: float = 0.95
+    """MIA navigation term (Algorithm 1): weak attraction while ||q - q_t|| > K1 ||q(0) - q_t(0)||."""
+    K2: float = 1000.0
+    K3: float = 1000.0
+    K4: float = 0.8
+    """MIA damping term (Algorithm 2): active while ||q - q_t|| < K4 r."""
+    K_dam: float = 10.0
+    c_a: float | None = None
+    """Adaptive flocking (3.3): d_i = c_a / (|sum phi_beta| + 1) near obstacles (None: d_alpha)."""
+    c1_alpha_weak: float | None = None
+    """Adaptive flocking (3.7): c1_alpha' < c1_alpha for agents with < 3 neighbours (None: c1_alpha / 2)."""
+    c1_mt_weak: float | None = None
+    """Adaptive flocking (3.8): c1_mt' > c1_mt for agents with < 3 neighbours (None: 2 c1_mt)."""
     c2_alpha: float | None = None
     c2_beta: float | None = None
     c2_mt: float | None = None
@@ -96,6 +109,12 @@ class FlockingParams:
         set_(self, "d_alpha", sigma_norm_scalar(self.d_m, self.eps))
         set_(self, "r_prime_m", self.r_prime_ratio * r)
         set_(self, "d_beta", sigma_norm_scalar(self.r_prime_ratio * r, self.eps))
+        if self.c_a is None:
+            set_(self, "c_a", self.d_alpha)
+        if self.c1_alpha_weak is None:
+            set_(self, "c1_alpha_weak", 0.5 * self.c1_alpha)
+        if self.c1_mt_weak is None:
+            set_(self, "c1_mt_weak", 2.0 * self.c1_mt)
         for name in ("alpha", "beta", "mt", "sc", "mc"):
             set_(self, f"c2_{name}", _c2(getattr(self, f"c1_{name}"), getattr(self, f"c2_{name}")))
 
@@ -200,6 +219,10 @@ class LawInputs:
     """(K,) radii [m]."""
     global_com: tuple[np.ndarray, np.ndarray] | None = None
     """(q_bar, p_bar) of the whole network; only Single-CoM needs it (all-to-all)."""
+    memory: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per-row law memory (rows [:n_out]), e.g. MIA's initial target distance."""
+    rounds: dict[str, np.ndarray] = field(default_factory=dict)
+    """Values exchanged in this tick's protocol rounds, per channel: (n_rows, k), all rows."""
 
 
 class Law(Protocol):

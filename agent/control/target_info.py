@@ -34,6 +34,12 @@ class TargetBeliefs:
     """(n,) tick at which the estimate was sensed (NO_STAMP: none)."""
     source: np.ndarray
     """(n,) id of the agent that sensed it."""
+    target: np.ndarray | None = None
+    """(n,) index of the target the estimate is about (default 0)."""
+
+    def __post_init__(self) -> None:
+        if self.target is None:
+            self.target = np.zeros(len(self.stamp), dtype=np.int64)
 
     @staticmethod
     def empty(n: int, dim: int) -> "TargetBeliefs":
@@ -41,12 +47,21 @@ class TargetBeliefs:
             np.zeros((n, dim)), np.zeros((n, dim)), np.full(n, NO_STAMP, dtype=np.int64), np.full(n, -1, dtype=np.int64)
         )
 
+    def copy(self) -> "TargetBeliefs":
+        return TargetBeliefs(self.pos_m.copy(), self.vel_mps.copy(), self.stamp.copy(), self.source.copy(),
+                             self.target.copy())
+
+    def forget(self, mask: np.ndarray) -> None:
+        """Drop the estimates of rows in ``mask`` (in place)."""
+        self.stamp[mask] = NO_STAMP
+        self.source[mask] = -1
+
     @property
     def known(self) -> np.ndarray:
         return self.stamp != NO_STAMP
 
     def take(self, idx: np.ndarray) -> "TargetBeliefs":
-        return TargetBeliefs(self.pos_m[idx], self.vel_mps[idx], self.stamp[idx], self.source[idx])
+        return TargetBeliefs(self.pos_m[idx], self.vel_mps[idx], self.stamp[idx], self.source[idx], self.target[idx])
 
     def at(self, tick: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Estimate extrapolated to ``tick``: q + p (tick - stamp) dt, and p."""
@@ -54,20 +69,29 @@ class TargetBeliefs:
         return self.pos_m + self.vel_mps * (age * dt_s)[:, None], self.vel_mps
 
 
-def relay_update(sent: TargetBeliefs, edges: Edges, n_out: int) -> TargetBeliefs:
+def relay_update(sent: TargetBeliefs, edges: Edges, n_out: int, want: np.ndarray | None = None,
+                 relay: bool = True) -> TargetBeliefs:
     """Freshest estimate among row i's own sent estimate and its neighbours' sent ones.
 
     ``sent`` covers every row of the view (controlled rows first); rows that sensed the
     target this tick already carry a stamp equal to the current tick, which nothing beats.
+    ``want[i]`` is the target row i tracks: only estimates of that target count (none:
+    all count). With ``relay=False`` a row keeps only its own estimate.
     """
-    cand_row = np.concatenate([np.arange(n_out), edges.i])
-    cand_src = np.concatenate([np.arange(n_out), edges.j])
-    stamp = sent.stamp[cand_src]
+    e_i, e_j = (edges.i, edges.j) if relay else (edges.i[:0], edges.j[:0])
+    cand_row = np.concatenate([np.arange(n_out), e_i])
+    cand_src = np.concatenate([np.arange(n_out), e_j])
+    stamp = sent.stamp[cand_src].copy()
     source = sent.source[cand_src]
+    if want is not None:
+        stamp[sent.target[cand_src] != want[cand_row]] = NO_STAMP
     # Best candidate per row: max stamp, then min source id, then own row first.
     order = np.lexsort((source, -stamp, cand_row))
     first = np.ones(order.size, dtype=bool)
     first[1:] = cand_row[order][1:] != cand_row[order][:-1]
     best = cand_src[order[first]]
     out = sent.take(best)
+    if want is not None:
+        out.forget(out.target != want)
+        out.target = np.asarray(want, dtype=np.int64).copy()
     return out

@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.control.decide import View, decide, global_com
+from agent.control.decide import View, decide, global_com, pre_exchange
 from agent.control.flocking import Edges, alpha_term, beta_term
 from agent.control.target_info import NO_STAMP, TargetBeliefs, relay_update
 from world.batch import decide_config, run_batch, target_paths
-from world.observe import observe
+from world.observe import Sensors
 from world.physics import integrate, obstacle_arrays
 from world.radio import link_edges
 from world.scenario import load_scenario
@@ -116,19 +116,17 @@ def _step_by_step(sc, q, p):
     n, dim = q.shape
     beliefs = TargetBeliefs.empty(n, dim)
     ids = np.arange(n)
-    target_of = np.zeros(n, dtype=np.intp)
+    group = np.zeros(n, dtype=np.int64)
+    assigned = np.zeros(n, dtype=bool)
+    sensors = Sensors(sc, paths)
     history = []
     for k in range(sc.sim.steps):
-        obs = observe(sc, q, p, k * sc.sim.dt_s, paths, target_of)
-        sent = TargetBeliefs(beliefs.pos_m.copy(), beliefs.vel_mps.copy(), beliefs.stamp.copy(), beliefs.source.copy())
-        sent.pos_m[obs.sensed] = obs.target_q[obs.sensed]
-        sent.vel_mps[obs.sensed] = obs.target_p[obs.sensed]
-        sent.stamp[obs.sensed] = k
-        sent.source[obs.sensed] = ids[obs.sensed]
+        obs = sensors.observe(q, p, k * sc.sim.dt_s)
+        sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
         com = global_com(obs.q, obs.p) if cfg.law == "single_com" else None
         view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
-                    obstacle_centers=centers, obstacle_radii=radii, global_com=com)
-        u, beliefs = decide(cfg, view)
+                    obstacle_centers=centers, obstacle_radii=radii, global_com=com, group=group)
+        u, beliefs, _ = decide(cfg, view)
         history.append((obs, u, beliefs, q.copy(), p.copy()))
         q, p = integrate(q, p, u, sc.sim.dt_s)
     return history, q, p
@@ -140,7 +138,7 @@ def test_information_spreads_one_hop_per_tick(law):
     q0, p0 = _chain_state()
     history, q_end, p_end = _step_by_step(sc, q0, p0)
     for obs, *_ in history:
-        assert obs.sensed.tolist() == [True] + [False] * N_CHAIN  # only the agent near the target
+        assert obs.sensed.mask[:, 0].tolist() == [True] + [False] * N_CHAIN  # only the agent near the target
     known = np.array([b.known for _, _, b, _, _ in history])  # (ticks, n): held after tick k's decision
     for agent in range(N_CHAIN):
         first = int(np.argmax(known[:, agent]))
@@ -178,6 +176,6 @@ def test_infinite_range_everyone_senses():
     sc = load_scenario("ch2_sine", ["swarm.n=5", "sim.steps=1", "sensing.target_range_m=inf", "radio.range_m=9.0"])
     q, p = _chain_state()
     q, p = q[:5], p[:5]
-    obs = observe(sc, q, p, 0.0, target_paths(sc), np.zeros(5, dtype=np.intp))
-    assert obs.sensed.all()
+    obs = Sensors(sc, target_paths(sc)).observe(q, p, 0.0)
+    assert obs.sensed.mask.all()
     assert link_edges(q, sc.radio_range_m).i.tolist() == [0, 1, 1, 2, 2, 3, 3, 4]

@@ -1,0 +1,111 @@
+"""Section 3.2: adaptive flocking (3.3)-(3.12).
+
+Each agent derives its own lattice distance d_i^alpha from the obstacle repulsion it feels
+(3.3), and from it r_i^alpha (3.4) and the active range r_i (3.5); the agents agree on them
+by a local average over N_i^alpha u {i} (3.6), one protocol round per tick (channel
+``adaptive``); agents with fewer than 3 neighbours use the weak-connection gains (3.7, 3.8);
+the law (3.12) uses each agent's own parameters (3.9)-(3.11).
+
+Choices the dissertation leaves open, documented in the scenario: c_a (default d^alpha, so
+d_i is continuous where the repulsion vanishes), c1_alpha' (default c1_alpha / 2) and c1_mt'
+(default 2 c1_mt). The averaging set of (3.6) is the neighbours within the agent's previous
+agreed active range (memory ``r_active``, initially r).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.control.flocking import (
+    FlockingParams, LawInputs, beta_term, row_sum,
+)
+from agent.control.primitives import beta_agents, bump, phi, phi_beta, sigma_grad, sigma_norm
+
+__all__ = ["beta_repulsion", "own_parameters", "ADAPTIVE_LAWS", "inv_sigma"]
+
+ROUND = "adaptive"
+
+
+def inv_sigma(s: np.ndarray, eps: float) -> np.ndarray:
+    """Length whose sigma-norm is s: sqrt(((eps s + 1)^2 - 1) / eps)."""
+    return np.sqrt(((eps * s + 1.0) ** 2 - 1.0) / eps)
+
+
+def beta_repulsion(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                   prm: FlockingParams) -> np.ndarray:
+    """sum_k phi_beta(||q_hat_ik - q_i||_sigma) over beta-neighbours within r' (scalar per row)."""
+    acc = np.zeros(len(q))
+    for center, radius in zip(centers, radii):
+        q_hat, _ = beta_agents(q, p, center, float(radius))
+        z = q_hat - q
+        dist = np.sqrt(np.einsum("ik,ik->i", z, z))
+        val = phi_beta(sigma_norm(z, prm.eps), prm.d_beta, prm.h_beta)
+        acc = acc + np.where(dist <= prm.r_prime_m, val, 0.0)
+    return acc
+
+
+def own_parameters(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                   prm: FlockingParams) -> np.ndarray:
+    """(3.3)-(3.5): rows of [d_i^alpha, r_i^alpha, r_i] before agreement."""
+    s = beta_repulsion(q, p, centers, radii, prm)
+    d_i = np.where(s == 0.0, prm.d_alpha, prm.c_a / (np.abs(s) + 1.0))
+    r_alpha_i = (np.sqrt(1.0 + prm.eps * (prm.k * inv_sigma(d_i, prm.eps)) ** 2) - 1.0) / prm.eps
+    r_alpha_i = np.where(s == 0.0, prm.r_alpha, r_alpha_i)
+    r_i = np.where(s == 0.0, prm.r_m, inv_sigma(r_alpha_i, prm.eps))
+    return np.stack([d_i, r_alpha_i, r_i], axis=1)
+
+
+class _Adaptive:
+    name = "adaptive"
+    needs_global_com = False
+    equation = "3.12"
+    rounds = (ROUND,)
+
+    def round_values(self, x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
+        n = x.n_out
+        return {ROUND: own_parameters(x.q[:n], x.p[:n], x.obstacle_centers, x.obstacle_radii, prm)}
+
+    def agreed(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        """(3.6): local average of the exchanged rows over N_i u {i} (within the previous r_i)."""
+        n = x.n_out
+        vals = x.rounds[ROUND]
+        r_prev = x.memory.get("r_active", np.full(n, prm.r_m))
+        z = x.q[x.edges.j] - x.q[x.edges.i]
+        dist = np.sqrt(np.einsum("ek,ek->e", z, z))
+        mask = (dist <= r_prev[x.edges.i]).astype(float)
+        count = 1.0 + np.bincount(x.edges.i, weights=mask, minlength=n)[:n]
+        total = vals[:n] + row_sum(x.edges.i, vals[x.edges.j] * mask[:, None], n)
+        return total / count[:, None]
+
+    def memory_update(self, x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
+        agreed = self.agreed(x, prm)
+        return {**x.memory, "agreed": agreed, "r_active": agreed[:, 2].copy()}
+
+    def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        n = x.n_out
+        agreed = x.memory["agreed"]
+        d_i, r_alpha_i, r_i = agreed[:, 0], agreed[:, 1], agreed[:, 2]
+        e = x.edges
+        z = x.q[e.j] - x.q[e.i]
+        dist = np.sqrt(np.einsum("ek,ek->e", z, z))
+        mask = dist <= r_i[e.i]                                            # (3.9)
+        n_nbrs = np.bincount(e.i, weights=mask.astype(float), minlength=n)[:n]
+        weak = n_nbrs < 3
+        c1a = np.where(weak, prm.c1_alpha_weak, prm.c1_alpha)              # (3.7)
+        c1t = np.where(weak, prm.c1_mt_weak, prm.c1_mt)                    # (3.8)
+        sn = sigma_norm(z, prm.eps)
+        grad = (bump(sn / prm.r_alpha, prm.h_alpha) * phi(sn - d_i[e.i], prm.a, prm.b))[:, None] \
+            * sigma_grad(z, prm.eps)                                       # (3.11)
+        a_ij = bump(sn / r_alpha_i[e.i], prm.h_alpha)                      # (3.10)
+        cons = a_ij[:, None] * (x.p[e.j] - x.p[e.i])
+        per_edge = c1a[e.i][:, None] * grad + (2.0 * np.sqrt(c1a[e.i]))[:, None] * cons
+        per_edge[~mask] = 0.0
+        u = row_sum(e.i, per_edge, n)
+        qo, po = x.q[:n], x.p[:n]
+        u = u + beta_term(qo, po, x.obstacle_centers, x.obstacle_radii, prm)
+        fb = -c1t[:, None] * (qo - x.target_q) - (2.0 * np.sqrt(c1t))[:, None] * (po - x.target_p)
+        fb[~x.target_known] = 0.0
+        return u + fb
+
+
+ADAPTIVE_LAWS = {"adaptive": _Adaptive()}

@@ -1,0 +1,75 @@
+"""The Rerun dashboard as an observer: recording.rrd of a tiny batch run loads back."""
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from world.batch import Frame, run_batch
+from world.claims import CLAIMS, run_specs
+from world.cli import main
+from world.dashboard import DashboardLogger, blueprint, open_dashboard
+from world.scenario import load_scenario, scenario_names
+from world.viewer import rerun_cli
+
+TINY = ["swarm.n=12", "sim.steps=60", "sim.record_every=10"]
+
+
+def _rrd_entities(path) -> str:
+    out = subprocess.run([*rerun_cli(), "rrd", "print", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_recording_of_a_tiny_batch_run_verifies_and_holds_the_swarm(tmp_path):
+    sc = load_scenario("ch2_sine", TINY)
+    rrd = tmp_path / "recording.rrd"
+    dash = open_dashboard(sc, rrd)
+    run_batch(sc, observers=[dash])
+    dash.close()
+    assert dash.logger.frames == 7  # steps 0, 10, ..., 50 and the final one
+    check = subprocess.run([*rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0, check.stdout + check.stderr
+    text = _rrd_entities(rrd)
+    for entity in ("swarm/agents", "swarm/links", "swarm/obstacles", "swarm/targets/0", "swarm/targets/0/trail",
+                   "metrics/com_error", "metrics/connectivity", "metrics/velocity_mismatch"):
+        assert entity in text, entity
+
+
+def test_swarm_run_always_saves_recording_rrd_and_never_waits_without_a_terminal(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "ch2_free_space", "--quiet", "--no-plots", "--out", str(out), *sum((["--set", s] for s in TINY), [])]) == 0
+    assert (out / "recording.rrd").stat().st_size > 1000
+    assert (out / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_logger_handles_groups_informed_and_both_dimensions(tmp_path, dim):
+    import rerun as rr
+
+    import msgspec
+
+    sc = load_scenario("ch2_sine", ["swarm.n=5"])
+    if dim == 3:  # the logger only reads dim, obstacles and k d: no need for a valid 3-D scenario
+        sc = msgspec.structs.replace(sc, sim=msgspec.structs.replace(sc.sim, dim=3),
+                                     obstacles=[msgspec.structs.replace(o, center_m=[*o.center_m, 0.0]) for o in sc.obstacles])
+    rec = rr.RecordingStream("test")
+    rec.set_sinks(rr.FileSink(str(tmp_path / "x.rrd")), default_blueprint=blueprint(sc))
+    log = DashboardLogger(sc, rec)
+    log.log_static()
+    q = np.random.default_rng(0).uniform(0, 10, (5, dim))
+    log.log_frame(Frame(0, 0.0, q, np.zeros_like(q), [(np.ones(dim), np.zeros(dim))], {"step": 0, "t": 0.0, "com_error": float("nan"),
+                                                             "connectivity": 1.0}, groups=np.array([0, 0, 1, 1, 2])))
+    rec.flush()
+    rec.disconnect()
+    assert log.frames == 1
+
+
+def test_every_claim_names_bundled_scenarios_and_is_silent_without_runs(tmp_path):
+    names = set(scenario_names())
+    assert {"C2.1", "C2.2", "C2.3"} <= set(CLAIMS)
+    for spec in run_specs():
+        assert spec.scenario in names
+    for claim in CLAIMS.values():
+        assert claim.runs
+        assert claim.check([], tmp_path) is None

@@ -1,0 +1,250 @@
+"""The claims of ../shared/CLAIMS.md as checks over run folders: a registry that chapters extend.
+
+A `Claim` names the runs it needs (scenario, law, overrides) and a check: a function over
+the loaded runs (and a folder for its figures) returning a `Verdict` -- our figure as text,
+whether the claim holds, and the PNGs it drew -- or None when the runs do not cover it.
+Add a chapter by registering more `Claim`s; `swarm report --reproduce` runs every `RunSpec`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Run", "RunSpec", "Verdict", "Claim", "CLAIMS", "register", "load_run", "find", "run_specs"]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run a claim needs: a bundled scenario under one law, plus overrides."""
+
+    scenario: str
+    law: str
+    overrides: tuple[str, ...] = ()
+    quick_overrides: tuple[str, ...] = ()
+    """Extra overrides for ``--quick`` (fewer steps, agents or recorded frames)."""
+
+    @property
+    def folder(self) -> str:
+        return f"{self.scenario}-{self.law}"
+
+
+@dataclass
+class Run:
+    """A run folder: metrics.json and timeseries.csv."""
+
+    path: Path
+    doc: dict
+    series: dict[str, np.ndarray]
+
+    @property
+    def scenario(self) -> str:
+        return self.doc.get("scenario", "")
+
+    @property
+    def law(self) -> str:
+        return self.doc.get("law", "")
+
+    @property
+    def summary(self) -> dict:
+        return self.doc.get("summary", {})
+
+
+@dataclass
+class Verdict:
+    figure: str
+    """Our numbers, in words."""
+    holds: bool
+    figures: list[Path] = field(default_factory=list)
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Claim:
+    id: str
+    text: str
+    runs: tuple[RunSpec, ...]
+    check: Callable[[list[Run], Path], Verdict | None]
+
+
+CLAIMS: dict[str, Claim] = {}
+
+
+def register(claim: Claim) -> Claim:
+    if claim.id in CLAIMS:
+        raise ValueError(f"claim {claim.id} registered twice")
+    CLAIMS[claim.id] = claim
+    return claim
+
+
+def run_specs() -> list[RunSpec]:
+    """Every run the registered claims need, each once, in registry order."""
+    seen: dict[tuple, RunSpec] = {}
+    for c in CLAIMS.values():
+        for s in c.runs:
+            seen.setdefault((s.scenario, s.law, s.overrides), s)
+    return list(seen.values())
+
+
+def _num(x: str) -> float:
+    try:
+        return float(x)
+    except ValueError:
+        return math.nan
+
+
+def load_run(path: Path) -> Run:
+    doc = json.loads((path / "metrics.json").read_text())
+    series: dict[str, np.ndarray] = {}
+    ts = path / "timeseries.csv"
+    if ts.exists():
+        with ts.open() as fh:
+            rows = list(csv.DictReader(fh))
+        if rows:
+            series = {k: np.array([_num(r[k]) for r in rows]) for k in rows[0]}
+    return Run(path, doc, series)
+
+
+def find(runs: list[Run], scenario: str, law: str | None = None) -> Run | None:
+    """The last run of ``scenario`` (under ``law``) in ``runs``."""
+    hits = [r for r in runs if r.scenario == scenario and (law is None or r.law == law)]
+    return hits[-1] if hits else None
+
+
+# --------------------------------------------------------------------------- figures
+
+def _plot_series(runs: dict[str, Run], key: str, path: Path, title: str, ylabel: str, log: bool = False,
+                 shade: str | None = "near_obstacle") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), constrained_layout=True)
+    shaded = False
+    for label, run in runs.items():
+        t, y = run.series.get("t"), run.series.get(key)
+        if t is None or y is None:
+            continue
+        if shade and shade in run.series and not shaded:
+            near = run.series[shade] > 0
+            if near.any():
+                ax.fill_between(t, 0, 1, where=near, transform=ax.get_xaxis_transform(), color="tab:orange",
+                                alpha=0.12, lw=0, label="obstacle window")
+                shaded = True
+        ax.plot(t, y, lw=1.4, label=label)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------- chapter 2
+
+_C22_LAWS = ("no_com", "single_com", "multi_com")
+_LATTICE_D_M = 7.5
+
+
+def _c21(runs: list[Run], figdir: Path) -> Verdict | None:
+    run = find(runs, "ch2_single_sensor")
+    if run is None or "com_error" not in run.series:
+        return None
+    err, steps, t = run.series["com_error"], run.series["step"], run.series["t"]
+    small = err < 10.0
+    # first recorded step from which the error stays below 10 m
+    settle = next((i for i in range(len(err)) if small[i:].all()), None)
+    fig = _plot_series({"potential field": run}, "com_error", figdir / "c2_1_tracking_error.png",
+                       "C2.1 single sensor: tracking error", "error [m]", log=True, shade=None)
+    at33 = float(err[np.argmin(abs(steps - 33))]) if len(err) else math.nan
+    if settle is None:
+        return Verdict(f"error never stays below 10 m (final {err[-1]:.1f} m)", False, [fig])
+    after = float(err[settle:].max())
+    holds = steps[settle] <= 50 and after < 10.0
+    return Verdict(f"error < 10 m for good from iteration {int(steps[settle])} (t = {t[settle]:.1f} s), "
+                   f"max afterwards {after:.1f} m; at iteration 33: {at33:.1f} m", bool(holds), [fig],
+                   "the velocity cap ||p_max|| = 77.8 m/s vs the target's 70 m/s sets the catch-up "
+                   "(~41 iterations at dt = 0.1 s, see ch2_single_sensor.toml)")
+
+
+def _c22(runs: list[Run], figdir: Path) -> Verdict | None:
+    parts, holds, figs, covered = [], True, [], False
+    for name in ("ch2_sine", "ch2_circle"):
+        got = {law: find(runs, name, law) for law in _C22_LAWS}
+        if any(r is None for r in got.values()):
+            continue
+        covered = True
+        s = {law: r.summary for law, r in got.items()}
+        err = {law: s[law].get("com_error_obstacle_mean") for law in _C22_LAWS}
+        gap = {law: s[law].get("past_gap_after_target") for law in _C22_LAWS}
+        if None in err.values() or None in gap.values():
+            parts.append(f"{name}: obstacle window or gap crossing not reached")
+            holds = False
+            continue
+        ok_err = err["single_com"] < 0.7 * err["no_com"] and err["multi_com"] < 0.85 * err["no_com"]
+        ok_gap = gap["single_com"] > gap["no_com"] and gap["multi_com"] > gap["no_com"]
+        coll = {law: s[law].get("collisions") for law in _C22_LAWS}
+        dev = {law: s[law].get("deviation_energy_final") for law in _C22_LAWS}
+        ok_safe = all(c == 0 for c in coll.values())
+        ok_lattice = all(d is not None and d < 0.01 * _LATTICE_D_M**2 for d in dev.values())
+        holds &= ok_err and ok_gap and ok_safe and ok_lattice
+        parts.append(
+            f"{name}: CoM error in the obstacle window No/Single/Multi "
+            f"{err['no_com']:.1f} / {err['single_com']:.1f} / {err['multi_com']:.1f} m; "
+            f"agents past the gap 1 s after the target {gap['no_com']} / {gap['single_com']} / {gap['multi_com']}; "
+            f"collisions {'/'.join(str(coll[k]) for k in _C22_LAWS)}; final lattice deviation energy "
+            f"{' / '.join(f'{dev[k]:.3f}' for k in _C22_LAWS)} m^2")
+        labels = {"No-CoM (2.38)": got["no_com"], "Single-CoM (2.42)": got["single_com"],
+                  "Multi-CoM (2.43)": got["multi_com"]}
+        figs.append(_plot_series(labels, "com_error", figdir / f"c2_2_{name}_com_error.png",
+                                 f"C2.2 {name}: CoM-to-target error", "CoM error [m]"))
+        if all("past_gap" in r.series for r in got.values()):
+            figs.append(_plot_series(labels, "past_gap", figdir / f"c2_2_{name}_past_gap.png",
+                                     f"C2.2 {name}: agents past the gap", "agents", shade=None))
+    if not covered:
+        return None
+    return Verdict("; ".join(parts), bool(holds), figs,
+                   "'clearly smaller': Single < 0.7 x No-CoM and Multi < 0.85 x No-CoM; lattice: deviation "
+                   "energy < 0.01 d^2")
+
+
+def _c23(runs: list[Run], figdir: Path) -> Verdict | None:
+    run = find(runs, "ch2_free_space", "single_com")
+    if run is None or "com_error" not in run.series:
+        return None
+    err = run.series["com_error"]
+    e0, ef = float(err[0]), float(err[-1])
+    half = len(err) // 2
+    # exponential: log error falls roughly linearly; report the fitted rate over the first half
+    t = run.series["t"]
+    ok = np.isfinite(err[:half]) & (err[:half] > 0)
+    rate = float(-np.polyfit(t[:half][ok], np.log(err[:half][ok]), 1)[0]) if ok.sum() > 2 else math.nan
+    fig = _plot_series({"Single-CoM (2.42)": run}, "com_error", figdir / "c2_3_free_space_com_error.png",
+                       "C2.3 free space: CoM error (log scale)", "CoM error [m]", log=True, shade=None)
+    return Verdict(f"CoM error {e0:.1f} m -> {ef:.3f} m after {t[-1]:.1f} s ({ef / e0:.2%} of the initial); "
+                   f"fitted decay rate {rate:.2f} 1/s", bool(ef < 0.02 * e0), [fig])
+
+
+register(Claim("C2.1", "Single sensor with the potential field (2.6)-(2.11), circle target, lambda1 = 9: the "
+               "tracking error becomes small after ~33 iterations and stays small.",
+               (RunSpec("ch2_single_sensor", "potential_field"),), _c21))
+register(Claim("C2.2", "120 agents, sine and circle targets, two obstacles with a narrow gap: the CoM-to-target "
+               "error of Single-CoM (2.42) and Multi-CoM (2.43) is clearly smaller than No-CoM's (2.38) in "
+               "the obstacle space, more agents pass the gap at the same time; all form an alpha-lattice, "
+               "no collisions.",
+               tuple(RunSpec(name, law, quick_overrides=("sim.record_every=20",))
+                     for name in ("ch2_sine", "ch2_circle") for law in _C22_LAWS), _c22))
+register(Claim("C2.3", "In free space the CoM of Single-CoM converges exponentially to the target (Theorem 2).",
+               (RunSpec("ch2_free_space", "single_com", quick_overrides=("sim.record_every=20",)),), _c23))

@@ -1,0 +1,124 @@
+"""`swarm report`: figures (PNG) and report.md comparing run folders with ../shared/CLAIMS.md.
+
+``build_report(dirs, out)`` loads every run folder (metrics.json, timeseries.csv) found in or
+under ``dirs``, runs each registered claim check (world/claims.py) and writes, for every
+claim the runs cover: the claim, our figure, holds yes/no, and the figures.
+``reproduce(out)`` first runs every scenario the claims need on the batch engine.
+"""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from pathlib import Path
+
+from world.claims import CLAIMS, Run, RunSpec, load_run, run_specs
+
+__all__ = ["build_report", "reproduce", "find_runs"]
+
+
+def find_runs(dirs: list[Path]) -> list[Run]:
+    """Every folder holding a metrics.json, in or below ``dirs`` (sorted, so 'last' is stable)."""
+    found: list[Path] = []
+    for d in dirs:
+        d = Path(d)
+        if (d / "metrics.json").exists():
+            found.append(d)
+        elif d.is_dir():
+            found.extend(sorted(p.parent for p in d.rglob("metrics.json")))
+    runs = []
+    for p in dict.fromkeys(found):
+        try:
+            runs.append(load_run(p))
+        except (OSError, ValueError) as exc:
+            print(f"swarm report: skipping {p}: {exc}", file=sys.stderr)
+    return runs
+
+
+def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[RunSpec] | None = None) -> list[Path]:
+    """Run every ``RunSpec`` the claims need on the batch engine into ``out/runs/<scenario>-<law>``."""
+    from tqdm import tqdm
+
+    from world.batch import run_batch
+    from world.dashboard import open_dashboard
+    from world.output import write_outputs
+    from world.scenario import load_scenario
+
+    specs = specs if specs is not None else run_specs()
+    scenarios = [load_scenario(s.scenario, [f"control.law={s.law!r}", *s.overrides,
+                                            *(s.quick_overrides if quick else ())]) for s in specs]
+    total = sum(sc.sim.steps for sc in scenarios)
+    bar = None if quiet else tqdm(total=total, desc="swarm report --reproduce" + (" --quick" if quick else ""),
+                                  unit="step", file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+    dirs = []
+    try:
+        for spec, sc in zip(specs, scenarios):
+            folder = out / "runs" / spec.folder
+            if bar is not None:
+                bar.set_postfix_str(spec.folder)
+            last = [0]
+
+            def progress(done: int, _total: int) -> None:
+                if bar is not None and done > last[0]:
+                    bar.update(done - last[0])
+                    last[0] = done
+
+            dash = open_dashboard(sc, folder / "recording.rrd", say=lambda _m: None)
+            try:
+                res = run_batch(sc, progress=progress, observers=[dash])
+            finally:
+                dash.close()
+            res.extra["reproduce"] = {"quick": quick, "overrides": list(spec.overrides)
+                                      + list(spec.quick_overrides if quick else ())}
+            write_outputs(res, folder, plots=True)
+            dirs.append(folder)
+    finally:
+        if bar is not None:
+            bar.close()
+    return dirs
+
+
+def _rel(p: Path, base: Path) -> str:
+    try:
+        return str(p.resolve().relative_to(base.resolve()))
+    except ValueError:
+        return str(p)
+
+
+def build_report(dirs: list[Path], out: Path, quick: bool = False, wall_s: float | None = None) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    figdir = out / "figures"
+    runs = find_runs(dirs)
+    lines = ["# swarmsense: reproduction report", ""]
+    if quick or any(r.doc.get("reproduce", {}).get("quick") for r in runs):
+        lines += ["**Quick variant** (`swarm report --reproduce --quick`): runs shrunk for CI "
+                  "(see the overrides per run below); numbers differ slightly from the full runs.", ""]
+    lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} on {platform.node() or 'host'} "
+              f"(Python {platform.python_version()}) from {len(runs)} run folder(s)"
+              + (f" in {wall_s:.0f} s." if wall_s is not None else "."), "",
+              "| claim | our figure | holds |", "|---|---|---|"]
+    details: list[str] = []
+    covered = 0
+    for claim in CLAIMS.values():
+        verdict = claim.check(runs, figdir)
+        if verdict is None:
+            continue
+        covered += 1
+        lines.append(f"| {claim.id} | {verdict.figure} | {'yes' if verdict.holds else 'no'} |")
+        details += [f"## {claim.id}", "", f"**Claim.** {claim.text}", "", f"**Ours.** {verdict.figure}", "",
+                    f"**Holds:** {'yes' if verdict.holds else 'no'}", ""]
+        if verdict.note:
+            details += [f"*Note.* {verdict.note}", ""]
+        details += [f"![{claim.id}]({_rel(f, out)})" for f in verdict.figures] + [""]
+    if not covered:
+        lines.append("| - | the given folders cover no claim of CLAIMS.md | - |")
+    lines += ["", *details, "## Runs", "", "| folder | scenario | law | agents | steps | wall [s] | overrides |",
+              "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        ov = " ".join(r.doc.get("reproduce", {}).get("overrides", [])) or "-"
+        lines.append(f"| {_rel(r.path, out)} | {r.scenario} | {r.law} | {r.doc.get('agents')} | {r.doc.get('steps')} "
+                     f"| {r.doc.get('wall_s')} | {ov} |")
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
