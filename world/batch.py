@@ -88,12 +88,14 @@ def make_recorder(sc: Scenario) -> Recorder:
     gate = tuple(sc.metrics.gate.obstacles) if sc.metrics.gate is not None else None
     return Recorder(r_m=prm.r_m, d_m=prm.d_m, r_prime_m=prm.r_prime_m, collision_m=sc.metrics.collision_distance_m,
                     centers=centers, radii=radii, gate=gate,
-                    gate_after_s=sc.metrics.gate.after_s if sc.metrics.gate is not None else 1.0)
+                    gate_after_s=sc.metrics.gate.after_s if sc.metrics.gate is not None else 1.0,
+                    from_s=sc.metrics.from_s)
 
 
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath]) -> None:
     truth = target_truth(paths, t_s)
-    tq = truth[0][0] if truth and truth[0] is not None else None
+    active = [tr for tr in truth if tr is not None]
+    tq = active[0][0] if active else None  # CoM error against the lowest-index present target
     row = res.recorder.observe(step, t_s, q, p, tq)
     res.t_s.append(t_s)
     res.positions.append(q.copy())

@@ -97,6 +97,7 @@ class Recorder:
     radii: np.ndarray
     gate: tuple[int, int] | None = None
     gate_after_s: float = 1.0
+    from_s: float = 0.0
     """Count agents past the gap this long after the target crossed it (the same time for every law)."""
     rows: list[dict[str, float]] = field(default_factory=list)
     collided: set[tuple[int, int]] = field(default_factory=set)
@@ -169,6 +170,10 @@ class Recorder:
             "deviation_energy_final": fin(last["deviation_energy"]),
             "obstacle_window_steps": len(self._obstacle_steps),
         }
+        late = np.array([r["connectivity"] for r in self.rows if r["t"] >= self.from_s - 1e-12])
+        if self.from_s > 0 and late.size:
+            out["connectivity_min_from"] = float(late.min())
+            out["connected_fraction_from"] = float(np.mean(late >= 1.0 - 1e-12))
         if self.gate is not None:
             past = [r["past_gap"] for r in self.rows]
             window = [r["past_gap"] for r in self.rows if r["near_obstacle"]]

@@ -39,7 +39,15 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
         "summary": res.recorder.summary(),
         "groups": [],
     }
-    doc.update(res.extra)
+    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "groups")})
+    informed = res.extra.get("informed")
+    if informed:
+        from world.groups import informed_summary
+
+        k = next((i for i, t in enumerate(sc.targets) if t.sensed_by == "informed"), 0)
+        doc["informed"] = informed_summary(res.t_s, res.positions, res.targets, list(informed), k)
+    if res.extra.get("groups"):
+        doc["groups"] = res.extra["groups"]
     return _clean(doc)
 
 

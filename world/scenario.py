@@ -183,6 +183,12 @@ class Gate(_S):
 class Metrics(_S):
     collision_distance_m: Pos = 0.5
     """Two agents closer than this count as a collision."""
+    from_s: NonNeg = 0.0
+    """Summary keys *_from (connectivity_min_from, connected_fraction_from) cover t >= from_s."""
+    tracking_threshold_m: Pos = 5.0
+    """Theta_T: a group tracks its target once ||CoM - target|| <= this (t_T, D_tt)."""
+    formation_threshold_m2: Pos = 1.0
+    """Theta_F: a group is formed once the variance of its neighbour distances <= this (t_F)."""
     gate: Gate | None = None
 
 
