@@ -5,6 +5,7 @@ two informed agents leave, C = 0.98), Algorithm 3 100%. The overshoot of the inf
 is 0.52 x the initial distance without damping and 0.46 with K_dam = 10: Algorithm 2 barely
 helps (the claim "overshoot (almost) gone" does not hold with these gains)."""
 
+import numpy as np
 import pytest
 
 from world.batch import run_batch
@@ -39,8 +40,15 @@ def test_damping_term_reduces_but_does_not_remove_the_overshoot():
     assert damp["overshoot_ratio"] > 0.3               # "(almost) gone" does not reproduce
 
 
-@pytest.mark.parametrize("law", ["mia", "informed_baseline"])
-def test_uninformed_agents_never_hold_a_target_estimate(law):
-    sc = load_scenario("ch3_mia_7", [f"control.law={law!r}", "sim.steps=2000"])
-    res = run_batch(sc)
-    assert res.extra["informed"] and len(res.extra["informed"]) == 2
+@pytest.mark.integration
+@pytest.mark.parametrize("law", ["mia", "informed_baseline", "mia_relative_damping"])
+def test_processes_engine_matches_batch_with_schedule_memory_and_informed_sensing(law):
+    from world.launch import run_processes
+
+    sc = load_scenario("ch3_mia_7", [f"control.law={law!r}", "sim.steps=500", "control.schedule.0.until_s=0.4",
+                                      "targets.0.disappear_s=0.4", "targets.1.appear_s=0.4",
+                                      "targets.1.start_m=[60.0, 60.0]", "sim.record_every=50"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=7)
+    assert proc.extra["informed"] == batch.extra["informed"] and len(batch.extra["informed"]) == 2
+    assert np.abs(batch.final_q - proc.final_q).max() < 1e-9
