@@ -92,11 +92,12 @@ def make_recorder(sc: Scenario) -> Recorder:
                     from_s=sc.metrics.from_s)
 
 
-def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath]) -> None:
+def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath],
+           extra: dict[str, float] | None = None) -> None:
     truth = target_truth(paths, t_s)
     active = [tr for tr in truth if tr is not None]
     tq = active[0][0] if active else None  # CoM error against the lowest-index present target
-    row = res.recorder.observe(step, t_s, q, p, tq)
+    row = res.recorder.observe(step, t_s, q, p, tq, extra)
     res.t_s.append(t_s)
     res.positions.append(q.copy())
     res.targets.append([tr[0].tolist() if tr is not None else None for tr in truth])
@@ -104,6 +105,14 @@ def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, 
         frame = Frame(step, t_s, q.copy(), p.copy(), truth, row)
         for obs in res.observers:
             obs(frame)
+
+
+def _memory_columns(memory: dict[str, np.ndarray]) -> dict[str, float] | None:
+    """Law state worth a timeseries column (batch engine only: it sees every agent's memory)."""
+    if "agreed" not in memory:
+        return None
+    d = memory["agreed"][:, 0]
+    return {"d_alpha_mean": float(d.mean()), "d_alpha_min": float(d.min())}
 
 
 def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
@@ -129,7 +138,7 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
-            record(res, k, t, q, p, paths)
+            record(res, k, t, q, p, paths, _memory_columns(memory))
         obs = sensors.observe(q, p, t)
         sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
         gcom = global_com(obs.q, obs.p) if cfg.law_at(k) in NEEDS_GLOBAL_COM else None
@@ -143,7 +152,7 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
-        record(res, steps, steps * dt, q, p, paths)
+        record(res, steps, steps * dt, q, p, paths, _memory_columns(memory))
     res.final_q, res.final_p = q, p
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     res.wall_s = time.perf_counter() - start

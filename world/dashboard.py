@@ -197,7 +197,8 @@ class Dashboard:
             self.rec.flush(timeout_sec=30.0)
         finally:
             self.rec.disconnect()
-            if self.viewer is not None and not keep_viewer:
+            # a native viewer is the user's window: it stays open after the run
+            if self.viewer is not None and not keep_viewer and self.viewer.web_port is not None:
                 self.viewer.close()
 
 

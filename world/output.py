@@ -57,7 +57,7 @@ def write_outputs(res: RunResult, out: Path, plots: bool = True) -> dict[str, An
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     rows = res.recorder.rows
     if rows:
-        cols = list(rows[0].keys())
+        cols = list(dict.fromkeys(k for r in rows for k in r))  # columns some rows add later
         with (out / "timeseries.csv").open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
             w.writeheader()

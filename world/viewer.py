@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -35,7 +36,16 @@ class ViewerError(RuntimeError):
 
 
 def rerun_cli() -> list[str]:
-    """The ``rerun`` CLI of the installed wheel (next to this interpreter), as an argv prefix."""
+    """The ``rerun`` CLI of the installed wheel, as an argv prefix: the binary itself when found
+    (``.venv/bin/rerun`` is a Python wrapper that runs it as a child)."""
+    try:
+        import rerun_cli as _cli
+
+        binary = Path(_cli.__file__).with_name("rerun")
+        if binary.exists() and os.access(binary, os.X_OK):
+            return [str(binary)]
+    except ImportError:
+        pass
     exe = Path(sys.executable).with_name("rerun")
     if exe.exists():
         return [str(exe)]
@@ -71,7 +81,7 @@ def _wait_listening(ports: list[int], proc: subprocess.Popen, log: Path, timeout
             raise ViewerError(f"rerun viewer exited with status {proc.returncode}:\n"
                               f"{log.read_text(errors='replace')[-1500:]}")
         if time.monotonic() > deadline:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             raise ViewerError(f"rerun viewer did not listen on {pending} within {timeout_s:.0f} s")
         port = pending[0]
         try:
@@ -106,13 +116,20 @@ class ServedViewer:
         return self.proc.poll() is None
 
     def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the viewer and anything it started (it runs in its own process group)."""
         if self.proc.poll() is None:
-            self.proc.terminate()
+            self._signal(signal.SIGTERM)
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                self._signal(signal.SIGKILL)
                 self.proc.wait()
+
+    def _signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
         self.log_path.unlink(missing_ok=True)
 
     def __enter__(self) -> ServedViewer:
@@ -132,7 +149,7 @@ def _start(args: list[str], ports: list[int], bind: str, grpc_port: int, web_por
         _wait_listening(ports, proc, log, timeout_s)
     except BaseException:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
         raise
     return ServedViewer(proc, bind, grpc_port, web_port, log)

@@ -62,3 +62,17 @@ def test_three_dimensional_flock_matches_across_engines():
         "obstacles.1.center_m=[220.0, 360.0, 0.0]"])
     proc = run_processes(sc, agents_per_process=6)
     assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
+
+
+def test_adaptive_rounds_match_across_engines():
+    """The adaptive law's agreement round (3.6) travels as Round messages on nbr/<cell>/<id>/adaptive."""
+    sc = load_scenario("ch3_adaptive", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=120",
+                                        "obstacles.0.center_m=[10.0, 23.0]", "obstacles.0.radius_m=6.0",
+                                        "obstacles.1.center_m=[-12.0, 10.0]", "obstacles.1.radius_m=8.0",
+                                        "sim.record_every=40"])
+    batch = run_batch(sc)
+    rows = [r for r in batch.recorder.rows if "d_alpha_min" in r]
+    assert min(r["d_alpha_min"] for r in rows) < 0.8 * max(r["d_alpha_mean"] for r in rows)  # some shrank
+    proc = run_processes(sc, agents_per_process=5)
+    assert proc.extra["messages"]["sent"]["adaptive"] == 10 * 120
+    assert np.abs(batch.final_q - proc.final_q).max() < TOL_M

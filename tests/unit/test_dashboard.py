@@ -73,3 +73,25 @@ def test_every_claim_names_bundled_scenarios_and_is_silent_without_runs(tmp_path
     for claim in CLAIMS.values():
         assert claim.runs
         assert claim.check([], tmp_path) is None
+
+
+def test_served_viewer_binds_loopback_and_leaves_no_process_behind():
+    import os
+
+    from world.viewer import serve_viewer
+
+    v = serve_viewer()
+    pid = v.proc.pid
+    assert v.web_url.startswith("http://127.0.0.1:") and v.bind == "127.0.0.1"
+    v.close()
+    group = [p for p in os.listdir("/proc") if p.isdigit() and _pgid(int(p)) == pid]
+    assert group == [], group
+
+
+def _pgid(pid: int) -> int | None:
+    import os
+
+    try:
+        return os.getpgid(pid)
+    except OSError:
+        return None
