@@ -29,6 +29,8 @@ from agent import protocol as proto
 from agent.control.decide import DecideConfig, Sensed, View, decide, global_com, pre_exchange, round_values
 from agent.control.flocking import Edges, local_com
 from agent.control.registry import NEEDS_GLOBAL_COM
+from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL
+from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
 from agent.control.target_info import TargetBeliefs
 from agent.transport import Transport
 
@@ -59,6 +61,7 @@ class NodeSettings:
     round_deadline_s: float = 10.0
     belief_every: int = 10
     n_targets: int = 1
+    partition: PartitionConfig = PartitionConfig()
     stale_ticks: int = 5
 
 
@@ -91,6 +94,7 @@ class Node:
         self.memory: dict[str, np.ndarray] = {}
         self._ids = np.array([s.id])
         self._latest_round: dict[tuple[str, int], proto.Round] = {}
+        self.partition = (Partitioner(s.id, s.partition) if s.partition.method != "none" else None)
         self._inbox: dict[tuple[str, int], dict[int, proto.Msg]] = {}
         self._latest: dict[int, proto.State] = {}
         self._history: OrderedDict[tuple[str, int], bytes] = OrderedDict()
@@ -297,6 +301,27 @@ class Node:
             out[channel] = np.array(rows, dtype=float)
         return out
 
+    async def _partition_round(self, obs: proto.Obs, nbrs: list[proto.State]) -> None:
+        """One round of the partition protocol (channel ``sggp``), as world/batch.py runs it."""
+        part = self.partition
+        sensed = self._sensed(obs)
+        m = part.new_target(sensed.mask[0])
+        if m is not None:
+            q = np.array([obs.pos_m] + [n.pos_m for n in nbrs], dtype=float)
+            star = Edges.star(len(nbrs))
+            local = alpha_neighbour_lists(q, star.i, star.j, 1, self.s.decide.params.r_m)[0]
+            dist = float(np.linalg.norm(np.asarray(obs.pos_m, dtype=float) - sensed.pos_m[0, m]))
+            part.start(m, int(sensed.mask[0].sum()), dist, [nbrs[j - 1].id for j in local])
+        if part.active:
+            values, ints = part.outgoing(obs.tick)
+            self._publish(PARTITION_CHANNEL, obs.tick,
+                          proto.Round(obs.tick, self.s.id, 0, PARTITION_CHANNEL, values, ints), obs.pos_m)
+            if part.active:
+                got = await self.gather(PARTITION_CHANNEL, obs.tick, part.expected())
+                part.incoming({j: (msg.values, msg.ints) for j, msg in got.items()})
+        g, a = update_group(part, int(self.group[0]), bool(self.assigned[0]), sensed.mask[0])
+        self.group[0], self.assigned[0] = g, a
+
     async def step(self, obs: proto.Obs) -> None:
         s = self.s
         k = self.tick = obs.tick
@@ -326,12 +351,14 @@ class Node:
                 fresh_q[s.id] = (obs.pos_m, obs.vel_mps)
                 order = sorted(fresh_q)
                 gcom = global_com(np.array([fresh_q[j][0] for j in order]), np.array([fresh_q[j][1] for j in order]))
+        if self.partition is not None:
+            await self._partition_round(obs, nbrs)
         view = self._view(obs, sent, nbrs, gcom)
         rounds = await self._rounds(obs, view, nbrs)
         if rounds:
             view = replace(view, rounds=rounds)
         u, self.beliefs, self.memory = decide(s.decide, view, self.memory)
-        cmd = proto.Cmd(k, s.id, u[0].tolist())
+        cmd = proto.Cmd(k, s.id, u[0].tolist(), int(self.group[0]))
         cmd_payload = proto.encode(cmd)
         self._remember("cmd", k, cmd_payload)
         self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
@@ -353,7 +380,17 @@ class Node:
             id=self.s.id, sent=dict(self.sent), received=dict(self.received),
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
+            partition=self._partition_counts(),
         )
+
+    def _partition_counts(self) -> dict[str, int]:
+        part = self.partition
+        if part is None:
+            return {}
+        agent = part.agent
+        return {"events": part.events_started, "rounds": part.rounds,
+                "messages": agent.sent if agent is not None else 0,
+                "joined": int(bool(part.joined_events)), "seed": int(bool(agent is not None and agent.is_seed))}
 
     def stop(self) -> None:
         if self._obs.full():

@@ -141,6 +141,8 @@ class Cmd(Msg):
     id: int
     accel_mps2: list[float]
     """Commanded acceleration u [m/s^2; world frame]."""
+    group: int = -1
+    """Index of the target the agent tracks (its group), for the world's metrics; -1: none."""
 
 
 class Belief(Msg):
@@ -493,6 +495,8 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """Neighbours dropped from a round at the deadline."""
     dead_drops: int
     """Neighbours dropped from a round because their liveliness token vanished."""
+    partition: dict[str, int] = {}
+    """Partition protocol counters: events, rounds, messages, joined (0/1), seed (0/1)."""
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)

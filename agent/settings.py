@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from agent.control.registry import NEEDS_GLOBAL_COM
 from agent.node import NodeSettings
+from agent.partition.runtime import PartitionConfig
 
 __all__ = ["node_settings", "CELL_MARGIN"]
 
@@ -20,6 +21,7 @@ def node_settings(sc, run: str, agent_id: int) -> NodeSettings:
         run=run, id=agent_id, n_agents=sc.swarm.n, dim=sc.sim.dim, decide=cfg,
         needs_global_com=bool(set(cfg.laws()) & NEEDS_GLOBAL_COM), n_targets=max(1, len(sc.targets)),
         cell_side_m=comm,
+        partition=PartitionConfig(sc.partition.method, sc.swarm.n, sc.partition.rs_seed),
         listen_radius_m=comm * (1.0 + CELL_MARGIN), clock=sc.sim.clock, comm_range_m=comm,
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,

@@ -15,6 +15,7 @@ import numpy as np
 from agent.control.decide import DecideConfig, View, decide, global_com, pre_exchange, round_values
 from agent.control.registry import NEEDS_GLOBAL_COM
 from agent.control.target_info import TargetBeliefs
+from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
 from world.metrics import Recorder
 from world.observe import Sensors, target_truth
 from world.physics import TargetPath, initial_state, integrate, obstacle_arrays
@@ -62,6 +63,8 @@ class RunResult:
     extra: dict[str, object] = field(default_factory=dict)
     observers: list[Observer] = field(default_factory=list)
     """Called at every recorded step (outside the control loop's maths)."""
+    groups: list[np.ndarray] = field(default_factory=list)
+    """Recorded group (tracked target index) per agent, one (n,) array per recorded step."""
 
 
 def decide_config(sc: Scenario) -> DecideConfig:
@@ -93,18 +96,62 @@ def make_recorder(sc: Scenario) -> Recorder:
 
 
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath],
-           extra: dict[str, float] | None = None) -> None:
+           extra: dict[str, float] | None = None, groups: np.ndarray | None = None) -> None:
     truth = target_truth(paths, t_s)
     active = [tr for tr in truth if tr is not None]
     tq = active[0][0] if active else None  # CoM error against the lowest-index present target
+    if groups is not None and len(paths) > 1:
+        extra = dict(extra or {})
+        for g, tr in enumerate(truth):
+            members = np.asarray(groups) == g
+            extra[f"size_g{g}"] = float(members.sum())
+            extra[f"com_error_g{g}"] = (float(np.linalg.norm(q[members].mean(axis=0) - tr[0]))
+                                        if tr is not None and members.any() else float("nan"))
     row = res.recorder.observe(step, t_s, q, p, tq, extra)
     res.t_s.append(t_s)
     res.positions.append(q.copy())
     res.targets.append([tr[0].tolist() if tr is not None else None for tr in truth])
+    if groups is not None:
+        res.groups.append(np.asarray(groups).copy())
     if res.observers:
-        frame = Frame(step, t_s, q.copy(), p.copy(), truth, row)
+        frame = Frame(step, t_s, q.copy(), p.copy(), truth, row, None if groups is None else np.asarray(groups).copy())
         for obs in res.observers:
             obs(frame)
+
+
+def _partition_round(k: int, parts: list[Partitioner], obs, group: np.ndarray, assigned: np.ndarray, r_m: float,
+                     res: RunResult) -> None:
+    """One partition round for every agent, exactly as each node runs it (in id order)."""
+    n = len(parts)
+    mask = obs.sensed.mask
+    nbrs = alpha_neighbour_lists(obs.q, obs.edges.i, obs.edges.j, n, r_m)
+    for i, part in enumerate(parts):
+        m = part.new_target(mask[i])
+        if m is not None:
+            dist = float(np.linalg.norm(obs.q[i] - obs.sensed.pos_m[i, m]))
+            part.start(m, int(mask[i].sum()), dist, nbrs[i])
+            res.extra.setdefault("partition_events", {}).setdefault(str(m), k)
+    payloads = {i: part.outgoing(k) for i, part in enumerate(parts) if part.active}
+    for i, part in enumerate(parts):
+        if part.active:
+            part.incoming({j: payloads[j] for j in part.expected() if j in payloads})
+    for i, part in enumerate(parts):
+        group[i], assigned[i] = update_group(part, int(group[i]), bool(assigned[i]), mask[i])
+
+
+def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
+    """Cost of the partition protocol (a distributed algorithm's cost is part of its result)."""
+    agents = [p.agent for p in parts if p.agent is not None]
+    return {
+        "method": parts[0].cfg.method,
+        "events": max(p.events_started for p in parts),
+        "rounds": max((p.rounds for p in parts), default=0),
+        "messages": sum(a.sent for a in agents),
+        "messages_by_kind": {k: sum(a.sent_by_kind.get(k, 0) for a in agents)
+                             for k in sorted({k for a in agents for k in a.sent_by_kind})},
+        "seed": next((a.id for a in agents if a.is_seed), None),
+        "selected": sorted(p.id for p in parts if p.joined_events),
+    }
 
 
 def _memory_columns(memory: dict[str, np.ndarray]) -> dict[str, float] | None:
@@ -134,13 +181,17 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     group = np.zeros(n, dtype=np.int64)
     assigned = np.zeros(n, dtype=bool)
     memory: dict[str, np.ndarray] = {}
+    pcfg = PartitionConfig(sc.partition.method, n, sc.partition.rs_seed)
+    parts = [Partitioner(i, pcfg) for i in range(n)] if pcfg.method != "none" else []
     res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
-            record(res, k, t, q, p, paths, _memory_columns(memory))
+            record(res, k, t, q, p, paths, _memory_columns(memory), group)
         obs = sensors.observe(q, p, t)
         sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
+        if parts:
+            _partition_round(k, parts, obs, group, assigned, cfg.params.r_m, res)
         gcom = global_com(obs.q, obs.p) if cfg.law_at(k) in NEEDS_GLOBAL_COM else None
         view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
                     obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=group)
@@ -152,7 +203,9 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
-        record(res, steps, steps * dt, q, p, paths, _memory_columns(memory))
+        record(res, steps, steps * dt, q, p, paths, _memory_columns(memory), group)
+    if parts:
+        res.extra["partition"] = partition_stats(parts)
     res.final_q, res.final_p = q, p
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     res.wall_s = time.perf_counter() - start

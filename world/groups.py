@@ -8,6 +8,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from world.metrics import connectivity
+
 __all__ = ["informed_summary", "formation_variance", "group_summary"]
 
 
@@ -37,11 +39,12 @@ def informed_summary(t_s: list[float], positions: list[np.ndarray], targets: lis
 
 
 def formation_variance(q: np.ndarray, r: float) -> float:
-    """Var(||q_i - q_j||) over the edges within r of one group (t_F's condition, Section 3.3.3)."""
+    """Var(||q_i - q_j||) over the edges within r of one group (t_F's condition, Section 3.3.3);
+    inf while the group's own graph is not connected (it has not formed *a* network yet)."""
     if len(q) < 2:
         return 0.0
     pairs = cKDTree(q).query_pairs(r, output_type="ndarray")
-    if len(pairs) == 0:
+    if len(pairs) == 0 or connectivity(q, r) < 1.0:
         return math.inf
     dist = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1)
     return float(np.var(dist))

@@ -39,15 +39,21 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
         "summary": res.recorder.summary(),
         "groups": [],
     }
-    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "groups")})
+    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition")})
     informed = res.extra.get("informed")
     if informed:
         from world.groups import informed_summary
 
         k = next((i for i, t in enumerate(sc.targets) if t.sensed_by == "informed"), 0)
         doc["informed"] = informed_summary(res.t_s, res.positions, res.targets, list(informed), k)
-    if res.extra.get("groups"):
-        doc["groups"] = res.extra["groups"]
+    if res.groups and any(len(set(g.tolist())) > 1 for g in res.groups):
+        from world.groups import group_summary
+
+        split = next(k for k, g in enumerate(res.groups) if len(set(g.tolist())) > 1)
+        prm = sc.control
+        doc["groups"] = group_summary(res.t_s, res.positions, res.targets, res.groups, prm.k * prm.d_m,
+                                      sc.metrics.tracking_threshold_m, sc.metrics.formation_threshold_m2, split)
+        doc["partition"] = {**res.extra.get("partition", {}), "split_t_s": res.t_s[split]}
     return _clean(doc)
 
 

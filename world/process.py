@@ -171,6 +171,7 @@ class WorldServer:
         n, dim = q.shape
         dt, steps = sc.sim.dt_s, sc.sim.steps
         sensors = Sensors(sc, paths)
+        groups = np.zeros(n, dtype=np.int64)
         res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc),
                         observers=self.observers)
         period = 1.0 / sc.sim.realtime_hz
@@ -183,7 +184,7 @@ class WorldServer:
         for k in range(steps):
             t = k * dt
             if k % sc.sim.record_every == 0:
-                record(res, k, t, q, p, paths)
+                record(res, k, t, q, p, paths, groups=groups.copy())
                 self._publish_truth(k, t, q, p, paths)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
@@ -193,6 +194,7 @@ class WorldServer:
                 cmds = await self._collect_cmds(k, live)
                 for i, c in cmds.items():
                     u[i] = c.accel_mps2
+                    groups[i] = c.group
                 self._cmds.pop(k, None)
             else:
                 next_tick += period
@@ -200,10 +202,11 @@ class WorldServer:
                 for i, c in self._latest_cmd.items():
                     if c.tick >= k - 5:
                         u[i] = c.accel_mps2
+                        groups[i] = c.group
             q, p = integrate(q, p, u, dt)
             if self.progress is not None:
                 self.progress(k + 1, steps)
-        record(res, steps, steps * dt, q, p, paths)
+        record(res, steps, steps * dt, q, p, paths, groups=groups.copy())
         self._publish_truth(steps, steps * dt, q, p, paths)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
@@ -236,7 +239,21 @@ class WorldServer:
             "recovered": sum(st.recovered for st in self.stats.values()) + self.cmd_recovered,
             "deadline_drops": sum(st.deadline_drops for st in self.stats.values()) + self.cmd_missing,
             "stats_from_agents": len(self.stats),
+            **self._partition_counts(),
         }
+
+    def _partition_counts(self) -> dict[str, object]:
+        parts = {j: st.partition for j, st in self.stats.items() if st.partition}
+        if not parts:
+            return {}
+        return {"partition": {
+            "method": self.sc.partition.method,
+            "events": max(p.get("events", 0) for p in parts.values()),
+            "rounds": max(p.get("rounds", 0) for p in parts.values()),
+            "messages": sum(p.get("messages", 0) for p in parts.values()),
+            "seed": next((j for j, p in sorted(parts.items()) if p.get("seed")), None),
+            "selected": sorted(j for j, p in parts.items() if p.get("joined")),
+        }}
 
 
 async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,

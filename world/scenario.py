@@ -145,6 +145,15 @@ class Informed(_S):
     ids: list[int] = msgspec.field(default_factory=list)
 
 
+class Partition(_S):
+    """Splitting the network when a new target appears (Section 3.3)."""
+
+    method: Literal["none", "sggp", "rs"] = "none"
+    """sggp: seed-growing graph partition by message passing; rs: random selection baseline."""
+    rs_seed: int = 0
+    """RS: the pre-shared seed every agent draws the same selection from."""
+
+
 class Obstacle(_S):
     center_m: Vec
     radius_m: Pos
@@ -212,6 +221,7 @@ class Scenario(_S):
     targets: list[Target] = msgspec.field(default_factory=list)
     obstacles: list[Obstacle] = msgspec.field(default_factory=list)
     informed: Informed = msgspec.field(default_factory=Informed)
+    partition: Partition = msgspec.field(default_factory=Partition)
     radio: Radio = msgspec.field(default_factory=Radio)
     sensing: Sensing = msgspec.field(default_factory=Sensing)
     metrics: Metrics = msgspec.field(default_factory=Metrics)

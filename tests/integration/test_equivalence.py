@@ -76,3 +76,22 @@ def test_adaptive_rounds_match_across_engines():
     proc = run_processes(sc, agents_per_process=5)
     assert proc.extra["messages"]["sent"]["adaptive"] == 10 * 120
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
+
+
+@pytest.mark.parametrize("method", ["sggp", "rs"])
+def test_partition_selects_the_same_agents_on_both_engines(method):
+    """SGGP by message passing between Zenoh nodes selects exactly what the batch engine's
+    reference run of the same protocol selects, and the trajectories stay identical."""
+    sc = load_scenario("ch3_sggp", [
+        "swarm.n=24", "swarm.box_max_m=[30.0, 30.0]", "sim.steps=1300", "sim.record_every=50",
+        "targets.0.offset_m=[15.0, 15.0]", "targets.0.velocity_mps=[5.0, 0.0]", "targets.0.amplitude_m=[0.0, 0.0]",
+        "targets.1.offset_m=[15.0, -60.0]", "targets.1.appear_s=2.2", f"partition.method={method!r}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=12)
+    b, p = batch.extra["partition"], proc.extra["partition"]
+    assert len(b["selected"]) == 12
+    assert p["selected"] == b["selected"]
+    if method == "sggp":
+        assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
+    assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
+    assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
