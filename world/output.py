@@ -49,7 +49,11 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
     if res.groups and any(len(set(g.tolist())) > 1 for g in res.groups):
         from world.groups import group_summary
 
-        split = next(k for k, g in enumerate(res.groups) if len(set(g.tolist())) > 1)
+        # Groups are measured from the end of the split: the first recorded step after the first
+        # appearing target's partition finished (appear time + the protocol's rounds).
+        appear = min((t.appear_s for t in sc.targets if t.appear_s > 0), default=0.0)
+        done_t = appear + res.extra.get("partition", {}).get("rounds", 0) * sc.sim.dt_s
+        split = next((k for k, t in enumerate(res.t_s) if t > done_t + 1e-9), len(res.t_s) - 1)
         prm = sc.control
         doc["groups"] = group_summary(res.t_s, res.positions, res.targets, res.groups, prm.k * prm.d_m,
                                       sc.metrics.tracking_threshold_m, sc.metrics.formation_threshold_m2, split)

@@ -81,6 +81,8 @@ class Partitioner:
     rounds: int = 0
     events_started: int = 0
     joined_events: list[int] = field(default_factory=list)
+    applied: int = -1
+    """The event whose group switch has been applied."""
 
     @property
     def active(self) -> bool:
@@ -148,9 +150,10 @@ def alpha_neighbour_lists(q: np.ndarray, edges_i: np.ndarray, edges_j: np.ndarra
 
 def update_group(part: Partitioner, group: int, assigned: bool, sensed: np.ndarray) -> tuple[int, bool]:
     """Apply a finished event (join the new group) and merging (the group's target is gone)."""
-    if part.joined_events and part.joined_events[-1] == part.event and not part.active and part.event >= 0:
-        if group != part.event or not assigned:
-            group, assigned = part.event, True
+    if part.joined_events and part.joined_events[-1] == part.event and not part.active \
+            and part.applied != part.event:
+        group, assigned = part.event, True
+        part.applied = part.event  # once: a later merge must not be undone
     if assigned and not (0 <= group < len(sensed) and sensed[group]):
         assigned = False  # merge: back to the lowest-index target present (pre_exchange's rule)
     return group, assigned
