@@ -29,10 +29,12 @@ class RunSpec:
     overrides: tuple[str, ...] = ()
     quick_overrides: tuple[str, ...] = ()
     """Extra overrides for ``--quick`` (fewer steps, agents or recorded frames)."""
+    tag: str = ""
+    """Tells apart runs of one scenario and law with different overrides (folder suffix)."""
 
     @property
     def folder(self) -> str:
-        return f"{self.scenario}-{self.law}"
+        return f"{self.scenario}-{self.law}" + (f"-{self.tag}" if self.tag else "")
 
 
 @dataclass
@@ -88,7 +90,7 @@ def run_specs() -> list[RunSpec]:
     seen: dict[tuple, RunSpec] = {}
     for c in CLAIMS.values():
         for s in c.runs:
-            seen.setdefault((s.scenario, s.law, s.overrides), s)
+            seen.setdefault((s.scenario, s.law, s.overrides, s.tag), s)
     return list(seen.values())
 
 
@@ -111,10 +113,18 @@ def load_run(path: Path) -> Run:
     return Run(path, doc, series)
 
 
-def find(runs: list[Run], scenario: str, law: str | None = None) -> Run | None:
-    """The last run of ``scenario`` (under ``law``) in ``runs``."""
-    hits = [r for r in runs if r.scenario == scenario and (law is None or r.law == law)]
+def find(runs: list[Run], scenario: str, law: str | None = None, tag: str | None = None) -> Run | None:
+    """The last run of ``scenario`` (under ``law``; with ``tag``: the folder ending in it) in ``runs``.
+    Without a tag, runs from tagged folders are not matched."""
+    def tagged(r: Run, t: str) -> bool:
+        return r.path.name.endswith(f"-{t}")
+
+    hits = [r for r in runs if r.scenario == scenario and (law is None or r.law == law)
+            and (tagged(r, tag) if tag else not any(tagged(r, t) for t in _TAGS))]
     return hits[-1] if hits else None
+
+
+_TAGS = ("nodamp", "rs")
 
 
 # --------------------------------------------------------------------------- figures
@@ -248,3 +258,125 @@ register(Claim("C2.2", "120 agents, sine and circle targets, two obstacles with 
                      for name in ("ch2_sine", "ch2_circle") for law in _C22_LAWS), _c22))
 register(Claim("C2.3", "In free space the CoM of Single-CoM converges exponentially to the target (Theorem 2).",
                (RunSpec("ch2_free_space", "single_com", quick_overrides=("sim.record_every=20",)),), _c23))
+
+
+# --------------------------------------------------------------------------- Chapter 3
+
+def _c31(runs: list[Run], figdir: Path) -> Verdict | None:
+    base, mia, nodamp = (find(runs, "ch3_mia", "informed_baseline"), find(runs, "ch3_mia", "mia"),
+                         find(runs, "ch3_mia", "mia", "nodamp"))
+    if base is None or mia is None:
+        return None
+    sb, sm = base.summary, mia.summary
+    keep = sm.get("connectivity_min_from") == 1.0
+    breaks = (sb.get("connectivity_min_from") or 1.0) < 1.0
+    text = (f"after the rendezvous: (3.1) connected {sb.get('connected_fraction_from', 0):.0%} of the time "
+            f"(min C = {sb.get('connectivity_min_from', 0):.2f}), Algorithm 3 {sm.get('connected_fraction_from', 0):.0%} "
+            f"(min C = {sm.get('connectivity_min_from', 0):.2f})")
+    holds = keep and breaks
+    note = "connectivity holds in a band of tracking gain (c1_t = 3 here; from c1_t = 5 Algorithm 3 also breaks, then reconnects)"
+    if nodamp is not None and mia.doc.get("informed") and nodamp.doc.get("informed"):
+        od, om = nodamp.doc["informed"]["overshoot_ratio"], mia.doc["informed"]["overshoot_ratio"]
+        text += f"; informed agents' overshoot {od:.2f} x the initial distance without damping, {om:.2f} with it"
+        gone = om < 0.1
+        holds = holds and gone
+        note += "; the overshoot is not '(almost) gone' with the damping term (Algorithm 2 damps absolute velocity)"
+    figs = [_plot_series({"(3.1)": base, "Algorithm 3": mia}, "connectivity", figdir / "c3_1_connectivity.png",
+                         "C3.1: connectivity C(t), 2 of 50 informed", "C(t)", shade=None)]
+    return Verdict(text, bool(holds), figs, note)
+
+
+def _c32(runs: list[Run], figdir: Path) -> Verdict | None:
+    ada, reg = find(runs, "ch3_adaptive", "adaptive"), find(runs, "ch3_adaptive", "no_com")
+    if ada is None or reg is None:
+        return None
+    sa, sr = ada.summary, reg.summary
+    holds = (sa["connectivity_final"] == 1.0 and sr["connectivity_final"] < 1.0
+             and sa["com_error_final"] < 0.3 * sr["com_error_final"])
+    shrink = ""
+    if "d_alpha_min" in ada.series:
+        d = ada.series["d_alpha_min"]
+        shrink = f"; smallest d_i^alpha {np.nanmin(d):.2f} vs {np.nanmax(d):.2f} (sigma-norm units), recovered at the end"
+    figs = [_plot_series({"adaptive (3.12)": ada, "regular (2.38)": reg}, "com_error", figdir / "c3_2_com_error.png",
+                         "C3.2: CoM error through an 18 m gap", "CoM error [m]")]
+    return Verdict(f"final C = {sa['connectivity_final']:.2f} (adaptive) vs {sr['connectivity_final']:.2f} (regular); "
+                   f"final CoM error {sa['com_error_final']:.1f} vs {sr['com_error_final']:.1f} m; agents past the gap "
+                   f"{sa.get('past_gap_final')} vs {sr.get('past_gap_final')}{shrink}", bool(holds), figs,
+                   "gap layout ours (18 m, ~2.6 d): with 12 m both laws leave agents stuck, with 24 m both pass")
+
+
+def _group_line(doc: dict) -> str:
+    def fmt(x: float | None, unit: str = " s") -> str:
+        return "never" if x is None else f"{x:.2f}{unit}"
+
+    return "; ".join(f"G{g['id']}: n = {g['size']}, t_T = {fmt(g['tracking_time_s'])}, t_F = "
+                     f"{fmt(g['formation_time_s'])}, D_tt = {fmt(g['travel_distance'], '')}"
+                     for g in doc.get("groups", []))
+
+
+def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
+    sg, rs = find(runs, "ch3_sggp", "no_com"), find(runs, "ch3_sggp", "no_com", "rs")
+    if sg is None or rs is None:
+        return None
+    gs = sg.doc.get("groups", [])
+    part = sg.doc.get("partition", {})
+    exact = [g["size"] for g in gs] == [60, 60]
+    formed = all(g["formation_time_s"] == 0.0 for g in gs)
+    t_sggp = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or 0.0) for g in gs)
+    t_rs = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or math.inf) for g in rs.doc.get("groups", []))
+    holds = exact and formed and t_sggp < t_rs
+    figs = [_plot_series({"SGGP G1": sg, "RS G1": rs}, "com_error_g1", figdir / "c3_3_group2_error.png",
+                         "C3.3: group 2's CoM error to target 2", "error [m]", shade=None)]
+    return Verdict(f"SGGP ({part.get('rounds')} rounds, {part.get('messages')} messages): {_group_line(sg.doc)}; "
+                   f"RS: {_group_line(rs.doc)}; sum of max(t_T, t_F): SGGP {t_sggp:.2f} s vs RS "
+                   f"{'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}", bool(holds), figs,
+                   "Theta_T = 40 m, Theta_F = 1 m^2 (ours); RS here is one draw (swarm run --repeat 50 "
+                   "--repeat-key partition.rs_seed averages it): its random halves stay interleaved, held by the "
+                   "alpha cohesion, so Table 3.1's finite RS times do not reproduce")
+
+
+def _c34(runs: list[Run], figdir: Path) -> Verdict | None:
+    merge = find(runs, "ch3_sggp_merge", "no_com")
+    multi, no = find(runs, "ch3_sggp_multi_com", "multi_com"), find(runs, "ch3_sggp_multi_com", "no_com")
+    if merge is None:
+        return None
+    final = [g["final_size"] for g in merge.doc.get("groups", [])]
+    sm = merge.summary
+    holds = final[:1] == [sum(final)] and sm["connectivity_final"] == 1.0 and sm["com_error_final"] < 15.0
+    text = (f"after target 2 vanishes: final group sizes {final}, C = {sm['connectivity_final']:.2f}, "
+            f"CoM error to target 1 {sm['com_error_final']:.1f} m")
+    figs = []
+    if multi is not None and no is not None:
+        def window(run: Run, key: str) -> float:
+            near = run.series.get("near_obstacle")
+            vals = run.series.get(key)
+            return float(np.nanmean(vals[near > 0])) if vals is not None and near is not None and (near > 0).any() else math.nan
+        wm = [window(multi, f"com_error_g{g}") for g in (0, 1)]
+        wn = [window(no, f"com_error_g{g}") for g in (0, 1)]
+        better = all(a < b for a, b in zip(wm, wn))
+        holds = holds and better
+        text += (f"; 60 agents, group CoM errors near obstacles Multi-CoM {wm[0]:.1f} / {wm[1]:.1f} m vs No-CoM "
+                 f"{wn[0]:.1f} / {wn[1]:.1f} m")
+        figs.append(_plot_series({"SGGP + Multi-CoM": multi, "SGGP + No-CoM": no}, "com_error_g0",
+                                 figdir / "c3_4_multi_com_group1.png", "C3.4: group 1 CoM error", "error [m]"))
+    return Verdict(text, bool(holds), figs)
+
+
+_Q = ("sim.record_every=20",)
+register(Claim("C3.1", "Minority of informed agents: Algorithm 3 keeps C(t) = 1, (3.1) breaks the network; the "
+               "damping term removes (almost) the informed agents' overshoot.",
+               (RunSpec("ch3_mia", "informed_baseline", quick_overrides=_Q), RunSpec("ch3_mia", "mia", quick_overrides=_Q),
+                RunSpec("ch3_mia", "mia", ("control.K_dam=0",), _Q, tag="nodamp")), _c31))
+register(Claim("C3.2", "Adaptive flocking shrinks through a gap narrower than the lattice and recovers; regular "
+               "flocking (2.38) gets stuck or fragments.",
+               (RunSpec("ch3_adaptive", "adaptive", quick_overrides=_Q), RunSpec("ch3_adaptive", "no_com", quick_overrides=_Q)),
+               _c32))
+register(Claim("C3.3", "SGGP splits off exactly n/2 agents by message passing; both groups keep their lattice "
+               "(t_F = 0), versus random selection that needs time to re-form (Table 3.1).",
+               (RunSpec("ch3_sggp", "no_com", quick_overrides=_Q),
+                RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs")), _c33))
+register(Claim("C3.4", "SGGP merge: when target 2 disappears its group rejoins group 1 and the whole network tracks "
+               "target 1; SGGP + Multi-CoM tracks better than SGGP + No-CoM in the obstacle space.",
+               (RunSpec("ch3_sggp_merge", "no_com", quick_overrides=_Q),
+                RunSpec("ch3_sggp_multi_com", "multi_com", quick_overrides=_Q),
+                RunSpec("ch3_sggp_multi_com", "no_com", quick_overrides=_Q)), _c34))

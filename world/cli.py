@@ -104,6 +104,39 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
     return doc
 
 
+def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: Path) -> int:
+    from tqdm import tqdm
+
+    from world.repeat import run_repeat
+
+    if args.repeat < 1:
+        raise ScenarioError("--repeat: must be >= 1")
+    base = sc.seed if args.repeat_key == "seed" else 0
+    load_scenario(args.scenario, overrides + [f"{args.repeat_key}={base}"], seed=None)  # a bad key fails now
+    bar = tqdm(total=args.repeat, desc=f"{sc.name} x{args.repeat} ({args.repeat_key})", unit="run",
+               file=sys.stderr, disable=args.quiet)
+
+    def one(s: Scenario, d: Path) -> dict:
+        doc = _run(s, args.engine, d, quiet=True, plots=False, args=None)
+        bar.update(1)
+        return doc
+
+    seed_over = [f"seed={args.seed}"] if args.seed is not None and args.repeat_key != "seed" else []
+    doc = run_repeat(lambda o: load_scenario(args.scenario, o), overrides + seed_over, args.repeat_key, base,
+                     args.repeat, one, out)
+    bar.close()
+    s = doc["summary"]
+    show = [k for k in ("com_error_mean", "connected_fraction", "collisions") if s.get(k) and s[k]["mean"] is not None]
+    print(f"{doc['scenario']} x{doc['repeat']} ({doc['repeat_key']} = {doc['repeat_values'][0]}..): " +
+          ", ".join(f"{k}={s[k]['mean']:.3g}+-{s[k]['std']:.2g}" for k in show))
+    for g in doc["groups"]:
+        tt, tf = g["tracking_time_s"], g["formation_time_s"]
+        print(f"  group {g['id']}: t_T mean {tt['mean']} ({tt['missing']} never), t_F mean {tf['mean']} "
+              f"({tf['missing']} never), D_tt mean {g['travel_distance']['mean']}")
+    print(f"results in {out}/ (metrics.json with mean and spread, run-*/)")
+    return 0
+
+
 def _default_out(sc: Scenario, engine: str) -> Path:
     return Path("runs") / f"{sc.name}-{sc.control.law}-{engine}-{time.strftime('%Y%m%d-%H%M%S')}"
 
@@ -170,6 +203,10 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario key, e.g. --set swarm.n=60 --set control.law=no_com")
+    run.add_argument("--repeat", type=int, default=None, metavar="R",
+                     help="run R times varying --repeat-key; metrics.json gets mean and spread")
+    run.add_argument("--repeat-key", default="seed", metavar="KEY",
+                     help="the key varied by --repeat (default seed; e.g. partition.rs_seed)")
     run.add_argument("--agents-per-process", type=int, default=None,
                      help="processes engine: node actors per OS process (each still a separate Zenoh node)")
     run.add_argument("--no-plots", action="store_true")
@@ -201,6 +238,16 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
+    sw = sub.add_parser("sweep", help="grid of noise/radio settings x laws x repeats (batch engine, parallel)")
+    sw.add_argument("scenario", help="scenario name or .toml path")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="a scenario key or alias (noise.sigma, noise.bound) and its values (repeatable)")
+    sw.add_argument("--laws", default="no_com,multi_com_shrink,multi_com_cohesion", help="comma-separated laws")
+    sw.add_argument("--repeat", type=int, default=1, metavar="R", help="seeds seed..seed+R-1 per cell")
+    sw.add_argument("--workers", type=int, default=2, help="worker processes (spawned)")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    sw.add_argument("--out", type=Path, default=None, help="folder (default runs/sweep-<name>-<time>)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
@@ -211,6 +258,10 @@ def main(argv: list[str] | None = None) -> int:
             for name in scenario_names():
                 print(f"{name:24s} {load_scenario(name).description}")
             return 0
+        if args.verb == "sweep":
+            from world.sweep import main as sweep_main
+
+            return sweep_main(args)
         if args.verb == "bench":
             from bench.suite import main as bench_main
 
@@ -233,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
             overrides.append(f"process.agents_per_process={args.agents_per_process}")
         sc = load_scenario(args.scenario, overrides, seed=args.seed)
         out = args.out or _default_out(sc, args.engine)
+        if args.repeat is not None:
+            return _repeat(args, sc, overrides, out)
         doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
         _print_summary(doc, out)
         return 0

@@ -88,3 +88,21 @@ def test_sggp_with_multi_com_tracks_better_in_the_obstacle_space():
 
     multi, no = window_errors("multi_com"), window_errors("no_com")
     assert multi[0] < 0.7 * no[0] and multi[1] < 0.7 * no[1]
+
+
+def test_repeat_averages_random_selection(tmp_path, capsys):
+    import json
+
+    from world.cli import main
+
+    code = main(["run", "ch3_sggp", "--repeat", "3", "--repeat-key", "partition.rs_seed", "--quiet",
+                 "--set", "partition.method='rs'", "--set", "swarm.n=20", "--set", "swarm.box_max_m=[30.0, 30.0]",
+                 "--set", "sim.steps=300", "--set", "targets.1.appear_s=0.2", "--out", str(tmp_path)])
+    assert code == 0
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["repeat"] == 3 and doc["repeat_values"] == [0, 1, 2]
+    assert doc["summary"]["collisions"]["n"] == 3
+    assert [g["size"]["mean"] for g in doc["groups"]] == [10.0, 10.0]
+    selections = {tuple(json.loads((tmp_path / f"run-00{i}" / "metrics.json").read_text())["partition"]["selected"])
+                  for i in range(3)}
+    assert len(selections) == 3  # a different random half each time

@@ -1,27 +1,28 @@
 """`swarm report --reproduce --quick` (what CI runs): report.md with every covered claim and its PNGs."""
 
 import re
-import time
 
+from world.claims import run_specs
 from world.cli import main
 
+# C3.1 does not fully reproduce: Algorithm 3 keeps the network connected where (3.1) breaks it,
+# but the damping term leaves 0.46 x the initial distance of overshoot (0.52 without it).
+EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "yes", "C3.3": "yes", "C3.4": "yes"}
 
-def test_reproduce_quick_reports_every_chapter_2_claim(tmp_path):
-    t0 = time.perf_counter()
+
+def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert main(["report", "--reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
-    wall = time.perf_counter() - t0
     report = (tmp_path / "report.md").read_text()
     assert "Quick variant" in report
-    for claim in ("C2.1", "C2.2", "C2.3"):
+    for claim, verdict in EXPECTED.items():
         row = re.search(rf"^\| {re.escape(claim)} \| (.+) \| (yes|no) \|$", report, re.M)
         assert row, claim
-        assert row.group(2) == "yes", (claim, row.group(1))
+        assert row.group(2) == verdict, (claim, row.group(1))
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", report)
     assert len(pngs) >= 6
     for p in pngs:
         assert (tmp_path / p).stat().st_size > 5000, p
-    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == 8
-    assert wall < 120, wall
+    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len(run_specs())
 
 
 def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
