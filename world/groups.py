@@ -73,7 +73,11 @@ def group_summary(t_s: list[float], positions: list[np.ndarray], targets: list[l
                 t_track = t_s[k] - t0
             if t_form is None and formation_variance(q, r) <= theta_f:
                 t_form = t_s[k] - t0
+        final_members = np.flatnonzero(final == g)
         out.append({"id": int(g), "target": int(g), "size": int(len(members)), "members": members.tolist(),
+                    "connectivity_at_split": connectivity(positions[split_index][members], r) if len(members) else None,
+                    "connectivity_final": (connectivity(positions[-1][final_members], r)
+                                           if len(final_members) else None),
                     "tracking_time_s": t_track, "formation_time_s": t_form,
                     "travel_distance": travel if t_track is not None else None,
                     "final_size": int(np.sum(final == g))})

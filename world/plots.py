@@ -122,6 +122,9 @@ def _draw_obstacles(ax: "Axes", centers: np.ndarray, radii: np.ndarray) -> None:
         ax.add_collection(PatchCollection(patches, facecolor="0.55", edgecolor="0.3", lw=0.6, zorder=1))
 
 
+_GROUP_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+
+
 def _snapshots(result: "RunResult", path: Path) -> Path:
     sc = result.scenario
     centers, radii = obstacle_arrays(sc)
@@ -138,7 +141,17 @@ def _snapshots(result: "RunResult", path: Path) -> Path:
             if len(pairs):
                 ax.add_collection(LineCollection(q[pairs], colors="tab:blue", linewidths=0.5, alpha=0.6, zorder=2))
         _draw_obstacles(ax, centers, radii)
-        ax.scatter(q[:, 0], q[:, 1], s=9, c="tab:blue", edgecolors="none", zorder=3, label="agents")
+        groups = result.groups[k] if k < len(result.groups) else np.zeros(len(q), dtype=int)
+        informed = np.zeros(len(q), dtype=bool)
+        informed[list(result.extra.get("informed") or [])] = True
+        for g in sorted(set(groups.tolist())):
+            sel = (groups == g) & ~informed
+            label = "agents" if len(set(groups.tolist())) == 1 else f"group {g} (target {g + 1})"
+            ax.scatter(q[sel, 0], q[sel, 1], s=9, color=_GROUP_COLOURS[g % len(_GROUP_COLOURS)],
+                       edgecolors="none", zorder=3, label=label)
+        if informed.any():
+            ax.scatter(q[informed, 0], q[informed, 1], s=30, marker="s", color="tab:orange", edgecolors="k",
+                       linewidths=0.5, zorder=4, label="informed")
         for j, tr in enumerate(trails):
             ax.plot(tr[: k + 1, 0], tr[: k + 1, 1], color="tab:red", lw=1.0, zorder=2, label="target trail" if j == 0 else None)
             if np.isfinite(tr[k]).all():
