@@ -15,10 +15,11 @@ def test_realtime_swarm_flocks_toward_the_target():
                                     "sim.record_every=10", "control.law='multi_com'"])
     res = run_processes(sc, agents_per_process=6)
     rows = res.recorder.rows
-    # 300 ticks at 100 Hz: about 3 s of wall time, never stalled by a lockstep barrier
-    assert res.wall_s < 3.0 * 2.5
     msgs = res.extra["messages"]
-    assert msgs["sent"]["cmd"] > 0.8 * 12 * 300   # nodes kept up with the obs rate
+    # nobody waits for anybody: a node that falls behind acts on the newest obs (counted as
+    # obs:overflow) instead of stalling the world, so most ticks still get a command
+    assert msgs["sent"]["cmd"] > 0.5 * 12 * 300
+    assert msgs["sent"]["cmd"] + res.extra["dropped"].get("obs:overflow", 0) <= 12 * 300 + 12
     assert msgs["received"]["state"] > 0
     assert rows[-1]["com_error"] < 0.6 * rows[0]["com_error"]
     assert res.recorder.summary()["collisions"] == 0

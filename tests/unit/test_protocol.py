@@ -43,8 +43,8 @@ def test_roundtrip(kind, msg):
 
 
 def test_messages_are_tagged_arrays():
-    raw = msgspec.msgpack.decode(encode(Cmd(tick=1, id=2, accel_mps2=[0.0, 0.0])))
-    assert raw == ["Cmd", 1, 2, [0.0, 0.0]]
+    raw = msgspec.msgpack.decode(encode(Cmd(tick=1, id=2, accel_mps2=[0.0, 0.0], group=0)))
+    assert raw == ["Cmd", 1, 2, [0.0, 0.0], 0]
 
 
 def test_nbr_union_dispatches_on_tag():
