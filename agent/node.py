@@ -63,6 +63,8 @@ class NodeSettings:
     n_targets: int = 1
     partition: PartitionConfig = PartitionConfig()
     stale_ticks: int = 5
+    message_loss: object | None = None
+    """Realtime: a ``world.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
 
 
 @dataclass
@@ -130,6 +132,9 @@ class Node:
         if msg.tick < self.tick - 1:
             self.drops.add(channel, "late")
             return
+        if self._radio_lost(channel, msg):
+            self.drops.add(channel, "radio_loss")
+            return
         self.received[channel] += 1
         self._inbox.setdefault((channel, msg.tick), {})[msg.id] = msg
         if isinstance(msg, proto.State):
@@ -139,6 +144,17 @@ class Node:
         elif isinstance(msg, proto.Round):
             self._latest_round[(channel, msg.id)] = msg
         self._wake.set()
+
+    def _radio_lost(self, channel: str, msg: proto.Msg) -> bool:
+        """Realtime only: the radio model's loss and partitions (lockstep: the world's link set)."""
+        loss = self.s.message_loss
+        if loss is None or self.s.clock != "realtime" or channel == "all":
+            return False
+        pos = getattr(msg, "pos_m", None)
+        if pos is None:
+            last = self._latest.get(msg.id)
+            pos = last.pos_m if last is not None else None
+        return pos is not None and loss.drop(msg.id, pos, msg.tick)
 
     def _serve_history(self, key: str) -> bytes | None:
         """Zenoh thread: answer ``hist/<id>/<channel>/<tick>`` from the in-memory ring."""
@@ -326,6 +342,8 @@ class Node:
         s = self.s
         k = self.tick = obs.tick
         self._update_cells(obs.pos_m)
+        if s.message_loss is not None:
+            s.message_loss.own_pos = np.asarray(obs.pos_m, dtype=float)
         if k < 0:  # start-up handshake: subscriptions are declared before this ack leaves
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             return
@@ -389,7 +407,7 @@ class Node:
             return {}
         agent = part.agent
         return {"events": part.events_started, "rounds": part.rounds,
-                "messages": agent.sent if agent is not None else 0,
+                "messages": part.messages,
                 "joined": int(bool(part.joined_events)), "seed": int(bool(agent is not None and agent.is_seed))}
 
     def stop(self) -> None:

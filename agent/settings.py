@@ -24,5 +24,16 @@ def node_settings(sc, run: str, agent_id: int) -> NodeSettings:
         partition=PartitionConfig(sc.partition.method, sc.swarm.n, sc.partition.rs_seed),
         listen_radius_m=comm * (1.0 + CELL_MARGIN), clock=sc.sim.clock, comm_range_m=comm,
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
-        belief_every=sc.sim.record_every,
+        belief_every=sc.sim.record_every, message_loss=_message_loss(sc, agent_id),
     )
+
+
+def _message_loss(sc, agent_id: int):
+    """Realtime: the radio's loss and partitions, applied by the receiving node."""
+    from world.physics import agent_rng
+    from world.radio import MessageLoss, radio_model
+
+    model = radio_model(sc)
+    if sc.sim.clock != "realtime" or model.ideal:
+        return None
+    return MessageLoss(model, agent_id, sc.sim.dt_s, agent_rng(sc.seed, agent_id, "rt_loss"))

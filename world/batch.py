@@ -146,7 +146,7 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
         "method": parts[0].cfg.method,
         "events": max(p.events_started for p in parts),
         "rounds": max((p.rounds for p in parts), default=0),
-        "messages": sum(a.sent for a in agents),
+        "messages": sum(p.messages for p in parts),
         "messages_by_kind": {k: sum(a.sent_by_kind.get(k, 0) for a in agents)
                              for k in sorted({k for a in agents for k in a.sent_by_kind})},
         "seed": next((a.id for a in agents if a.is_seed), None),

@@ -19,6 +19,9 @@ __all__ = [
     "obstacle_clearance",
     "deviation_energy",
     "past_gate",
+    "mean_degree",
+    "rms_radius",
+    "connected_from",
     "Recorder",
 ]
 
@@ -77,6 +80,31 @@ def deviation_energy(q: np.ndarray, r: float, d: float) -> float:
     return float(np.sum((dist - d) ** 2) / (len(pairs) + 1))
 
 
+def mean_degree(q: np.ndarray, r: float) -> float:
+    """Mean number of neighbours within r per agent (true positions)."""
+    if len(q) < 2:
+        return 0.0
+    return 2.0 * len(cKDTree(q).query_pairs(r, output_type="ndarray")) / len(q)
+
+
+def rms_radius(q: np.ndarray) -> float:
+    """sqrt((1/n) sum_i ||q_i - q_bar||^2) [m]: the size of the network."""
+    dev = q - q.mean(axis=0)
+    return float(np.sqrt(np.einsum("ik,ik->", dev, dev) / len(q)))
+
+
+def connected_from(steps: list[int], conn: np.ndarray) -> tuple[int | None, int | None]:
+    """(first step with C = 1, first step from which C = 1 at every later recorded step)."""
+    ok = conn >= 1.0 - 1e-12
+    if not ok.any():
+        return None, None
+    first = steps[int(np.argmax(ok))]
+    if not ok[-1]:
+        return first, None
+    broken = np.flatnonzero(~ok)
+    return first, steps[int(broken[-1]) + 1] if broken.size else steps[0]
+
+
 def past_gate(q: np.ndarray, a: np.ndarray, b: np.ndarray, side_of_start: float) -> int:
     """Agents on the far side of the line through obstacle centres a and b (2-D: x, y)."""
     ab = b[:2] - a[:2]
@@ -123,6 +151,8 @@ class Recorder:
             "min_obstacle_clearance": float(clear.min()) if len(clear) else math.inf,
             "deviation_energy": deviation_energy(q, self.r_m, self.d_m),
             "near_obstacle": float(near),
+            "neighbours_mean": mean_degree(q, self.r_m),
+            "rms_radius": rms_radius(q),
         }
         if self.gate is not None:
             a, b = self.centers[self.gate[0]], self.centers[self.gate[1]]
@@ -170,6 +200,15 @@ class Recorder:
             "deviation_energy_final": fin(last["deviation_energy"]),
             "obstacle_window_steps": len(self._obstacle_steps),
         }
+        steps = [int(r["step"]) for r in self.rows]
+        first, stays = connected_from(steps, conn)
+        out["first_connected_step"] = first
+        out["connected_from_step"] = stays
+        half = [r for r in self.rows if r["t"] >= 0.5 * last["t"] - 1e-12]
+        out["neighbours_mean_late"] = float(np.mean([r["neighbours_mean"] for r in half]))
+        out["rms_radius_late"] = float(np.mean([r["rms_radius"] for r in half]))
+        late_err = [r["com_error"] for r in half if not math.isnan(r["com_error"])]
+        out["com_error_mean_late"] = float(np.mean(late_err)) if late_err else None
         late = np.array([r["connectivity"] for r in self.rows if r["t"] >= self.from_s - 1e-12])
         if self.from_s > 0 and late.size:
             out["connectivity_min_from"] = float(late.min())

@@ -1,7 +1,9 @@
 """What each agent's sensors give it at tick k (the content of ``agent/<id>/obs``).
 
 Shared by the world process and the batch engine so both feed the laws the same floats.
-Noise hooks draw from per-agent streams (zero by default; the noise issue fills them in).
+Sensor noise (world/noise.py) is drawn here, by the world, from per-agent streams; radio loss
+and partitions (world/radio.py) shape the link set here. Both are pure functions of
+(seed, tick), so both engines see the same numbers.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ import numpy as np
 from agent.control.decide import Sensed
 from agent.control.flocking import Edges
 from world.physics import TargetPath
-from world.radio import link_edges
+from world.noise import SensorNoise, noise_spec
+from world.radio import RadioModel, link_edges, radio_model
 from world.scenario import Scenario
 
 __all__ = ["Observation", "Sensors", "target_truth"]
@@ -26,7 +29,7 @@ class Observation:
     p: np.ndarray
     """(n, dim) own velocity as measured [m/s]."""
     edges: Edges
-    """The radio's link set this tick (true positions)."""
+    """The radio's link set this tick (true positions; lost and partitioned messages removed)."""
     sensed: Sensed
     """Per agent and target: sensed or not, and what was measured."""
 
@@ -47,6 +50,15 @@ class Sensors:
     sc: Scenario
     paths: list[TargetPath]
     informed: dict[int, np.ndarray] = field(default_factory=dict)
+    noise: SensorNoise | None = None
+    radio: RadioModel | None = None
+
+    def __post_init__(self) -> None:
+        spec = noise_spec(self.sc.sensing)
+        if spec.active and self.noise is None:
+            self.noise = SensorNoise(spec, self.sc.seed, self.sc.swarm.n, self.sc.sim.dim, len(self.paths))
+        if self.radio is None:
+            self.radio = radio_model(self.sc)
 
     def _informed_mask(self, k: int, q: np.ndarray, target_q: np.ndarray) -> np.ndarray:
         mask = self.informed.get(k)
@@ -64,7 +76,8 @@ class Sensors:
     def observe(self, q: np.ndarray, p: np.ndarray, t_s: float) -> Observation:
         n, dim = q.shape
         m = len(self.paths)
-        edges = link_edges(q, self.sc.radio_range_m)
+        tick = int(round(t_s / self.sc.sim.dt_s))
+        edges = self.radio.deliver(link_edges(q, self.sc.radio_range_m), q, tick, t_s)
         mask = np.zeros((n, m), dtype=bool)
         tq = np.zeros((n, m, dim))
         tp = np.zeros((n, m, dim))
@@ -77,7 +90,15 @@ class Sensors:
             mask[:, k] = hit
             tq[hit, k] = tr[0]
             tp[hit, k] = tr[1]
-        return Observation(q=q.copy(), p=p.copy(), edges=edges, sensed=Sensed(mask, tq, tp))
+        q_hat, p_hat = q.copy(), p.copy()
+        if self.noise is not None:
+            eq, ep = self.noise.own(tick)
+            et_q, et_p = self.noise.target(tick)
+            q_hat = q_hat + eq if eq is not None else q_hat
+            p_hat = p_hat + ep if ep is not None else p_hat
+            tq = np.where(mask[:, :, None], tq + et_q, tq) if et_q is not None else tq
+            tp = np.where(mask[:, :, None], tp + et_p, tp) if et_p is not None else tp
+        return Observation(q=q_hat, p=p_hat, edges=edges, sensed=Sensed(mask, tq, tp))
 
     def informed_agents(self) -> np.ndarray:
         """(n,) bool: agents informed of any 'informed' target so far."""

@@ -103,6 +103,14 @@ class Control(_S):
     """Adaptive flocking c1_alpha' (3.7); None: c1_alpha / 2."""
     c1_mt_weak: NonNeg | None = None
     """Adaptive flocking c1_mt' (3.8); None: 2 c1_mt."""
+    r_w_m: NonNeg = 0.0
+    """Multi-CoM-Shrink (4.10): the noise bound it designs for; its lattice distance is r - 2 r_w."""
+    c_pos: NonNeg = 30.0
+    """Multi-CoM-Cohesion (4.18): local position cohesion gain (c_pos = c1_mc makes it No-CoM)."""
+    c_ve: NonNeg | None = None
+    """Multi-CoM-Cohesion (4.18): local velocity cohesion gain; None: 2 sqrt(c_pos)."""
+    cohesion_obstacles: bool = True
+    """Multi-CoM-Cohesion: add the beta term (2.30) for obstacles (the analysis drops it)."""
 
 
 class Phase(_S):
@@ -159,12 +167,28 @@ class Obstacle(_S):
     radius_m: Pos
 
 
+class RadioPartition(_S):
+    """A time window in which no message crosses between a set of agents and the rest."""
+
+    start_s: NonNeg
+    end_s: float
+    ids: list[int] | None = None
+    """The agents split off; or give a line (point_m, normal_m) instead."""
+    point_m: Vec | None = None
+    normal_m: Vec | None = None
+    """Agents with normal . (q - point) > 0 (true positions, each tick) are split off."""
+
+
 class Radio(_S):
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
     loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
-    """Per-message loss probability (hook; the noise issue fills it in)."""
+    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent (world/radio.py)."""
+    loss_exponent: NonNeg = 0.0
+    """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
     delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """Not modelled yet: any value > 0 is rejected (world/radio.py)."""
+    partitions: list[RadioPartition] = msgspec.field(default_factory=list)
 
 
 class Sensing(_S):
@@ -172,9 +196,20 @@ class Sensing(_S):
     """An agent senses a target within this distance; others learn of it by relaying."""
     obstacle_range_m: float = math.inf
     """An agent is told about obstacles whose boundary is within this distance."""
+    noise_model: Literal["gaussian", "bounded"] = "gaussian"
+    """Sensor noise (world/noise.py): 'gaussian' uses the *_sigma_* keys, 'bounded' the *_bound_* keys."""
     noise_pos_sigma_m: NonNeg = 0.0
+    """Gaussian: std of each component of the agent's own position error."""
     noise_vel_sigma_mps: NonNeg = 0.0
+    """Gaussian: std of each component of the agent's own velocity error."""
     noise_target_sigma_m: NonNeg = 0.0
+    """Gaussian: std of each component of the error on a sensed target's position."""
+    noise_target_vel_sigma_mps: NonNeg = 0.0
+    """Gaussian: std of each component of the error on a sensed target's velocity."""
+    noise_bound_m: NonNeg = 0.0
+    """Bounded: position errors (own and target) are uniform in the ball ||eps|| <= this (r_w)."""
+    noise_vel_bound_mps: NonNeg = 0.0
+    """Bounded: velocity errors (own and target) are uniform in the ball ||eps|| <= this."""
     relay: bool = True
     """Neighbours relay target estimates (Section 2.2.2); false: only own sensing counts."""
     belief_timeout_s: float = math.inf
@@ -298,8 +333,34 @@ def _validate(sc: Scenario) -> None:
     if sc.sensing.obstacle_range_m < sc.control.r_prime_ratio * sc.r_m:
         raise ScenarioError("sensing.obstacle_range_m: must be >= r' = r_prime_ratio * k * d_m (the beta "
                             "term looks that far; the batch engine assumes it)")
+    _validate_noisy(sc)
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
+
+
+def _validate_noisy(sc: Scenario) -> None:
+    """Chapter 4 keys: the Shrink design range (4.10), radio partitions, no delay yet."""
+    laws = {sc.control.law, *(ph.law for ph in sc.control.schedule)}
+    if "multi_com_shrink" in laws:
+        r_w = sc.control.r_w_m
+        if not 0.0 < 4.0 * r_w < sc.r_m:
+            raise ScenarioError(f"control.r_w_m: multi_com_shrink needs 0 < r_w < r / 4 (2 r_w < d = r - 2 r_w, "
+                                f"eq. 4.10); got r_w = {r_w}, r = {sc.r_m:g}")
+    if sc.radio.delay_ticks:
+        raise ScenarioError("radio.delay_ticks: message delay is not modelled in any engine yet; use 0")
+    for idx, sp in enumerate(sc.radio.partitions):
+        if sp.end_s <= sp.start_s:
+            raise ScenarioError(f"radio.partitions[{idx}].end_s: must be after start_s")
+        if (sp.ids is None) == (sp.point_m is None):
+            raise ScenarioError(f"radio.partitions[{idx}]: give either ids or point_m + normal_m")
+        if sp.ids is not None and any(not 0 <= i < sc.swarm.n for i in sp.ids):
+            raise ScenarioError(f"radio.partitions[{idx}].ids: ids must be in 0..{sc.swarm.n - 1}")
+        if sp.point_m is not None:
+            if sp.normal_m is None:
+                raise ScenarioError(f"radio.partitions[{idx}].normal_m: required with point_m")
+            for f in ("point_m", "normal_m"):
+                if len(getattr(sp, f)) != sc.sim.dim:
+                    raise ScenarioError(f"radio.partitions[{idx}].{f}: expected {sc.sim.dim} components")
 
 
 def _parse_value(raw: str) -> Any:
@@ -399,4 +460,5 @@ def flocking_params(sc: Scenario):
         c1_sc=c.c1_sc, c1_mc=c.c1_mc, c2_alpha=c.c2_alpha, c2_beta=c.c2_beta, c2_mt=c.c2_mt,
         c2_sc=c.c2_sc, c2_mc=c.c2_mc, K1=c.K1, K2=c.K2, K3=c.K3, K4=c.K4, K_dam=c.K_dam, c_a=c.c_a,
         c1_alpha_weak=c.c1_alpha_weak, c1_mt_weak=c.c1_mt_weak,
+        r_w_m=c.r_w_m, c_pos=c.c_pos, c_ve=c.c_ve, cohesion_obstacles=c.cohesion_obstacles,
     )

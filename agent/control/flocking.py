@@ -93,6 +93,14 @@ class FlockingParams:
     c2_mt: float | None = None
     c2_sc: float | None = None
     c2_mc: float | None = None
+    r_w_m: float = 0.0
+    """Multi-CoM-Shrink (4.10): noise bound r_w; the law's lattice distance is r - 2 r_w."""
+    c_pos: float = 30.0
+    """Multi-CoM-Cohesion (4.18): local position cohesion gain."""
+    c_ve: float | None = None
+    """Multi-CoM-Cohesion (4.18): local velocity cohesion gain (None: 2 sqrt(c_pos))."""
+    cohesion_obstacles: bool = True
+    """Multi-CoM-Cohesion: include the beta term (2.30)."""
     r_m: float = field(init=False)
     r_alpha: float = field(init=False)
     d_alpha: float = field(init=False)
@@ -115,6 +123,8 @@ class FlockingParams:
             set_(self, "c1_alpha_weak", 0.5 * self.c1_alpha)
         if self.c1_mt_weak is None:
             set_(self, "c1_mt_weak", 2.0 * self.c1_mt)
+        if self.c_ve is None:
+            set_(self, "c_ve", _c2(self.c_pos, None))
         for name in ("alpha", "beta", "mt", "sc", "mc"):
             set_(self, f"c2_{name}", _c2(getattr(self, f"c1_{name}"), getattr(self, f"c2_{name}")))
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 from agent.control.adaptive import ADAPTIVE_LAWS
 from agent.control.flocking import LAWS as FLOCKING_LAWS
 from agent.control.informed import INFORMED_LAWS
+from agent.control.noisy import NOISY_LAWS
 
-NEIGHBOUR_LAWS = {**FLOCKING_LAWS, **INFORMED_LAWS, **ADAPTIVE_LAWS}
+NEIGHBOUR_LAWS = {**FLOCKING_LAWS, **INFORMED_LAWS, **ADAPTIVE_LAWS, **NOISY_LAWS}
 """Laws over self + neighbour arrays (everything but the single-sensor tracker and idle)."""
 
 LAW_NAMES: tuple[str, ...] = (*NEIGHBOUR_LAWS, "potential_field", "idle")

@@ -79,6 +79,9 @@ class Partitioner:
     """Protocol neighbours that will send next round."""
     inbox: list[Message] = field(default_factory=list)
     rounds: int = 0
+    """Rounds stepped, over all events."""
+    messages: int = 0
+    """Protocol messages broadcast, over all events."""
     events_started: int = 0
     joined_events: list[int] = field(default_factory=list)
     applied: int = -1
@@ -116,6 +119,7 @@ class Partitioner:
         assert self.agent is not None
         out, _ = self.agent.step(tick, self._nbrs, {"distance_m": self._distance}, self.inbox)
         self.rounds += 1
+        self.messages += len(out)
         if self.agent.done and self.agent.joined:
             self.joined_events.append(self.event)
         return pack(out, not self.agent.done)

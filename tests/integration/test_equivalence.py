@@ -95,3 +95,18 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+
+
+@pytest.mark.parametrize("law", ["multi_com_cohesion", "multi_com_shrink"])
+def test_noise_and_loss_are_identical_on_both_engines(law):
+    """Chapter 4: the world draws sensor noise and radio loss (pure in seed and tick), so the
+    Zenoh nodes see exactly the batch engine's noisy estimates and lossy link sets."""
+    sc = load_scenario("ch4_sine", ["swarm.n=16", "swarm.box_max_m=[40.0, 40.0]", "sim.steps=150",
+                                    "sim.record_every=50", f"control.law={law!r}", "radio.loss=0.2",
+                                    "radio.partitions=[{start_s = 0.1, end_s = 0.2, ids = [0, 1, 2, 3]}]"])
+    assert sc.sensing.noise_pos_sigma_m == 1.0
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=8)
+    assert proc.extra["deadline_drops"] == 0
+    assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
+    assert np.abs(batch.final_p - proc.final_p).max() < TOL_M * 100

@@ -1,0 +1,235 @@
+"""`swarm sweep`: a grid of noise / radio settings x laws x repeats on the batch engine.
+
+Each grid point runs every law from the same seeds (repeat r uses seed + r), so the laws
+start from the same initial states. Runs go to worker processes (spawn context); the
+results are one CSV row per run (``runs.csv``), a table of means over the repeats
+(``table.csv``, ``table.md``) and, per law, heatmaps of the fraction of time connected and
+of the mean CoM error (``heatmap_<law>.png``: rows = all grid keys but the last, columns =
+the last).
+
+Grid keys are scenario keys (``radio.loss``, ``sensing.noise_bound_m``, ...) or aliases:
+
+* ``noise.sigma``: every Gaussian scale at once (own position and velocity, target position
+  and velocity; the C4.1 setting is 1);
+* ``noise.bound``: the bounded model with this ball radius on positions (own and target);
+* ``radio.loss`` and ``radio.loss_exponent`` are plain scenario keys.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from world.scenario import ScenarioError, load_scenario
+
+__all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "ALIASES", "METRICS"]
+
+ALIASES: dict[str, tuple[str, ...]] = {
+    "noise.sigma": ("sensing.noise_model='gaussian'", "sensing.noise_pos_sigma_m", "sensing.noise_vel_sigma_mps",
+                    "sensing.noise_target_sigma_m", "sensing.noise_target_vel_sigma_mps"),
+    "noise.bound": ("sensing.noise_model='bounded'", "sensing.noise_bound_m"),
+}
+"""Alias -> scenario keys it sets (entries with '=' are fixed assignments)."""
+
+METRICS = ("connected_fraction", "connected_fraction_after_first", "connected_from_s", "com_error_mean",
+           "com_error_mean_late", "neighbours_true_late", "neighbours_est_late", "rms_radius_late")
+"""Columns of the table (docs/metrics.md, world/netstats.py)."""
+
+HEATMAPS = (("connected_fraction", "fraction of time connected", "viridis"),
+            ("com_error_mean", "mean CoM error [m]", "magma_r"))
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    scenario: str
+    grid: tuple[tuple[str, tuple[str, ...]], ...]
+    """(key, raw values) in command-line order."""
+    laws: tuple[str, ...]
+    repeat: int = 1
+    overrides: tuple[str, ...] = ()
+
+
+def parse_grid(items: list[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """'noise.sigma=0,0.5,1' -> ('noise.sigma', ('0', '0.5', '1'))."""
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise ScenarioError(f"--grid {item!r}: expected KEY=v1,v2,...")
+        key, raw = item.split("=", 1)
+        values = tuple(v.strip() for v in raw.split(",") if v.strip())
+        if not values:
+            raise ScenarioError(f"--grid {key}: no values")
+        out.append((key.strip(), values))
+    keys = [k for k, _ in out]
+    if len(set(keys)) != len(keys):
+        raise ScenarioError("--grid: a key is given twice")
+    return tuple(out)
+
+
+def _assignments(key: str, value: str) -> list[str]:
+    targets = ALIASES.get(key, (key,))
+    return [t if "=" in t else f"{t}={value}" for t in targets]
+
+
+def expand(spec: SweepSpec) -> list[dict]:
+    """Every run: {point: {key: value}, law, repeat, overrides}; validates each scenario once."""
+    base = load_scenario(spec.scenario, list(spec.overrides))
+    runs = []
+    keys = [k for k, _ in spec.grid]
+    for values in itertools.product(*(v for _, v in spec.grid)):
+        point = dict(zip(keys, values))
+        sets = [a for k, v in point.items() for a in _assignments(k, v)]
+        for law in spec.laws:
+            ov = [*spec.overrides, *sets, f"control.law='{law}'"]
+            load_scenario(spec.scenario, ov)  # fail here, with the key's name, not in a worker
+            for r in range(spec.repeat):
+                runs.append({"point": point, "law": law, "repeat": r, "seed": base.seed + r, "overrides": ov})
+    return runs
+
+
+def _one(scenario: str, run: dict) -> dict:
+    """Worker: one batch run -> its Chapter 4 numbers."""
+    from world.batch import run_batch
+    from world.netstats import noisy_summary
+
+    sc = load_scenario(scenario, run["overrides"], seed=run["seed"])
+    res = run_batch(sc)
+    return {**{k: v for k, v in run.items() if k != "overrides"}, **noisy_summary(res), "wall_s": res.wall_s}
+
+
+def _mean(vals: list) -> float:
+    xs = [float(v) for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return float(np.mean(xs)) if xs else math.nan
+
+
+def _table(spec: SweepSpec, results: list[dict]) -> list[dict]:
+    keys = [k for k, _ in spec.grid]
+    rows = []
+    for values in itertools.product(*(v for _, v in spec.grid)):
+        point = dict(zip(keys, values))
+        for law in spec.laws:
+            mine = [r for r in results if r["law"] == law and r["point"] == point]
+            row = {**point, "law": law, "runs": len(mine)}
+            for m in METRICS:
+                row[m] = _mean([r.get(m) for r in mine])
+            row["never_connected_runs"] = sum(r["connected_from_step"] is None for r in mine)
+            rows.append(row)
+    return rows
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.3g}"
+    return str(v)
+
+
+def _write_tables(out: Path, spec: SweepSpec, results: list[dict], rows: list[dict]) -> None:
+    keys = [k for k, _ in spec.grid]
+    with (out / "runs.csv").open("w", newline="") as fh:
+        cols = [*keys, "law", "repeat", "seed", *[c for c in results[0] if c not in ("point", "law", "repeat", "seed")]]
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for r in sorted(results, key=lambda r: (r["law"], tuple(r["point"].values()), r["repeat"])):
+            w.writerow({**r["point"], **{k: v for k, v in r.items() if k != "point"}})
+    cols = list(rows[0])
+    with (out / "table.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"# Sweep of `{spec.scenario}`: means over {spec.repeat} repeat(s) per cell", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in rows]
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def _heatmaps(out: Path, spec: SweepSpec, rows: list[dict]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k, _ in spec.grid]
+    col_key, col_vals = spec.grid[-1]
+    row_keys = keys[:-1]
+    row_points = list(itertools.product(*(v for _, v in spec.grid[:-1])))
+    paths = []
+    for law in spec.laws:
+        fig, axes = plt.subplots(1, len(HEATMAPS), figsize=(5.2 * len(HEATMAPS), 1.2 + 0.6 * max(2, len(row_points))))
+        for ax, (metric, label, cmap) in zip(np.atleast_1d(axes), HEATMAPS):
+            grid = np.full((len(row_points), len(col_vals)), np.nan)
+            for a, rp in enumerate(row_points):
+                for b, cv in enumerate(col_vals):
+                    want = {**dict(zip(row_keys, rp)), col_key: cv}
+                    hit = [r for r in rows if r["law"] == law and all(r[k] == v for k, v in want.items())]
+                    grid[a, b] = hit[0][metric] if hit else np.nan
+            kw = {"vmin": 0.0, "vmax": 1.0} if metric == "connected_fraction" else {}
+            im = ax.imshow(grid, cmap=cmap, aspect="auto", **kw)
+            for (a, b), v in np.ndenumerate(grid):
+                rgb = im.cmap(im.norm(v))[:3] if np.isfinite(v) else (1.0, 1.0, 1.0)
+                dark = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2] < 0.5
+                ax.text(b, a, _fmt(float(v)), ha="center", va="center", fontsize=8, color="white" if dark else "black")
+            ax.set_xticks(range(len(col_vals)), col_vals)
+            ax.set_xlabel(col_key)
+            ax.set_yticks(range(len(row_points)), [", ".join(p) if p else "" for p in row_points])
+            ax.set_ylabel(", ".join(row_keys))
+            ax.set_title(label)
+            fig.colorbar(im, ax=ax)
+        fig.suptitle(f"{spec.scenario}: {law} ({spec.repeat} repeat(s))")
+        fig.tight_layout()
+        path = out / f"heatmap_{law}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def run_sweep(spec: SweepSpec, out: Path, workers: int = 2, quiet: bool = False) -> list[dict]:
+    """Run the grid in ``workers`` spawned processes; write runs.csv, table.*, heatmaps. -> table rows."""
+    if spec.repeat < 1:
+        raise ScenarioError("--repeat: must be >= 1")
+    if workers < 1:
+        raise ScenarioError("--workers: must be >= 1")
+    runs = expand(spec)
+    out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    results = []
+    bar = tqdm(total=len(runs), desc=f"sweep {spec.scenario}", unit="run", file=sys.stderr, disable=quiet)
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(_one, spec.scenario, run) for run in runs]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                bar.update(1)
+    finally:
+        bar.close()
+    rows = _table(spec, results)
+    _write_tables(out, spec, results, rows)
+    _heatmaps(out, spec, rows)
+    return rows
+
+
+def main(args) -> int:
+    """The CLI verb (world/cli.py)."""
+    import time
+
+    from agent.control.registry import LAW_NAMES
+
+    laws = tuple(x.strip() for x in args.laws.split(",") if x.strip())
+    bad = [law for law in laws if law not in LAW_NAMES]
+    if bad:
+        raise ScenarioError(f"--laws: unknown {bad}; known: {', '.join(LAW_NAMES)}")
+    spec = SweepSpec(args.scenario, parse_grid(args.grid), laws, args.repeat, tuple(args.overrides))
+    out = args.out or Path("runs") / f"sweep-{Path(args.scenario).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_sweep(spec, out, workers=args.workers, quiet=args.quiet)
+    print((out / "table.md").read_text())
+    print(f"swarm sweep: results in {out}/ (runs.csv, table.csv, table.md, heatmap_<law>.png)")
+    return 0
