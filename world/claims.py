@@ -380,3 +380,47 @@ register(Claim("C3.4", "SGGP merge: when target 2 disappears its group rejoins g
                (RunSpec("ch3_sggp_merge", "no_com", quick_overrides=_Q),
                 RunSpec("ch3_sggp_multi_com", "multi_com", quick_overrides=_Q),
                 RunSpec("ch3_sggp_multi_com", "no_com", quick_overrides=_Q)), _c34))
+
+
+# --------------------------------------------------------------------------- Chapter 4
+
+_C41_LAWS = ("no_com", "multi_com_shrink", "multi_com_cohesion")
+
+
+def _c41(runs: list[Run], figdir: Path) -> Verdict | None:
+    parts, holds, figs, covered = [], True, [], False
+    for name in ("ch4_sine", "ch4_circle"):
+        got = {law: find(runs, name, law) for law in _C41_LAWS}
+        if any(r is None for r in got.values()):
+            continue
+        covered = True
+        s = {law: r.summary for law, r in got.items()}
+        no, sh, co = (s[k] for k in _C41_LAWS)
+        ok = ((no.get("connected_fraction") or 0) < 0.6
+              and sh.get("connected_from_step") is not None
+              and (co.get("connected_fraction") or 0) > 0.75 and (sh.get("connected_fraction") or 0) > 0.75
+              and (sh.get("rms_radius_late") or 1e9) < (co.get("rms_radius_late") or 0))
+        holds &= ok
+        parts.append(
+            f"{name}: connected fraction No / Shrink / Cohesion {no['connected_fraction']:.2f} / "
+            f"{sh['connected_fraction']:.2f} / {co['connected_fraction']:.2f}; first C = 1 at step "
+            f"{no.get('first_connected_step')} / {sh.get('first_connected_step')} / {co.get('first_connected_step')}; "
+            f"late RMS radius {no.get('rms_radius_late', math.nan):.1f} / {sh.get('rms_radius_late', math.nan):.1f} / "
+            f"{co.get('rms_radius_late', math.nan):.1f} m; late CoM error {no.get('com_error_mean_late', math.nan):.1f} / "
+            f"{sh.get('com_error_mean_late', math.nan):.1f} / {co.get('com_error_mean_late', math.nan):.1f} m")
+        figs.append(_plot_series({"No-CoM": got["no_com"], "Shrink (4.16)": got["multi_com_shrink"],
+                                  "Cohesion (4.18)": got["multi_com_cohesion"]}, "connectivity",
+                                 figdir / f"c4_1_{name}_connectivity.png", f"C4.1 {name}: C(t) under N(0,1) noise",
+                                 "C(t)", shade=None))
+    if not covered:
+        return None
+    return Verdict("; ".join(parts), bool(holds), figs,
+                   "'connected after ~5-6 iterations' is not literal: from random placement the agents need "
+                   "80-345 steps at dt = 0.002 to gather; 'more neighbours' holds on the estimated-position "
+                   "graph only; a gain-matched No-CoM tracks like Cohesion (see ch4_*.toml)")
+
+
+register(Claim("C4.1", "Under N(0,1) noise No-CoM loses connectivity; Multi-CoM-Cohesion (4.18) and Multi-CoM-Shrink "
+               "(4.16) connect and stay connected, Shrink with a smaller network.",
+               tuple(RunSpec(name, law, quick_overrides=("sim.record_every=10",))
+                     for name in ("ch4_sine", "ch4_circle") for law in _C41_LAWS), _c41))

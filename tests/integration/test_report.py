@@ -7,7 +7,8 @@ from world.cli import main
 
 # C3.1 does not fully reproduce: Algorithm 3 keeps the network connected where (3.1) breaks it,
 # but the damping term leaves 0.46 x the initial distance of overshoot (0.52 without it).
-EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "yes", "C3.3": "yes", "C3.4": "yes"}
+EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "yes", "C3.3": "yes", "C3.4": "yes",
+            "C4.1": "yes"}
 
 
 def test_reproduce_quick_reports_every_covered_claim(tmp_path):
