@@ -450,15 +450,10 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
 
 
 def flocking_params(sc: Scenario):
-    """FlockingParams from the scenario's control table."""
+    """FlockingParams from the scenario's control table: every gain and geometry field of
+    FlockingParams is read from the [control] key of the same name."""
+    from dataclasses import fields
+
     from agent.control.flocking import FlockingParams
 
-    c = sc.control
-    return FlockingParams(
-        d_m=c.d_m, k=c.k, eps=c.eps, a=c.a, b=c.b, h_alpha=c.h_alpha, h_beta=c.h_beta,
-        r_prime_ratio=c.r_prime_ratio, c1_alpha=c.c1_alpha, c1_beta=c.c1_beta, c1_mt=c.c1_mt,
-        c1_sc=c.c1_sc, c1_mc=c.c1_mc, c2_alpha=c.c2_alpha, c2_beta=c.c2_beta, c2_mt=c.c2_mt,
-        c2_sc=c.c2_sc, c2_mc=c.c2_mc, K1=c.K1, K2=c.K2, K3=c.K3, K4=c.K4, K_dam=c.K_dam, c_a=c.c_a,
-        c1_alpha_weak=c.c1_alpha_weak, c1_mt_weak=c.c1_mt_weak,
-        r_w_m=c.r_w_m, c_pos=c.c_pos, c_ve=c.c_ve, cohesion_obstacles=c.cohesion_obstacles,
-    )
+    return FlockingParams(**{f.name: getattr(sc.control, f.name) for f in fields(FlockingParams) if f.init})
