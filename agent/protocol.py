@@ -201,10 +201,11 @@ def encode(msg: Msg) -> bytes:
 # --------------------------------------------------------------------------- validation
 
 DROP_REASONS = ("undecodable", "nonfinite", "wrong_tick", "unknown_id",
-                "late", "overflow", "deadline", "wrong_dim")
+                "late", "overflow", "deadline", "wrong_dim", "radio_loss")
 """Decoder reasons (first four) and the node's/world's own: a message for a tick already
 past (late), a full inbound queue (overflow), a round closed with senders missing
-(deadline, counted once per round), a command of the wrong dimension (wrong_dim)."""
+(deadline, counted once per round), a command of the wrong dimension (wrong_dim), a message
+the realtime radio model dropped (radio_loss)."""
 
 
 @dataclass

@@ -334,6 +334,10 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError("sensing.obstacle_range_m: must be >= r' = r_prime_ratio * k * d_m (the beta "
                             "term looks that far; the batch engine assumes it)")
     _validate_noisy(sc)
+    if sc.partition.method == "sggp" and sc.sim.clock == "realtime":
+        raise ScenarioError("partition.method: sggp runs its rounds in lockstep only (sim.clock = 'lockstep')")
+    if not sc.sensing.belief_timeout_s > 0:
+        raise ScenarioError("sensing.belief_timeout_s: must be > 0 (inf: never forget)")
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
 
