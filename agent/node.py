@@ -290,15 +290,18 @@ class Node:
         return View(tick=obs.tick, q=q, p=p, edges=Edges.star(len(nbrs)), n_out=1, sent=rows,
                     obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=self.group)
 
-    async def _global_com(self, obs: proto.Obs) -> tuple[np.ndarray, np.ndarray]:
-        others = sorted(j for j in self.host.alive if j != self.s.id)
-        got = await self.gather("all", obs.tick, others)
-        states = {j: (m.pos_m, m.vel_mps) for j, m in got.items()}
+    def _com_with_self(self, obs: proto.Obs, others: dict[int, proto.State]) -> tuple[np.ndarray, np.ndarray]:
+        """(2.41) over own state and ``others``, rows in id order (as the batch engine sums them)."""
+        states = {j: (m.pos_m, m.vel_mps) for j, m in others.items()}
         states[self.s.id] = (obs.pos_m, obs.vel_mps)
         order = sorted(states)
         q = np.array([states[j][0] for j in order], dtype=float)
         p = np.array([states[j][1] for j in order], dtype=float)
         return global_com(q, p)
+
+    async def _global_com(self, obs: proto.Obs) -> tuple[np.ndarray, np.ndarray]:
+        others = sorted(j for j in self.host.alive if j != self.s.id)
+        return self._com_with_self(obs, await self.gather("all", obs.tick, others))
 
     async def _rounds(self, obs: proto.Obs, view: View, nbrs: list[proto.State]) -> dict[str, np.ndarray]:
         """One protocol round per channel the law needs: send own values, gather the link set's."""
@@ -364,11 +367,8 @@ class Node:
                     if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
             gcom = None
             if needs_com:
-                fresh = {j: m for j, m in self._latest.items() if m.tick >= k - s.stale_ticks}
-                fresh_q = {j: (m.pos_m, m.vel_mps) for j, m in fresh.items()}
-                fresh_q[s.id] = (obs.pos_m, obs.vel_mps)
-                order = sorted(fresh_q)
-                gcom = global_com(np.array([fresh_q[j][0] for j in order]), np.array([fresh_q[j][1] for j in order]))
+                gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
+                                                 if m.tick >= k - s.stale_ticks})
         if self.partition is not None:
             await self._partition_round(obs, nbrs)
         view = self._view(obs, sent, nbrs, gcom)

@@ -19,7 +19,7 @@ import numpy as np
 from agent.control.flocking import Edges, FlockingParams, LawInputs
 from agent.control.potential_field import potential_field_accel
 from agent.control.registry import get_law, rounds_of
-from agent.control.target_info import NO_STAMP, TargetBeliefs, relay_update
+from agent.control.target_info import TargetBeliefs, relay_update
 
 __all__ = ["DecideConfig", "View", "decide", "global_com", "pre_exchange", "round_values", "Sensed"]
 
@@ -170,5 +170,3 @@ def decide(cfg: DecideConfig, v: View, memory: Memory | None = None) -> tuple[np
         x = _inputs(cfg, v, memory, beliefs)
     return law(x, cfg.params), beliefs, memory
 
-
-__all__ += ["NO_STAMP"]

@@ -41,7 +41,6 @@ __all__ = [
     "tracking_term",
     "local_com",
     "row_sum",
-    "get_law",
 ]
 
 
@@ -282,10 +281,3 @@ LAWS: dict[str, Law] = {
     "single_com": _FlockingLaw("single_com", True, _single_com_extra, "2.42"),
     "multi_com": _FlockingLaw("multi_com", False, _multi_com_extra, "2.43"),
 }
-
-
-def get_law(name: str) -> Law:
-    try:
-        return LAWS[name]
-    except KeyError:
-        raise ValueError(f"unknown control law {name!r}; known: {', '.join(sorted(LAWS))}") from None
