@@ -3,35 +3,41 @@
 One ``Node`` is one agent. Several nodes may share one OS process and one Zenoh session
 (``Host``), but each still talks to the others only through Zenoh key expressions.
 
-Lockstep (DESIGN.md section 3): on ``obs`` of tick k the node broadcasts its state on
-``nbr/<cell>/<id>/state`` and waits for the states of exactly the ids in its link set.
-A missing message is first asked for from the sender's history queryable
-(``hist/<id>/<channel>/<tick>``) after ``recovery_after_s``; only if that also fails by
-``round_deadline_s`` is the neighbour dropped for the tick, and counted. A neighbour whose
-liveliness token vanished is dropped at once.
+The node runs the tick plan (agent/tick.py) with itself as the only row and answers each
+exchange the plan yields through Zenoh (``_answer``): it publishes its own message on
+``nbr/<cell>/<id>/<channel>`` and gathers its neighbours'.
+
+Lockstep (DESIGN.md section 3): for every exchange, round by round, the node waits for the
+messages of exactly the ids it expects (the link set for states and dense rounds, the
+protocol's peers for sparse ones). A missing message is first asked for from the sender's
+history queryable (``hist/<id>/<channel>/<tick>/<round>``) after ``recovery_after_s``; only if
+that also fails by ``round_deadline_s`` is the neighbour dropped for that round, and counted.
+A neighbour whose liveliness token vanished is dropped at once.
 
 Realtime: the node acts on each ``obs`` with the freshest neighbour states no older than
-``stale_ticks``, never waiting.
+``stale_ticks``, and in each round with the newest round message it has, never waiting.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 import time
 from collections import Counter, OrderedDict
-from dataclasses import dataclass, field, replace
-from typing import Callable, Literal
+from dataclasses import dataclass
+from typing import Any, Callable, Literal
 
 import numpy as np
 
 from agent import protocol as proto
-from agent.control.decide import DecideConfig, Sensed, View, decide, global_com, pre_exchange, round_values
+from agent.control.decide import DecideConfig, Sensed, global_com
 from agent.control.flocking import Edges, local_com
-from agent.control.registry import NEEDS_GLOBAL_COM
-from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL
-from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
+from agent.control.registry import get_law
 from agent.control.target_info import TargetBeliefs
+from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, States
+from agent.partition.runtime import PartitionConfig
+from agent.tick import Decision, Rows, Sensing, plan
 from agent.transport import Transport
 
 __all__ = ["NodeSettings", "Node", "Host", "run_host"]
@@ -40,6 +46,8 @@ log = logging.getLogger("swarm.node")
 
 HISTORY_TICKS = 32
 """How many ticks of sent messages a node keeps for recovery queries."""
+HISTORY_MAX = 4096
+"""Upper bound on the messages in the history ring (many rounds per tick)."""
 
 
 @dataclass(frozen=True)
@@ -67,13 +75,6 @@ class NodeSettings:
     """Realtime: a ``world.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
 
 
-@dataclass
-class _Gather:
-    """Per-tick inbox of one channel: sender id -> message."""
-
-    msgs: dict[int, proto.Msg] = field(default_factory=dict)
-
-
 class Node:
     def __init__(self, host: "Host", s: NodeSettings, clock: Callable[[], float] = time.monotonic) -> None:
         self.host = host
@@ -88,20 +89,18 @@ class Node:
         self.dead_drops = 0
         self.tick = -2
         self._last_obs_tick = -2
-        self.beliefs = TargetBeliefs.empty(1, s.dim)
-        self.group = np.zeros(1, dtype=np.int64)
-        """Index of the target this agent tracks (its group)."""
-        self.assigned = np.zeros(1, dtype=bool)
-        """Whether the group was assigned by a partition protocol (else: the target it senses)."""
-        self.memory: dict[str, np.ndarray] = {}
-        self._ids = np.array([s.id])
-        self._latest_round: dict[tuple[str, int], proto.Round] = {}
-        self.partition = (Partitioner(s.id, s.partition) if s.partition.method != "none" else None)
-        self._inbox: dict[tuple[str, int], dict[int, proto.Msg]] = {}
+        self.rows = Rows.start(np.array([s.id]), s.dim, s.partition)
+        self._inbox: dict[tuple[str, int, int], dict[int, proto.Msg]] = {}
+        """(channel, tick, round) -> sender id -> message."""
         self._latest: dict[int, proto.State] = {}
-        self._history: OrderedDict[tuple[str, int], bytes] = OrderedDict()
+        self._latest_round: dict[tuple[str, int], proto.RoundMsg] = {}
+        """(channel, sender) -> its newest round message (realtime)."""
+        self._history: OrderedDict[tuple[str, int, int], bytes] = OrderedDict()
+        self._history_lock = threading.Lock()
+        """The ring is filled on the loop and read by the queryable on a Zenoh thread."""
+        self._nbr_ids: list[int] = []
+        """The ids this tick's view holds besides this node (the link set heard)."""
         self._wake = asyncio.Event()
-        self._cells: dict[tuple[int, ...], proto.Msg] = {}
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
@@ -136,13 +135,16 @@ class Node:
             self.drops.add(channel, "radio_loss")
             return
         self.received[channel] += 1
-        self._inbox.setdefault((channel, msg.tick), {})[msg.id] = msg
+        rnd = msg.round if isinstance(msg, proto.RoundMsg) else 0
+        self._inbox.setdefault((channel, msg.tick, rnd), {})[msg.id] = msg
         if isinstance(msg, proto.State):
             prev = self._latest.get(msg.id)
             if prev is None or prev.tick <= msg.tick:
                 self._latest[msg.id] = msg
-        elif isinstance(msg, proto.Round):
-            self._latest_round[(channel, msg.id)] = msg
+        elif isinstance(msg, proto.RoundMsg):
+            prev = self._latest_round.get((channel, msg.id))
+            if prev is None or (prev.tick, prev.round) <= (msg.tick, msg.round):
+                self._latest_round[(channel, msg.id)] = msg
         self._wake.set()
 
     def _radio_lost(self, channel: str, msg: proto.Msg) -> bool:
@@ -157,19 +159,19 @@ class Node:
         return pos is not None and loss.drop(msg.id, pos, msg.tick)
 
     def _serve_history(self, key: str) -> bytes | None:
-        """Zenoh thread: answer ``hist/<id>/<channel>/<tick>`` from the in-memory ring."""
-        parts = key.rsplit("/", 2)
-        if len(parts) != 3:
+        """Zenoh thread: answer ``hist/<id>/<channel>/<tick>/<round>`` from the in-memory ring."""
+        parsed = proto.parse_hist_key(key)
+        if parsed is None:
             return None
-        try:
-            return self._history.get((parts[1], int(parts[2])))
-        except ValueError:
-            return None
+        with self._history_lock:
+            return self._history.get(parsed)
 
-    def _remember(self, channel: str, tick: int, payload: bytes) -> None:
-        self._history[(channel, tick)] = payload
-        while len(self._history) > HISTORY_TICKS * 4:
-            self._history.popitem(last=False)
+    def _remember(self, channel: str, tick: int, rnd: int, payload: bytes) -> None:
+        with self._history_lock:
+            self._history[(channel, tick, rnd)] = payload
+            while len(self._history) > HISTORY_MAX or (
+                    self._history and next(iter(self._history))[1] < tick - HISTORY_TICKS):
+                self._history.popitem(last=False)
 
     def _update_cells(self, pos: list[float]) -> None:
         """Subscribe to every cell within listen radius, before neighbours need it."""
@@ -183,42 +185,48 @@ class Node:
             self._cells_held.discard(cell)
             self.host.release_cell(cell, self)
 
-    def _publish(self, channel: str, tick: int, msg: proto.Msg, pos: list[float]) -> bytes:
+    def _publish(self, channel: str, tick: int, rnd: int, msg: proto.Msg, pos: list[float]) -> bytes:
         payload = proto.encode(msg)
-        self._remember(channel, tick, payload)
+        self._remember(channel, tick, rnd, payload)
         cell = proto.cell_of(pos, self.s.cell_side_m)
         self.tr.put(proto.nbr_key(self.s.run, cell, self.s.id, channel), payload)
         self.sent[channel] += 1
         return payload
 
     # ------------------------------------------------------------------ rounds
-    async def _recover(self, channel: str, tick: int, j: int) -> None:
+    async def _recover(self, channel: str, tick: int, rnd: int, j: int) -> None:
         src = "state" if channel == "all" else channel
+        decoder = proto.round_channel(src)
+        if decoder is None:
+            return
         try:
-            replies = await self.tr.get(proto.hist_key(self.s.run, j, src, tick), timeout_s=1.0)
+            replies = await self.tr.get(proto.hist_key(self.s.run, j, src, tick, rnd), timeout_s=1.0)
         except Exception as exc:  # a failed query is just no reply
             log.debug("recovery query failed: %s", exc)
             return
         for _, payload in replies:
-            msg = proto.decode("nbr", payload, self.drops, known_ids=self._known, count_as=channel)
-            if msg is not None and msg.id == j and msg.tick == tick:
-                if j not in self._inbox.get((channel, tick), {}):
+            msg = decoder.decode(payload, self.drops, known_ids=self._known, count_as=channel)
+            if msg is not None and msg.id == j and msg.tick == tick \
+                    and (msg.round if isinstance(msg, proto.RoundMsg) else 0) == rnd:
+                if j not in self._inbox.get((channel, tick, rnd), {}):
                     self.recovered += 1
                 self._file(channel, msg)
 
-    async def gather(self, channel: str, tick: int, expected: list[int]) -> dict[int, proto.Msg]:
-        """Wait for the tick-``tick`` messages of exactly ``expected`` (a round).
+    async def gather(self, channel: str, tick: int, expected: list[int], rnd: int = 0) -> dict[int, proto.Msg]:
+        """Wait for the (``tick``, ``rnd``) messages of exactly ``expected`` on ``channel`` (a round).
 
         Never hangs: dead senders are dropped at once, silent ones are asked for from their
-        history queryable, and whoever is still missing at the deadline is dropped.
+        history queryable (again every ``recovery_after_s``: a sender still busy with an earlier
+        round has nothing to give yet), and whoever is still missing at the deadline is dropped.
         """
         start = self.clock()
-        asked: set[int] = set()
-        tasks: list[asyncio.Task] = []
+        asked: dict[int, tuple[float, asyncio.Task]] = {}
         dropped: set[int] = set()
+        slot = (channel, tick, rnd)
+        every = self.s.recovery_after_s
         try:
             while True:
-                box = self._inbox.get((channel, tick), {})
+                box = self._inbox.get(slot, {})
                 missing = [j for j in expected if j not in box and j not in dropped]
                 for j in missing:
                     if j not in self.host.alive:
@@ -227,31 +235,33 @@ class Node:
                 missing = [j for j in missing if j not in dropped]
                 if not missing:
                     return {j: box[j] for j in expected if j in box}
-                elapsed = self.clock() - start
+                now = self.clock()
+                elapsed = now - start
                 if elapsed >= self.s.round_deadline_s:
                     self.deadline_drops += len(missing)
                     self.drops.add(channel, "deadline")
-                    log.warning("node %d tick %d: %s from %s missing at the deadline", self.s.id, tick, channel, missing)
+                    log.warning("node %d tick %d round %d: %s from %s missing at the deadline",
+                                self.s.id, tick, rnd, channel, missing)
                     return {j: box[j] for j in expected if j in box}
-                if elapsed >= self.s.recovery_after_s:
+                if elapsed >= every:
                     for j in missing:
-                        if j not in asked:
-                            asked.add(j)
-                            tasks.append(asyncio.create_task(self._recover(channel, tick, j)))
-                    wait = self.s.round_deadline_s - elapsed
+                        last = asked.get(j)
+                        if last is None or (last[1].done() and now - last[0] >= every):
+                            asked[j] = (now, asyncio.create_task(self._recover(channel, tick, rnd, j)))
+                    wait = min(every, self.s.round_deadline_s - elapsed)
                 else:
-                    wait = self.s.recovery_after_s - elapsed
+                    wait = every - elapsed
                 self._wake.clear()
                 try:
                     await asyncio.wait_for(self._wake.wait(), timeout=min(wait, 0.5))
                 except TimeoutError:
                     pass
         finally:
-            for t in tasks:
+            for _, t in asked.values():
                 t.cancel()
 
-    # ------------------------------------------------------------------ tick
-    def _sensed(self, obs: proto.Obs) -> Sensed:
+    # ------------------------------------------------------------------ answering the tick plan
+    def _sensing(self, obs: proto.Obs) -> Sensing:
         m, dim = self.s.n_targets, self.s.dim
         mask = np.zeros((1, m), dtype=bool)
         pos = np.zeros((1, m, dim))
@@ -261,7 +271,13 @@ class Node:
                 mask[0, seen.target] = True
                 pos[0, seen.target] = seen.pos_m
                 vel[0, seen.target] = seen.vel_mps
-        return Sensed(mask, pos, vel)
+        if obs.obstacles:
+            centers = np.array([o.center_m for o in obs.obstacles], dtype=float)
+            radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
+        else:
+            centers, radii = np.zeros((0, dim)), np.zeros(0)
+        return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
+                       Sensed(mask, pos, vel), centers, radii)
 
     @staticmethod
     def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:
@@ -269,26 +285,6 @@ class Node:
             return None
         return proto.TargetEstimate(int(b.target[row]), b.pos_m[row].tolist(), b.vel_mps[row].tolist(),
                                     int(b.stamp[row]), int(b.source[row]))
-
-    def _view(self, obs: proto.Obs, sent: TargetBeliefs, nbrs: list[proto.State],
-              gcom: tuple[np.ndarray, np.ndarray] | None) -> View:
-        n, dim = 1 + len(nbrs), self.s.dim
-        q = np.array([obs.pos_m] + [m.pos_m for m in nbrs], dtype=float)
-        p = np.array([obs.vel_mps] + [m.vel_mps for m in nbrs], dtype=float)
-        rows = TargetBeliefs.empty(n, dim)
-        rows.pos_m[0], rows.vel_mps[0] = sent.pos_m[0], sent.vel_mps[0]
-        rows.stamp[0], rows.source[0], rows.target[0] = sent.stamp[0], sent.source[0], sent.target[0]
-        for k, m in enumerate(nbrs, start=1):
-            if m.target is not None:
-                rows.pos_m[k], rows.vel_mps[k] = m.target.pos_m, m.target.vel_mps
-                rows.stamp[k], rows.source[k], rows.target[k] = m.target.stamp_tick, m.target.source, m.target.target
-        if obs.obstacles:
-            centers = np.array([o.center_m for o in obs.obstacles], dtype=float)
-            radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
-        else:
-            centers, radii = np.zeros((0, dim)), np.zeros(0)
-        return View(tick=obs.tick, q=q, p=p, edges=Edges.star(len(nbrs)), n_out=1, sent=rows,
-                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=self.group)
 
     def _com_with_self(self, obs: proto.Obs, others: dict[int, proto.State]) -> tuple[np.ndarray, np.ndarray]:
         """(2.41) over own state and ``others``, rows in id order (as the batch engine sums them)."""
@@ -299,48 +295,85 @@ class Node:
         p = np.array([states[j][1] for j in order], dtype=float)
         return global_com(q, p)
 
-    async def _global_com(self, obs: proto.Obs) -> tuple[np.ndarray, np.ndarray]:
-        others = sorted(j for j in self.host.alive if j != self.s.id)
-        return self._com_with_self(obs, await self.gather("all", obs.tick, others))
+    async def _states(self, ex: States, obs: proto.Obs) -> Neighbourhood:
+        s, k = self.s, obs.tick
+        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, self._estimate(ex.sent))
+        payload = self._publish("state", k, 0, state, obs.pos_m)
+        if ex.everyone:
+            self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
+            self.sent["all"] += 1
+        gcom = None
+        if s.clock == "lockstep":
+            got = await self.gather("state", k, sorted(obs.links))
+            nbrs = [got[j] for j in sorted(got)]
+            if ex.everyone:
+                others = sorted(j for j in self.host.alive if j != s.id)
+                gcom = self._com_with_self(obs, await self.gather("all", k, others))
+        else:
+            here = np.asarray(obs.pos_m)
+            nbrs = [m for j, m in sorted(self._latest.items())
+                    if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
+            if ex.everyone:
+                gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
+                                                 if m.tick >= k - s.stale_ticks})
+        self._nbr_ids = [m.id for m in nbrs]
+        n, dim = 1 + len(nbrs), s.dim
+        rows = TargetBeliefs.empty(n, dim)
+        sent = ex.sent
+        rows.pos_m[0], rows.vel_mps[0] = sent.pos_m[0], sent.vel_mps[0]
+        rows.stamp[0], rows.source[0], rows.target[0] = sent.stamp[0], sent.source[0], sent.target[0]
+        for r, m in enumerate(nbrs, start=1):
+            if m.target is not None:
+                rows.pos_m[r], rows.vel_mps[r] = m.target.pos_m, m.target.vel_mps
+                rows.stamp[r], rows.source[r], rows.target[r] = m.target.stamp_tick, m.target.source, m.target.target
+        return Neighbourhood(
+            ids=np.array([s.id] + self._nbr_ids, dtype=np.int64),
+            q=np.array([obs.pos_m] + [m.pos_m for m in nbrs], dtype=float),
+            p=np.array([obs.vel_mps] + [m.vel_mps for m in nbrs], dtype=float),
+            sent=rows, edges=Edges.star(len(nbrs)), global_com=gcom)
 
-    async def _rounds(self, obs: proto.Obs, view: View, nbrs: list[proto.State]) -> dict[str, np.ndarray]:
-        """One protocol round per channel the law needs: send own values, gather the link set's."""
-        own = round_values(self.s.decide, view, self.memory)
-        out: dict[str, np.ndarray] = {}
-        for channel, values in own.items():
-            msg = proto.Round(obs.tick, self.s.id, 0, channel, values[0].tolist(), [])
-            self._publish(channel, obs.tick, msg, obs.pos_m)
-            if self.s.clock == "lockstep":
-                got = await self.gather(channel, obs.tick, [m.id for m in nbrs])
-            else:
-                got = {m.id: self._latest_round.get((channel, m.id)) for m in nbrs}
-            width = values.shape[1]
-            rows = [values[0]] + [np.asarray(got[m.id].values, dtype=float) if got.get(m.id) is not None
-                                  and len(got[m.id].values) == width else values[0] for m in nbrs]
-            out[channel] = np.array(rows, dtype=float)
-        return out
+    async def _dense(self, ex: DenseRound, obs: proto.Obs) -> np.ndarray:
+        k, own = obs.tick, ex.values[0]
+        self._publish(ex.channel, k, ex.round, ex.type(k, self.s.id, ex.round, own.tolist()), obs.pos_m)
+        if self.s.clock == "lockstep":
+            got: dict[int, Any] = await self.gather(ex.channel, k, self._nbr_ids, ex.round)
+        else:
+            fresh = k - self.s.stale_ticks
+            got = {j: m for j in self._nbr_ids
+                   if (m := self._latest_round.get((ex.channel, j))) is not None and m.tick >= fresh}
+        width = len(own)
+        rows = [own]
+        for j in self._nbr_ids:
+            msg = got.get(j)
+            if msg is not None and len(msg.values) != width:
+                self.drops.add(ex.channel, "wrong_dim")
+                msg = None
+            rows.append(np.asarray(msg.values, dtype=float) if msg is not None else own)
+        return np.array(rows, dtype=float)
 
-    async def _partition_round(self, obs: proto.Obs, nbrs: list[proto.State]) -> None:
-        """One round of the partition protocol (channel ``sggp``), as world/batch.py runs it."""
-        part = self.partition
-        sensed = self._sensed(obs)
-        m = part.new_target(sensed.mask[0])
-        if m is not None:
-            q = np.array([obs.pos_m] + [n.pos_m for n in nbrs], dtype=float)
-            star = Edges.star(len(nbrs))
-            local = alpha_neighbour_lists(q, star.i, star.j, 1, self.s.decide.params.r_m)[0]
-            dist = float(np.linalg.norm(np.asarray(obs.pos_m, dtype=float) - sensed.pos_m[0, m]))
-            part.start(m, int(sensed.mask[0].sum()), dist, [nbrs[j - 1].id for j in local])
-        if part.active:
-            values, ints = part.outgoing(obs.tick)
-            self._publish(PARTITION_CHANNEL, obs.tick,
-                          proto.Round(obs.tick, self.s.id, 0, PARTITION_CHANNEL, values, ints), obs.pos_m)
-            if part.active:
-                got = await self.gather(PARTITION_CHANNEL, obs.tick, part.expected())
-                part.incoming({j: (msg.values, msg.ints) for j, msg in got.items()})
-        g, a = update_group(part, int(self.group[0]), bool(self.assigned[0]), sensed.mask[0])
-        self.group[0], self.assigned[0] = g, a
+    async def _sparse(self, ex: SparseRound, obs: proto.Obs) -> list[dict[int, Any]]:
+        k = obs.tick
+        if ex.out[0] is not None:
+            self._publish(ex.channel, k, ex.round, ex.out[0], obs.pos_m)
+        want = ex.expect[0]
+        if want is None:
+            return [{}]
+        if self.s.clock == "lockstep":
+            return [await self.gather(ex.channel, k, want, ex.round)]
+        box = self._inbox.get((ex.channel, k, ex.round), {})
+        return [{j: box[j] for j in want if j in box}]
 
+    async def _answer(self, ex: Exchange, obs: proto.Obs) -> Any:
+        match ex:
+            case States():
+                return await self._states(ex, obs)
+            case DenseRound():
+                return await self._dense(ex, obs)
+            case SparseRound():
+                return await self._sparse(ex, obs)
+        raise TypeError(f"not an exchange: {ex!r}")
+
+    # ------------------------------------------------------------------ tick
     async def step(self, obs: proto.Obs) -> None:
         s = self.s
         k = self.tick = obs.tick
@@ -350,48 +383,33 @@ class Node:
         if k < 0:  # start-up handshake: subscriptions are declared before this ack leaves
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             return
-        sent, self.group = pre_exchange(k, self._ids, self.beliefs, self.group, self.assigned, self._sensed(obs))
-        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, self._estimate(sent))
-        payload = self._publish("state", k, state, obs.pos_m)
-        needs_com = s.decide.law_at(k) in NEEDS_GLOBAL_COM
-        if needs_com:
-            self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
-            self.sent["all"] += 1
-        if s.clock == "lockstep":
-            got = await self.gather("state", k, sorted(obs.links))
-            nbrs = [got[j] for j in sorted(got)]
-            gcom = await self._global_com(obs) if needs_com else None
-        else:
-            here = np.asarray(obs.pos_m)
-            nbrs = [m for j, m in sorted(self._latest.items())
-                    if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
-            gcom = None
-            if needs_com:
-                gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
-                                                 if m.tick >= k - s.stale_ticks})
-        if self.partition is not None:
-            await self._partition_round(obs, nbrs)
-        view = self._view(obs, sent, nbrs, gcom)
-        rounds = await self._rounds(obs, view, nbrs)
-        if rounds:
-            view = replace(view, rounds=rounds)
-        u, self.beliefs, self.memory = decide(s.decide, view, self.memory)
-        cmd = proto.Cmd(k, s.id, u[0].tolist(), int(self.group[0]))
+        gen = plan(s.decide, self.rows, self._sensing(obs))
+        reply = None
+        while True:
+            try:
+                ex = gen.send(reply)
+            except StopIteration as stop:
+                decision: Decision = stop.value
+                break
+            reply = await self._answer(ex, obs)
+        cmd = proto.Cmd(k, s.id, decision.u[0].tolist(), int(self.rows.group[0]))
         cmd_payload = proto.encode(cmd)
-        self._remember("cmd", k, cmd_payload)
+        self._remember("cmd", k, 0, cmd_payload)
         self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
         self.sent["cmd"] += 1
         if k % s.belief_every == 0:
-            com_q, _ = local_com(view.q, view.p, view.edges, 1, s.decide.params)
-            extra = {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops),
-                     "group": float(self.group[0])}
-            if "agreed" in self.memory:
-                extra["d_alpha_i"] = float(self.memory["agreed"][0, 0])
-                extra["r_i"] = float(self.memory["agreed"][0, 2])
-            self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
-                k, s.id, com_q[0].tolist(), len(nbrs), self._estimate(self.beliefs), self.drops.total, extra)))
+            self._publish_belief(k, decision)
         for key in [key for key in self._inbox if key[1] < k - 1]:
             del self._inbox[key]
+
+    def _publish_belief(self, k: int, decision: Decision) -> None:
+        s, view = self.s, decision.view
+        com_q, _ = local_com(view.q, view.p, view.edges, 1, s.decide.params)
+        extra = {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops),
+                 "group": float(self.rows.group[0])}
+        extra.update(get_law(decision.law).belief(self.rows.memory.get(decision.law)))
+        self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
+            k, s.id, com_q[0].tolist(), len(view.ids) - 1, self._estimate(self.rows.beliefs), self.drops.total, extra)))
 
     def stats(self) -> proto.Stats:
         return proto.Stats(
@@ -402,9 +420,9 @@ class Node:
         )
 
     def _partition_counts(self) -> dict[str, int]:
-        part = self.partition
-        if part is None:
+        if not self.rows.partitioners:
             return {}
+        part = self.rows.partitioners[0]
         agent = part.agent
         return {"events": part.events_started, "rounds": part.rounds,
                 "messages": part.messages,
@@ -461,8 +479,13 @@ class Host:
         if channel is None:
             parsed = proto.parse_nbr_key(key)
             channel = parsed[3] if parsed else "nbr"
+        decoder = proto.round_channel("state" if channel == "all" else channel)
+        if decoder is None:
+            for node in listeners:
+                node.drops.add(channel, "unknown_channel")
+            return
         drops = proto.DropCounter()
-        msg = proto.decode("nbr", payload, drops, known_ids=self._known, count_as=channel)
+        msg = decoder.decode(payload, drops, known_ids=self._known, count_as=channel)
         for node in listeners:
             if msg is None:
                 node.drops.add(channel, next(iter(drops.by_reason[channel])))

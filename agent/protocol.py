@@ -18,7 +18,7 @@ Key expressions all live under ``swarm/<run>/`` (see docs in DESIGN.md section 2
 ``alive/<id>``                     liveliness token
 ``world/truth``                    ground truth for observers (agents never read it)
 ``ctl``                            world -> all control (``Control(kind="stop")``)
-``hist/<id>/<channel>/<tick>``     queryable recent-message recovery
+``hist/<id>/<channel>/<tick>/<r>`` queryable recent-message recovery (r: the round)
 =================================  ==========================================================
 """
 
@@ -34,11 +34,11 @@ import msgspec
 
 __all__ = [
     "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate",
-    "Obs", "State", "Round", "Cmd", "Belief", "Truth", "Control",
-    "ObsMsg", "NbrMsg", "CmdMsg", "BeliefMsg", "TruthMsg", "CtlMsg",
-    "Channel", "CHANNELS", "DropCounter", "DROP_REASONS", "encode", "decode",
+    "Obs", "State", "RoundMsg", "Values", "Cmd", "Belief", "Truth", "Control",
+    "ObsMsg", "CmdMsg", "BeliefMsg", "TruthMsg", "CtlMsg",
+    "Channel", "CHANNELS", "register_round", "round_channel", "DropCounter", "DROP_REASONS", "encode", "decode",
     "obs_key", "cmd_key", "belief_key", "nbr_key", "nbr_cell_sub", "all_key", "all_sub",
-    "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable",
+    "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable", "parse_hist_key",
     "render_cell", "parse_cell", "parse_nbr_key", "alive_id",
     "cell_of", "cells_covering",
 ]
@@ -121,17 +121,24 @@ class State(Msg):
     """Best known target estimate (own or relayed), if any."""
 
 
-class Round(Msg):
-    """Agent -> neighbours: one protocol round (consensus, Q values, MAF, SGGP...)."""
+class RoundMsg(Msg):
+    """Agent -> neighbours: one protocol round of one channel (consensus, Q values, SGGP...).
+
+    Every round channel has its own subclass (a tagged Struct), registered by the feature that
+    owns the channel with `register_round`; the node decodes a ``nbr/<cell>/<id>/<channel>``
+    payload with that channel's decoder only.
+    """
 
     tick: int
     id: int
     round: int
     """Round number within the tick (0-based)."""
-    channel: str
-    """Protocol name, equal to the key's `<channel>` chunk (e.g. ``"cf"``, ``"q"``)."""
+
+
+class Values(RoundMsg):
+    """A dense round: one fixed-width row of floats per agent (subclass it per channel)."""
+
     values: list[float]
-    ints: list[int]
 
 
 class Cmd(Msg):
@@ -184,7 +191,6 @@ class Control(Msg):
 
 # One tagged union per channel. Unions of one type keep the tag so new types can be added.
 ObsMsg = Obs
-NbrMsg = State | Round
 CmdMsg = Cmd
 BeliefMsg = Belief
 TruthMsg = Truth
@@ -201,11 +207,12 @@ def encode(msg: Msg) -> bytes:
 # --------------------------------------------------------------------------- validation
 
 DROP_REASONS = ("undecodable", "nonfinite", "wrong_tick", "unknown_id",
-                "late", "overflow", "deadline", "wrong_dim", "radio_loss")
+                "late", "overflow", "deadline", "wrong_dim", "radio_loss", "unknown_channel")
 """Decoder reasons (first four) and the node's/world's own: a message for a tick already
 past (late), a full inbound queue (overflow), a round closed with senders missing
-(deadline, counted once per round), a command of the wrong dimension (wrong_dim), a message
-the realtime radio model dropped (radio_loss)."""
+(deadline, counted once per round), a command or round row of the wrong dimension
+(wrong_dim), a message the realtime radio model dropped (radio_loss), a message on a
+``nbr`` channel no feature registered (unknown_channel)."""
 
 
 @dataclass
@@ -314,13 +321,41 @@ def _safe_pred(pred: Callable[[int], bool], tick: int) -> bool:
 CHANNELS: dict[str, Channel] = {
     c.name: c for c in (
         Channel.of("obs", ObsMsg),
-        Channel.of("nbr", NbrMsg),     # nbr/<cell>/<id>/<any channel>, all/..., hist/...
+        Channel.of("state", State),    # nbr/<cell>/<id>/state, all/<id>/state, hist/<id>/state/...
         Channel.of("cmd", CmdMsg),
         Channel.of("belief", BeliefMsg),
         Channel.of("truth", TruthMsg),
         Channel.of("ctl", CtlMsg),
     )
 }
+"""Every channel's decoder by name. ``nbr`` channels are the key's last chunk (``state``
+here; the round channels are added by the features that own them, `register_round`)."""
+
+ROUND_CHANNELS: dict[str, type[RoundMsg]] = {}
+"""Round channel name -> its message type (registered by the owning feature)."""
+
+
+def register_round(name: str, type_: type[RoundMsg]) -> Channel:
+    """Register the protocol-round channel ``name`` carrying ``type_`` (a RoundMsg subclass).
+
+    Called once at import by the module that owns the channel (agent/partition, a law...).
+    Registering the same name again with the same type is a no-op; with another type, an error.
+    """
+    _chunk(name, "channel")
+    if not (isinstance(type_, type) and issubclass(type_, RoundMsg)):
+        raise TypeError(f"round channel {name!r}: {type_!r} is not a RoundMsg subclass")
+    if name in CHANNELS and name not in ROUND_CHANNELS:
+        raise ValueError(f"channel {name!r} is reserved")
+    if ROUND_CHANNELS.get(name, type_) is not type_:
+        raise ValueError(f"round channel {name!r} is already registered with {ROUND_CHANNELS[name].__name__}")
+    ROUND_CHANNELS[name] = type_
+    CHANNELS[name] = Channel.of(name, type_)
+    return CHANNELS[name]
+
+
+def round_channel(name: str) -> Channel | None:
+    """The registered decoder of ``nbr`` channel ``name`` (state or a round), else None."""
+    return CHANNELS.get(name) if name == "state" or name in ROUND_CHANNELS else None
 
 
 def decode(kind: str, payload: bytes, drops: DropCounter | None = None, *,
@@ -443,11 +478,23 @@ def ctl_key(run: str) -> str:
     return f"{_root(run)}/ctl"
 
 
-def hist_key(run: str, id: int, channel: str, tick: int) -> str:
-    """Key of agent `id`'s recent `channel` message of `tick`, served by its queryable."""
-    if isinstance(tick, bool) or not isinstance(tick, int) or tick < 0:
-        raise ValueError(f"tick must be a non-negative int, got {tick!r}")
-    return f"{_root(run)}/hist/{_id(id)}/{_chunk(channel, 'channel')}/{tick}"
+def hist_key(run: str, id: int, channel: str, tick: int, round: int = 0) -> str:
+    """Key of agent `id`'s recent `channel` message of `tick` and `round`, served by its queryable."""
+    for what, v in (("tick", tick), ("round", round)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{what} must be a non-negative int, got {v!r}")
+    return f"{_root(run)}/hist/{_id(id)}/{_chunk(channel, 'channel')}/{tick}/{round}"
+
+
+def parse_hist_key(key: str) -> tuple[str, int, int] | None:
+    """``swarm/<run>/hist/<id>/<channel>/<tick>/<round>`` -> (channel, tick, round); None if not one."""
+    parts = key.split("/")
+    if len(parts) != 7 or parts[0] != "swarm" or parts[2] != "hist":
+        return None
+    try:
+        return parts[4], int(parts[5]), int(parts[6])
+    except ValueError:
+        return None
 
 
 def hist_queryable(run: str, id: int) -> str:

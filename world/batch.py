@@ -1,21 +1,22 @@
 """The batch engine: every agent in one process, the same law code as the nodes.
 
-Neighbour search with scipy's cKDTree (world/radio.py); each tick builds one global view
-(all agents, the radio's edge list) and calls ``agent.control.decide.decide`` on it.
+Neighbour search with scipy's cKDTree (world/radio.py). Each tick runs the tick plan
+(agent/tick.py) once with every agent as a row, and answers its exchanges by indexing: every
+agent's message reaches exactly the agents whose link set holds it (``answer_batch``).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from agent.control.decide import DecideConfig, View, decide, global_com, pre_exchange, round_values
-from agent.control.registry import NEEDS_GLOBAL_COM
-from agent.control.target_info import TargetBeliefs
-from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
+from agent.control.decide import DecideConfig
+from agent.exchange import answer_batch
+from agent.partition.runtime import PartitionConfig, Partitioner
+from agent.tick import Rows, Sensing, plan, run_sync
 from world.metrics import Recorder
 from world.observe import Sensors, target_truth
 from world.physics import TargetPath, initial_state, integrate, obstacle_arrays
@@ -78,7 +79,7 @@ def decide_config(sc: Scenario) -> DecideConfig:
     return DecideConfig(law=c.law, params=flocking_params(sc), dt_s=sc.sim.dt_s, lambda1=c.lambda1,
                         p_max_mps=c.p_max_mps, literal_target_speed_mps=literal,
                         schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
-                        relay=sc.sensing.relay, belief_timeout_ticks=timeout)
+                        relay=sc.sensing.relay, belief_timeout_ticks=timeout, seed=sc.seed)
 
 
 def target_paths(sc: Scenario) -> list[TargetPath]:
@@ -119,26 +120,6 @@ def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, 
             obs(frame)
 
 
-def _partition_round(k: int, parts: list[Partitioner], obs, group: np.ndarray, assigned: np.ndarray, r_m: float,
-                     res: RunResult) -> None:
-    """One partition round for every agent, exactly as each node runs it (in id order)."""
-    n = len(parts)
-    mask = obs.sensed.mask
-    nbrs = alpha_neighbour_lists(obs.q, obs.edges.i, obs.edges.j, n, r_m)
-    for i, part in enumerate(parts):
-        m = part.new_target(mask[i])
-        if m is not None:
-            dist = float(np.linalg.norm(obs.q[i] - obs.sensed.pos_m[i, m]))
-            part.start(m, int(mask[i].sum()), dist, nbrs[i])
-            res.extra.setdefault("partition_events", {}).setdefault(str(m), k)
-    payloads = {i: part.outgoing(k) for i, part in enumerate(parts) if part.active}
-    for i, part in enumerate(parts):
-        if part.active:
-            part.incoming({j: payloads[j] for j in part.expected() if j in payloads})
-    for i, part in enumerate(parts):
-        group[i], assigned[i] = update_group(part, int(group[i]), bool(assigned[i]), mask[i])
-
-
 def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
     """Cost of the partition protocol (a distributed algorithm's cost is part of its result)."""
     agents = [p.agent for p in parts if p.agent is not None]
@@ -152,14 +133,6 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
         "seed": next((a.id for a in agents if a.is_seed), None),
         "selected": sorted(p.id for p in parts if p.joined_events),
     }
-
-
-def _memory_columns(memory: dict[str, np.ndarray]) -> dict[str, float] | None:
-    """Law state worth a timeseries column (batch engine only: it sees every agent's memory)."""
-    if "agreed" not in memory:
-        return None
-    d = memory["agreed"][:, 0]
-    return {"d_alpha_mean": float(d.mean()), "d_alpha_min": float(d.min())}
 
 
 def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
@@ -176,36 +149,24 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         q, p = q0.copy(), p0.copy()
     n, dim = q.shape
     dt, steps = sc.sim.dt_s, sc.sim.steps
-    ids = np.arange(n)
-    beliefs = TargetBeliefs.empty(n, dim)
-    group = np.zeros(n, dtype=np.int64)
-    assigned = np.zeros(n, dtype=bool)
-    memory: dict[str, np.ndarray] = {}
-    pcfg = PartitionConfig(sc.partition.method, n, sc.partition.rs_seed)
-    parts = [Partitioner(i, pcfg) for i in range(n)] if pcfg.method != "none" else []
+    rows = Rows.start(np.arange(n), dim, PartitionConfig(sc.partition.method, n, sc.partition.rs_seed))
     res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
-            record(res, k, t, q, p, paths, _memory_columns(memory), group)
+            record(res, k, t, q, p, paths, rows.columns() or None, rows.group)
         obs = sensors.observe(q, p, t)
-        sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
-        if parts:
-            _partition_round(k, parts, obs, group, assigned, cfg.params.r_m, res)
-        gcom = global_com(obs.q, obs.p) if cfg.law_at(k) in NEEDS_GLOBAL_COM else None
-        view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
-                    obstacle_centers=centers, obstacle_radii=radii, global_com=gcom, group=group)
-        rounds = round_values(cfg, view, memory)
-        if rounds:
-            view = replace(view, rounds=rounds)
-        u, beliefs, memory = decide(cfg, view, memory)
-        q, p = integrate(q, p, u, dt)
+        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii)
+        decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
+        q, p = integrate(q, p, decision.u, dt)
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
-        record(res, steps, steps * dt, q, p, paths, _memory_columns(memory), group)
-    if parts:
-        res.extra["partition"] = partition_stats(parts)
+        record(res, steps, steps * dt, q, p, paths, rows.columns() or None, rows.group)
+    if rows.partitioners:
+        res.extra["partition"] = partition_stats(rows.partitioners)
+        if rows.partition_events:
+            res.extra["partition_events"] = {str(m): k for m, k in rows.partition_events.items()}
     res.final_q, res.final_p = q, p
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     res.wall_s = time.perf_counter() - start

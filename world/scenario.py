@@ -111,6 +111,8 @@ class Control(_S):
     """Multi-CoM-Cohesion (4.18): local velocity cohesion gain; None: 2 sqrt(c_pos)."""
     cohesion_obstacles: bool = True
     """Multi-CoM-Cohesion: add the beta term (2.30) for obstacles (the analysis drops it)."""
+    consensus_rounds: Annotated[int, msgspec.Meta(ge=1, le=200)] = 5
+    """consensus_rendezvous: rounds of average consensus per tick (l)."""
 
 
 class Phase(_S):

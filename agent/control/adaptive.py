@@ -14,16 +14,47 @@ agreed active range (memory ``r_active``, initially r).
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
 from agent.control.flocking import (
     FlockingParams, LawInputs, beta_term, row_sum,
 )
+from agent.control.law import LawBase
 from agent.control.primitives import beta_agents, bump, phi, phi_beta, sigma_grad, sigma_norm
+from agent.exchange import DenseRound
+from agent.protocol import Values, register_round
 
-__all__ = ["beta_repulsion", "own_parameters", "ADAPTIVE_LAWS", "inv_sigma"]
+__all__ = ["beta_repulsion", "own_parameters", "ADAPTIVE_LAWS", "inv_sigma", "AdaptiveMemory", "AdaptiveValues"]
 
 ROUND = "adaptive"
+
+
+class AdaptiveValues(Values):
+    """Round message of (3.6): the sender's [d_i^alpha, r_i^alpha, r_i] before agreement."""
+
+
+register_round(ROUND, AdaptiveValues)
+
+
+class AdaptiveMemory(msgspec.Struct):
+    """Per-row agreed parameters (3.6), kept from tick to tick."""
+
+    agreed: np.ndarray
+    """(n, 3) rows [d_i^alpha, r_i^alpha, r_i] after the local average."""
+
+    @property
+    def d_alpha(self) -> np.ndarray:
+        return self.agreed[:, 0]
+
+    @property
+    def r_alpha(self) -> np.ndarray:
+        return self.agreed[:, 1]
+
+    @property
+    def r_active(self) -> np.ndarray:
+        """The agreed active range r_i: the averaging set of the next tick's (3.6)."""
+        return self.agreed[:, 2]
 
 
 def inv_sigma(s: np.ndarray, eps: float) -> np.ndarray:
@@ -55,21 +86,26 @@ def own_parameters(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.
     return np.stack([d_i, r_alpha_i, r_i], axis=1)
 
 
-class _Adaptive:
+class _Adaptive(LawBase):
     name = "adaptive"
-    needs_global_com = False
     equation = "3.12"
-    rounds = (ROUND,)
+    channels = (ROUND,)
+    example = ("ch3_adaptive", ("swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=120",
+                                "obstacles.0.center_m=[10.0, 23.0]", "obstacles.0.radius_m=6.0",
+                                "obstacles.1.center_m=[-12.0, 10.0]", "obstacles.1.radius_m=8.0",
+                                "sim.record_every=40"))
 
-    def round_values(self, x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
+    def exchange(self, x: LawInputs, prm: FlockingParams, memory: AdaptiveMemory | None, rng):
+        """One round of (3.6): send own (3.3)-(3.5) parameters, average the neighbours'."""
         n = x.n_out
-        return {ROUND: own_parameters(x.q[:n], x.p[:n], x.obstacle_centers, x.obstacle_radii, prm)}
+        own = own_parameters(x.q[:n], x.p[:n], x.obstacle_centers, x.obstacle_radii, prm)
+        vals = yield DenseRound(ROUND, 0, own, AdaptiveValues)
+        return AdaptiveMemory(self.agreed(x, prm, vals, memory))
 
-    def agreed(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+    def agreed(self, x: LawInputs, prm: FlockingParams, vals: np.ndarray, memory: AdaptiveMemory | None) -> np.ndarray:
         """(3.6): local average of the exchanged rows over N_i u {i} (within the previous r_i)."""
         n = x.n_out
-        vals = x.rounds[ROUND]
-        r_prev = x.memory.get("r_active", np.full(n, prm.r_m))
+        r_prev = memory.r_active if memory is not None else np.full(n, prm.r_m)
         z = x.q[x.edges.j] - x.q[x.edges.i]
         dist = np.sqrt(np.einsum("ek,ek->e", z, z))
         mask = (dist <= r_prev[x.edges.i]).astype(float)
@@ -77,13 +113,19 @@ class _Adaptive:
         total = vals[:n] + row_sum(x.edges.i, vals[x.edges.j] * mask[:, None], n)
         return total / count[:, None]
 
-    def memory_update(self, x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
-        agreed = self.agreed(x, prm)
-        return {**x.memory, "agreed": agreed, "r_active": agreed[:, 2].copy()}
+    def columns(self, memory: AdaptiveMemory | None) -> dict[str, float]:
+        if memory is None:
+            return {}
+        return {"d_alpha_mean": float(memory.d_alpha.mean()), "d_alpha_min": float(memory.d_alpha.min())}
+
+    def belief(self, memory: AdaptiveMemory | None) -> dict[str, float]:
+        if memory is None:
+            return {}
+        return {"d_alpha_i": float(memory.d_alpha[0]), "r_i": float(memory.r_active[0])}
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         n = x.n_out
-        agreed = x.memory["agreed"]
+        agreed = x.memory.agreed
         d_i, r_alpha_i, r_i = agreed[:, 0], agreed[:, 1], agreed[:, 2]
         e = x.edges
         z = x.q[e.j] - x.q[e.i]

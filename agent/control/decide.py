@@ -1,29 +1,19 @@
-"""One control decision, shared verbatim by the node and the batch engine.
-
-A tick, for the rows a caller controls (all agents in the batch engine, one in a node):
-
-1. ``pre_exchange``: choose the target each row tracks and the estimate it broadcasts;
-2. ``round_values``: values the law exchanges in this tick's protocol rounds (if any);
-3. (the caller exchanges states and round values with the neighbours)
-4. ``decide``: relay target information, update law memory, compute u.
+"""What a control decision needs besides the neighbours: the law's configuration and the
+tracked-target choice made before the state broadcast (agent/tick.py runs the tick).
 
 No I/O, no clocks: time is the tick number.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from agent.control.flocking import Edges, FlockingParams, LawInputs
-from agent.control.potential_field import potential_field_accel
-from agent.control.registry import get_law, rounds_of
-from agent.control.target_info import TargetBeliefs, relay_update
+from agent.control.flocking import FlockingParams
+from agent.control.target_info import TargetBeliefs
 
-__all__ = ["DecideConfig", "View", "decide", "global_com", "pre_exchange", "round_values", "Sensed"]
-
-Memory = dict[str, np.ndarray]
+__all__ = ["DecideConfig", "global_com", "pre_exchange", "Sensed"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +31,8 @@ class DecideConfig:
     """Whether target estimates are relayed by neighbours."""
     belief_timeout_ticks: int | None = None
     """Forget an estimate this many ticks after it was sensed (None: never)."""
+    seed: int = 0
+    """Seed of the laws' per-agent random streams (``agent.control.law.RowRng``)."""
 
     def law_at(self, tick: int) -> str:
         t = tick * self.dt_s
@@ -63,26 +55,6 @@ class Sensed:
     """(n_out, M, dim)"""
     vel_mps: np.ndarray
     """(n_out, M, dim)"""
-
-
-@dataclass(frozen=True)
-class View:
-    tick: int
-    q: np.ndarray
-    """(n_rows, dim) observed positions [m]; controlled rows first."""
-    p: np.ndarray
-    """(n_rows, dim) observed velocities [m/s]."""
-    edges: Edges
-    n_out: int
-    sent: TargetBeliefs
-    """Target beliefs every row of the view broadcast this tick (n_rows)."""
-    obstacle_centers: np.ndarray
-    obstacle_radii: np.ndarray
-    global_com: tuple[np.ndarray, np.ndarray] | None = None
-    group: np.ndarray | None = None
-    """(n_out,) target index each controlled row tracks (None: 0 for all)."""
-    rounds: dict[str, np.ndarray] = field(default_factory=dict)
-    """Per channel, the values every row of the view sent this tick: (n_rows, k)."""
 
 
 def global_com(q_all: np.ndarray, p_all: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,54 +91,3 @@ def pre_exchange(tick: int, ids: np.ndarray, beliefs: TargetBeliefs, group: np.n
         sent.stamp[own] = tick
         sent.source[own] = ids[own]
     return sent, group
-
-
-def _inputs(cfg: DecideConfig, v: View, memory: Memory, beliefs: TargetBeliefs) -> LawInputs:
-    t_q, t_p = beliefs.at(v.tick, cfg.dt_s)
-    return LawInputs(
-        q=v.q, p=v.p, edges=v.edges, n_out=v.n_out, target_q=t_q, target_p=t_p, target_known=beliefs.known,
-        obstacle_centers=v.obstacle_centers, obstacle_radii=v.obstacle_radii, global_com=v.global_com,
-        memory=memory, rounds=v.rounds,
-    )
-
-
-def round_values(cfg: DecideConfig, v: View, memory: Memory) -> dict[str, np.ndarray]:
-    """Values the active law sends in this tick's rounds: {channel: (n_out, k)}."""
-    name = cfg.law_at(v.tick)
-    if not rounds_of(name):
-        return {}
-    empty = TargetBeliefs.empty(v.n_out, v.q.shape[1])
-    return get_law(name).round_values(_inputs(cfg, v, memory, empty), cfg.params)
-
-
-def _relayed(cfg: DecideConfig, v: View) -> TargetBeliefs:
-    want = v.group if v.group is not None else None
-    beliefs = relay_update(v.sent, v.edges, v.n_out, want=want, relay=cfg.relay)
-    if cfg.belief_timeout_ticks is not None:
-        beliefs.forget(beliefs.known & (v.tick - beliefs.stamp > cfg.belief_timeout_ticks))
-    return beliefs
-
-
-def decide(cfg: DecideConfig, v: View, memory: Memory | None = None) -> tuple[np.ndarray, TargetBeliefs, Memory]:
-    """Acceleration (n_out, dim), the beliefs the rows now hold, and the law memory."""
-    memory = memory if memory is not None else {}
-    beliefs = _relayed(cfg, v)
-    name = cfg.law_at(v.tick)
-    if name == "idle":
-        return np.zeros((v.n_out, v.q.shape[1])), beliefs, memory
-    if name == "potential_field":
-        t_q, t_p = beliefs.at(v.tick, cfg.dt_s)
-        speed = None
-        if cfg.literal_target_speed_mps is not None:
-            speed = np.full(v.n_out, cfg.literal_target_speed_mps)
-        u = potential_field_accel(v.q[: v.n_out], v.p[: v.n_out], t_q, t_p, beliefs.known, cfg.lambda1,
-                                  cfg.p_max_mps, cfg.dt_s, speed)
-        return u, beliefs, memory
-    law = get_law(name)
-    x = _inputs(cfg, v, memory, beliefs)
-    update = getattr(law, "memory_update", None)
-    if update is not None:
-        memory = update(x, cfg.params)
-        x = _inputs(cfg, v, memory, beliefs)
-    return law(x, cfg.params), beliefs, memory
-

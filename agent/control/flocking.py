@@ -16,9 +16,11 @@ Obstacle terms are accumulated obstacle by obstacle for the same reason.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Any, Callable
 
 import numpy as np
+
+from agent.control.law import LawBase, Needs
 
 from agent.control.primitives import (
     bump,
@@ -100,6 +102,8 @@ class FlockingParams:
     """Multi-CoM-Cohesion (4.18): local velocity cohesion gain (None: 2 sqrt(c_pos))."""
     cohesion_obstacles: bool = True
     """Multi-CoM-Cohesion: include the beta term (2.30)."""
+    consensus_rounds: int = 5
+    """consensus_rendezvous: average-consensus rounds per tick (l)."""
     r_m: float = field(init=False)
     r_alpha: float = field(init=False)
     d_alpha: float = field(init=False)
@@ -228,27 +232,21 @@ class LawInputs:
     """(K,) radii [m]."""
     global_com: tuple[np.ndarray, np.ndarray] | None = None
     """(q_bar, p_bar) of the whole network; only Single-CoM needs it (all-to-all)."""
-    memory: dict[str, np.ndarray] = field(default_factory=dict)
-    """Per-row law memory (rows [:n_out]), e.g. MIA's initial target distance."""
-    rounds: dict[str, np.ndarray] = field(default_factory=dict)
-    """Values exchanged in this tick's protocol rounds, per channel: (n_rows, k), all rows."""
+    memory: Any = None
+    """The law's typed per-row memory (rows [:n_out]; its ``init_memory`` Struct, or None)."""
+    rng: Any = None
+    """Per-row random streams (``agent.control.law.RowRng``) when the law declares ``needs.rng``."""
 
 
-class Law(Protocol):
-    """A control law: inputs -> acceleration (n_out, dim) [m/s^2]."""
-
-    name: str
-    needs_global_com: bool
-
-    def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray: ...
+Law = LawBase
+"""A control law: see agent/control/law.py for the contract."""
 
 
-@dataclass(frozen=True)
-class _FlockingLaw:
-    name: str
-    needs_global_com: bool
-    extra: Callable[[LawInputs, FlockingParams], np.ndarray] | None
-    equation: str
+class _FlockingLaw(LawBase):
+    def __init__(self, name: str, global_com: bool, extra: Callable[[LawInputs, FlockingParams], np.ndarray] | None,
+                 equation: str) -> None:
+        self.name, self.extra, self.equation = name, extra, equation
+        self.needs = Needs(global_com=global_com)
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         n = x.n_out
@@ -276,7 +274,7 @@ def _multi_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
     return tracking_term(q_c, p_c, x.target_q, x.target_p, x.target_known, prm.c1_mc, prm.c2_mc)
 
 
-LAWS: dict[str, Law] = {
+LAWS: dict[str, LawBase] = {
     "no_com": _FlockingLaw("no_com", False, None, "2.38"),
     "single_com": _FlockingLaw("single_com", True, _single_com_extra, "2.42"),
     "multi_com": _FlockingLaw("multi_com", False, _multi_com_extra, "2.43"),

@@ -14,11 +14,24 @@
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
 from agent.control.flocking import FlockingParams, LawInputs, alpha_term, tracking_term
+from agent.control.law import LawBase, no_rounds
 
-__all__ = ["navigation_term", "damping_term", "nav_memory", "INFORMED_LAWS"]
+__all__ = ["navigation_term", "damping_term", "nav_memory", "NavMemory", "INFORMED_LAWS"]
+
+_EXAMPLE = ("ch3_mia", ("swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60", "sim.record_every=30",
+                        "control.schedule=[{until_s = 0.04, law = 'no_com'}]", "targets.0.disappear_s=0.04",
+                        "targets.1.appear_s=0.04"))
+
+
+class NavMemory(msgspec.Struct):
+    """MIA's per-row memory."""
+
+    nav_d0: np.ndarray
+    """(n,) ||q_i - q_t|| when the row became informed [m] (NaN: not informed)."""
 
 
 def _dist(q: np.ndarray, q_t: np.ndarray) -> np.ndarray:
@@ -26,15 +39,15 @@ def _dist(q: np.ndarray, q_t: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ik,ik->i", d, d))
 
 
-def nav_memory(x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
+def nav_memory(x: LawInputs, memory: NavMemory | None) -> NavMemory:
     """Initial distance to the target, latched when a row becomes informed, cleared when not."""
     n = x.n_out
-    d0 = x.memory.get("nav_d0", np.full(n, np.nan)).copy()
+    d0 = memory.nav_d0.copy() if memory is not None else np.full(n, np.nan)
     dist = _dist(x.q[:n], x.target_q)
     fresh = x.target_known & np.isnan(d0)
     d0[fresh] = dist[fresh]
     d0[~x.target_known] = np.nan
-    return {**x.memory, "nav_d0": d0}
+    return NavMemory(d0)
 
 
 def navigation_term(x: LawInputs, prm: FlockingParams, d0: np.ndarray) -> np.ndarray:
@@ -63,10 +76,10 @@ def damping_term(x: LawInputs, prm: FlockingParams, relative: bool) -> np.ndarra
     return out
 
 
-class _InformedBaseline:
+class _InformedBaseline(LawBase):
     name = "informed_baseline"
-    needs_global_com = False
     equation = "3.1"
+    example = _EXAMPLE
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         n = x.n_out
@@ -74,18 +87,18 @@ class _InformedBaseline:
         return u + tracking_term(x.q[:n], x.p[:n], x.target_q, x.target_p, x.target_known, prm.c1_mt, prm.c2_mt)
 
 
-class _Mia:
-    needs_global_com = False
+class _Mia(LawBase):
+    example = _EXAMPLE
 
     def __init__(self, name: str, relative: bool, equation: str) -> None:
         self.name, self.relative, self.equation = name, relative, equation
 
-    def memory_update(self, x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
-        return nav_memory(x, prm)
+    def exchange(self, x: LawInputs, prm: FlockingParams, memory: NavMemory | None, rng):
+        return (yield from no_rounds(nav_memory(x, memory)))
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         u = alpha_term(x.q, x.p, x.edges, x.n_out, prm)
-        u = u + navigation_term(x, prm, x.memory["nav_d0"])
+        u = u + navigation_term(x, prm, x.memory.nav_d0)
         return u + damping_term(x, prm, self.relative)
 
 

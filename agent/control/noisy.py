@@ -28,6 +28,7 @@ import numpy as np
 from agent.control.flocking import (
     FlockingParams, LawInputs, alpha_term, beta_term, local_com, tracking_term,
 )
+from agent.control.law import LawBase
 
 __all__ = ["shrunk_params", "cohesion_term", "NOISY_LAWS"]
 
@@ -61,19 +62,21 @@ def cohesion_term(x: LawInputs, prm: FlockingParams) -> np.ndarray:
     return -prm.c_pos * (x.q[:n] - q_c) - prm.c_ve * (x.p[:n] - p_c)
 
 
-class _Shrink:
+class _Shrink(LawBase):
     name = "multi_com_shrink"
-    needs_global_com = False
     equation = "4.16"
+    example = ("ch4_sine", ("swarm.n=16", "swarm.box_max_m=[40.0, 40.0]", "sim.steps=150", "sim.record_every=50",
+                            "radio.loss=0.2", "radio.partitions=[{start_s = 0.1, end_s = 0.2, ids = [0, 1, 2, 3]}]"))
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         return _multi_com(x, shrunk_params(prm))
 
 
-class _Cohesion:
+class _Cohesion(LawBase):
     name = "multi_com_cohesion"
-    needs_global_com = False
     equation = "4.18"
+    example = ("ch4_sine", ("swarm.n=16", "swarm.box_max_m=[40.0, 40.0]", "sim.steps=150", "sim.record_every=50",
+                            "radio.loss=0.2", "radio.partitions=[{start_s = 0.1, end_s = 0.2, ids = [0, 1, 2, 3]}]"))
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         return _multi_com(x, prm, beta=prm.cohesion_obstacles) + cohesion_term(x, prm)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["potential_field_velocity", "potential_field_accel"]
+from agent.control.law import LawBase
+
+__all__ = ["potential_field_velocity", "potential_field_accel", "POTENTIAL_FIELD_LAWS"]
 
 
 def potential_field_velocity(
@@ -59,3 +61,22 @@ def potential_field_accel(
     u = (p_r - p) / dt_s
     u[~known] = 0.0
     return u
+
+
+class _PotentialField(LawBase):
+    """The single-sensor tracker as a law of the registry (its gains are DecideConfig's)."""
+
+    name = "potential_field"
+    equation = "2.6-2.11"
+    example = ("ch2_single_sensor", ("sim.steps=20",))
+
+    def control(self, x, cfg) -> np.ndarray:
+        n = x.n_out
+        speed = None
+        if cfg.literal_target_speed_mps is not None:
+            speed = np.full(n, cfg.literal_target_speed_mps)
+        return potential_field_accel(x.q[:n], x.p[:n], x.target_q, x.target_p, x.target_known, cfg.lambda1,
+                                     cfg.p_max_mps, cfg.dt_s, speed)
+
+
+POTENTIAL_FIELD_LAWS = {"potential_field": _PotentialField()}

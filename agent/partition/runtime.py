@@ -5,9 +5,10 @@ has never sensed), the agent starts a partition event for it with Theta_S = n / 
 (M + 1 = targets present now):
 
 * ``sggp``: an ``SggpAgent`` over the alpha-neighbours of that tick, one synchronous round per
-  tick on channel ``sggp``. Each round message carries the agent's outbox and a flag "I send
-  again next round"; a neighbour waits only for peers that said so, so a finished agent stops
-  sending without making anyone wait.
+  tick on channel ``sggp``. Each round message (``SggpRound``) carries the agent's outbox and a
+  flag "I send again next round"; a neighbour waits only for peers that said so, so a finished
+  agent stops sending without making anyone wait: a protocol whose rounds end on a local stop
+  condition, with the round bound of sggp.py.
 * ``rs``: random selection (the baseline): every agent draws the same Theta_S ids from a
   generator seeded with (rs_seed, target) - a pre-shared seed, no messages.
 
@@ -22,39 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.partition.messages import Message, from_wire, to_wire
+from agent.partition.messages import CHANNEL, Message, SggpRound
 from agent.partition.reference import random_selection
 from agent.partition.sggp import SggpAgent
 
-__all__ = ["PartitionConfig", "Partitioner", "pack", "unpack", "CHANNEL"]
-
-CHANNEL = "sggp"
-
-
-def pack(msgs: list[Message], active: bool) -> tuple[list[float], list[int]]:
-    """Round payload: ints = [active, count, (len_values, len_ints, *ints) per message...]."""
-    values: list[float] = []
-    ints: list[int] = [int(active), len(msgs)]
-    for m in msgs:
-        v, i = to_wire(m)
-        ints += [len(v), len(i), *i]
-        values += v
-    return values, ints
-
-
-def unpack(values: list[float], ints: list[int]) -> tuple[list[Message], bool]:
-    """Inverse of pack; raises ValueError on a malformed payload."""
-    if len(ints) < 2:
-        raise ValueError("short sggp payload")
-    active, count = bool(ints[0]), ints[1]
-    pos, vpos, out = 2, 0, []
-    for _ in range(count):
-        nv, ni = ints[pos], ints[pos + 1]
-        pos += 2
-        out.append(from_wire(values[vpos:vpos + nv], ints[pos:pos + ni]))
-        pos += ni
-        vpos += nv
-    return out, active
+__all__ = ["PartitionConfig", "Partitioner", "CHANNEL", "SggpRound"]
 
 
 @dataclass(frozen=True)
@@ -114,32 +87,27 @@ class Partitioner:
         self.inbox = []
         return False
 
-    def outgoing(self, tick: int) -> tuple[list[float], list[int]]:
-        """This round's payload (call once per tick while ``active``)."""
+    def outgoing(self, tick: int) -> SggpRound:
+        """This round's message (call once per tick while ``active``)."""
         assert self.agent is not None
         out, _ = self.agent.step(tick, self._nbrs, {"distance_m": self._distance}, self.inbox)
         self.rounds += 1
         self.messages += len(out)
         if self.agent.done and self.agent.joined:
             self.joined_events.append(self.event)
-        return pack(out, not self.agent.done)
+        return SggpRound(tick, self.id, 0, list(out), not self.agent.done)
 
     def expected(self) -> list[int]:
         return sorted(self.peers)
 
-    def incoming(self, payloads: dict[int, tuple[list[float], list[int]]]) -> None:
+    def incoming(self, got: dict[int, SggpRound]) -> None:
         """Messages of this round from the peers, in sender id order."""
         inbox: list[Message] = []
-        for j in sorted(payloads):
-            try:
-                msgs, still = unpack(*payloads[j])
-            except (ValueError, IndexError):
-                continue
-            inbox += msgs
-            if not still:
+        for j in sorted(got):
+            inbox += got[j].msgs
+            if not got[j].more:
                 self.peers.discard(j)
         self.inbox = inbox
-
 
 
 def alpha_neighbour_lists(q: np.ndarray, edges_i: np.ndarray, edges_j: np.ndarray, n_out: int, r_m: float) -> list[list[int]]:

@@ -3,8 +3,8 @@
 Pure: no transport, no clock, no globals. One ``SggpAgent`` per agent and per new-target event;
 the caller calls ``step`` once per synchronous round with the messages its neighbours broadcast
 in the previous round, and broadcasts the returned outbox to all its neighbours. The same
-object runs inside a Zenoh node (wrap messages with ``messages.to_wire``) and, through
-``run_sggp``, inside the batch engine.
+object runs inside a Zenoh node (its outbox travels as one ``messages.SggpRound``) and,
+through ``run_sggp``, inside the batch engine.
 
 Rules (where the dissertation is vague, the choice is written here; ``reference.py`` implements
 the same rules centrally):
@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from agent.partition.messages import (
-    NO_ID, Admit, Cand, Count, Echo, Grow, Message, from_wire, kind_name, to_wire,
+    NO_ID, Admit, Cand, Count, Echo, Grow, Message, SggpRound, kind_name,
 )
 from agent.partition.reference import (
     ReferenceResult, merge_assignment, merge_capacities, merge_choice, merge_reference, merge_table,
@@ -67,7 +67,7 @@ __all__ = [
     "SggpAgent", "SggpEvent", "Phase", "SggpResult", "run_sggp", "round_bound",
     "BORDER_MAX_NEIGHBOURS",
     # messages and wire helpers
-    "Cand", "Echo", "Grow", "Count", "Admit", "Message", "to_wire", "from_wire",
+    "Cand", "Echo", "Grow", "Count", "Admit", "Message", "SggpRound",
     # central reference, baseline and merging
     "ReferenceResult", "sggp_order", "sggp_reference", "target_distances", "random_selection",
     "merge_table", "merge_capacities", "merge_assignment", "merge_choice", "merge_reference",

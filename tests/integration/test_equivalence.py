@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from agent.control import registry
 from world.batch import run_batch
 from world.launch import run_processes
 from world.scenario import load_scenario
@@ -15,22 +16,53 @@ pytestmark = pytest.mark.integration
 TOL_M = 1e-9
 
 
-@pytest.mark.parametrize("law", ["multi_com", "single_com", "no_com"])
-def test_processes_equal_batch(law):
-    overrides = ["swarm.n=20", "sim.steps=300", "swarm.box_max_m=[30.0, 30.0]", f"control.law={law!r}",
-                 "sim.record_every=50"]
-    if law != "multi_com":
-        overrides.append("sim.steps=100")
-    sc = load_scenario("ch2_sine", overrides)
-    batch = run_batch(sc)
-    proc = run_processes(sc, agents_per_process=10)
+def _assert_same(batch, proc):
     diff = np.abs(batch.final_q - proc.final_q).max()
     assert diff < TOL_M, f"max position difference {diff:.3g} m"
     assert np.abs(batch.final_p - proc.final_p).max() < TOL_M * 100
+
+
+@pytest.mark.parametrize("law", registry.LAW_NAMES)
+def test_every_registered_law_matches_across_engines(law):
+    """The registry drives this test: every law, on the scenario it declares (``example``)."""
+    name, overrides = registry.get_law(law).example
+    sc = load_scenario(name, [*overrides, f"control.law={law!r}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
+    _assert_same(batch, proc)
     assert proc.extra["deadline_drops"] == 0
-    assert proc.extra["stats_from_agents"] == 20
+    assert proc.extra["stats_from_agents"] == sc.swarm.n
     # the agents really exchanged states through Zenoh, one per agent per tick
-    assert proc.extra["messages"]["sent"]["state"] == 20 * sc.sim.steps
+    assert proc.extra["messages"]["sent"]["state"] == sc.swarm.n * sc.sim.steps
+    for channel in registry.get_law(law).channels:
+        assert proc.extra["messages"]["sent"][channel] >= sc.swarm.n * sc.sim.steps
+
+
+@pytest.mark.parametrize("rounds", [1, 5, 40])
+def test_multi_round_consensus_matches_across_engines(rounds):
+    """l rounds of average consensus per tick, each round a message per agent on
+    nbr/<cell>/<id>/consensus, gathered per round: both engines agree to the last bit."""
+    name, overrides = registry.get_law("consensus_rendezvous").example
+    sc = load_scenario(name, [*overrides, f"control.consensus_rounds={rounds}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=5)
+    _assert_same(batch, proc)
+    assert proc.extra["deadline_drops"] == 0
+    assert proc.extra["messages"]["sent"]["consensus"] == sc.swarm.n * sc.sim.steps * rounds
+
+
+def test_more_consensus_rounds_agree_more_closely():
+    """On the connected start (C = 1 at step 10) the spread of the agreed points max_i ||x_i^l - mean||
+    shrinks with l: 7.9 m (l = 1), 3.7 m (l = 5), 0.002 m (l = 40) in this layout."""
+    name, overrides = registry.get_law("consensus_rendezvous").example
+    spread = {}
+    for rounds in (1, 5, 40):
+        res = run_batch(load_scenario(name, [*overrides, f"control.consensus_rounds={rounds}"]))
+        row = next(r for r in res.recorder.rows if r["step"] == 10)
+        assert row["connectivity"] == 1.0
+        spread[rounds] = row["consensus_spread"]
+    assert spread[1] > 2.0 * spread[5] > 2.0 * 100.0 * spread[40]
+    assert spread[40] < 0.01
 
 
 def test_processes_engine_runs_the_papers_120_agents():
@@ -43,13 +75,9 @@ def test_processes_engine_runs_the_papers_120_agents():
     assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
 
 
-@pytest.mark.parametrize("name,overrides", [
-    ("ch2_single_sensor", ["sim.steps=20"]),
-    ("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=30", "control.law='idle'"]),
-    ("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60", "sensing.target_range_m=12.0"]),
-])
-def test_every_law_and_relaying_match_across_engines(name, overrides):
-    sc = load_scenario(name, overrides)
+def test_relayed_target_information_matches_across_engines():
+    sc = load_scenario("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60",
+                                    "sensing.target_range_m=12.0"])
     proc = run_processes(sc, agents_per_process=5)
     assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
 
@@ -64,18 +92,13 @@ def test_three_dimensional_flock_matches_across_engines():
     assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
 
 
-def test_adaptive_rounds_match_across_engines():
-    """The adaptive law's agreement round (3.6) travels as Round messages on nbr/<cell>/<id>/adaptive."""
-    sc = load_scenario("ch3_adaptive", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=120",
-                                        "obstacles.0.center_m=[10.0, 23.0]", "obstacles.0.radius_m=6.0",
-                                        "obstacles.1.center_m=[-12.0, 10.0]", "obstacles.1.radius_m=8.0",
-                                        "sim.record_every=40"])
-    batch = run_batch(sc)
+def test_adaptive_agreement_round_shrinks_the_lattice():
+    """The adaptive law's agreement round (3.6) travels as AdaptiveValues on nbr/<cell>/<id>/adaptive;
+    the registry test checks the engines agree, this one that the round changes something."""
+    name, overrides = registry.get_law("adaptive").example
+    batch = run_batch(load_scenario(name, list(overrides)))
     rows = [r for r in batch.recorder.rows if "d_alpha_min" in r]
     assert min(r["d_alpha_min"] for r in rows) < 0.8 * max(r["d_alpha_mean"] for r in rows)  # some shrank
-    proc = run_processes(sc, agents_per_process=5)
-    assert proc.extra["messages"]["sent"]["adaptive"] == 10 * 120
-    assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
 
 
 @pytest.mark.parametrize("method", ["sggp", "rs"])
@@ -95,18 +118,3 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
-
-
-@pytest.mark.parametrize("law", ["multi_com_cohesion", "multi_com_shrink"])
-def test_noise_and_loss_are_identical_on_both_engines(law):
-    """Chapter 4: the world draws sensor noise and radio loss (pure in seed and tick), so the
-    Zenoh nodes see exactly the batch engine's noisy estimates and lossy link sets."""
-    sc = load_scenario("ch4_sine", ["swarm.n=16", "swarm.box_max_m=[40.0, 40.0]", "sim.steps=150",
-                                    "sim.record_every=50", f"control.law={law!r}", "radio.loss=0.2",
-                                    "radio.partitions=[{start_s = 0.1, end_s = 0.2, ids = [0, 1, 2, 3]}]"])
-    assert sc.sensing.noise_pos_sigma_m == 1.0
-    batch = run_batch(sc)
-    proc = run_processes(sc, agents_per_process=8)
-    assert proc.extra["deadline_drops"] == 0
-    assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
-    assert np.abs(batch.final_p - proc.final_p).max() < TOL_M * 100

@@ -113,3 +113,32 @@ def test_a_node_that_fails_to_start_is_a_clear_error():
     sc = load_scenario("ch2_sine", BASE + ["sim.steps=10", "process.startup_timeout_s=20"])
     with pytest.raises(LaunchError, match="exited with status 2"):
         run_processes(sc, agents_per_process=4, extra_agent_args=["--no-such-flag"])
+
+
+def test_lost_round_messages_are_recovered_round_by_round():
+    """Multi-round protocol under injected loss: every 13th consensus message a host receives is
+    dropped; the receivers ask the sender's history for that (tick, round) and the run stays exact
+    (a recovery of the wrong round would change the trajectory)."""
+    from agent.control import registry
+
+    name, overrides = registry.get_law("consensus_rendezvous").example
+    sc = load_scenario(name, [*overrides, "swarm.n=8", "sim.steps=12", "control.consensus_rounds=5",
+                              "process.recovery_after_s=0.05"])
+    seen, dropped = [0, 0], [0, 0]
+
+    def every_13th(host: int):
+        def drop(key: str) -> bool:
+            if not key.endswith("/consensus"):
+                return False
+            seen[host] += 1
+            if seen[host] % 13 == 0:
+                dropped[host] += 1
+                return True
+            return False
+        return drop
+
+    res, world, hosts = asyncio.run(_run_inproc(sc, host_filters=[every_13th(0), every_13th(1)]))
+    assert sum(dropped) >= 10
+    assert res.extra["recovered"] >= sum(dropped) // 2
+    assert res.extra["deadline_drops"] == 0
+    assert np.abs(run_batch(sc).final_q - res.final_q).max() < 1e-9

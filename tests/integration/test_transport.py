@@ -72,7 +72,7 @@ async def test_burst_of_2000_delivered_in_order_with_block(router):
             k_, payload = await asyncio.wait_for(q.get(), 5.0)
             if payload == b"ping":
                 continue
-            ticks.append(p.decode("nbr", payload).tick)
+            ticks.append(p.decode("state", payload).tick)
         assert ticks == list(range(n))
         assert q.dropped == 0
 
@@ -145,9 +145,9 @@ async def test_queryable_get_roundtrip(router):
         while not one:
             assert time.monotonic() < deadline
             one = await a.get(p.hist_key(RUN, 7, "state", 4), timeout_s=1.0)
-        assert [p.decode("nbr", v).tick for _, v in one] == [4]
-        allr = await a.get(f"swarm/{RUN}/hist/7/state/*", timeout_s=2.0)
-        assert sorted(p.decode("nbr", v).tick for _, v in allr) == [2, 3, 4]
+        assert [p.decode("state", v).tick for _, v in one] == [4]
+        allr = await a.get(f"swarm/{RUN}/hist/7/state/*/0", timeout_s=2.0)
+        assert sorted(p.decode("state", v).tick for _, v in allr) == [2, 3, 4]
         assert await a.get(p.hist_key(RUN, 7, "state", 0), timeout_s=1.0) == []
         t0 = time.monotonic()
         assert await a.get(f"swarm/{RUN}/echo/hi", timeout_s=2.0) == \

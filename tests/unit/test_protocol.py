@@ -11,9 +11,11 @@ from hypothesis import given, strategies as st
 
 from agent import protocol as p
 from agent.protocol import (
-    Belief, Cmd, Control, DropCounter, Obs, ObstacleSeen, Round, State, TargetEstimate,
+    Belief, Cmd, Control, DropCounter, Obs, ObstacleSeen, State, TargetEstimate,
     TargetSeen, Truth, decode, encode,
 )
+from agent.control.consensus import ConsensusValues
+from agent.partition.messages import Cand, SggpRound
 
 EST = TargetEstimate(target=1, pos_m=[5.0, -2.0], vel_mps=[0.5, 0.0], stamp_tick=9, source=4)
 
@@ -21,9 +23,10 @@ SAMPLES = [
     ("obs", Obs(tick=10, id=3, t_s=1.0, pos_m=[1.0, 2.0], vel_mps=[0.1, -0.2], links=[1, 4],
                 targets=[TargetSeen(target=1, pos_m=[5.0, -2.0], vel_mps=[0.5, 0.0])],
                 obstacles=[ObstacleSeen(center_m=[0.0, 3.0], radius_m=1.5)])),
-    ("nbr", State(tick=10, id=3, pos_m=[1.0, 2.0, 0.5], vel_mps=[0.0, 0.0, 0.0], target=EST)),
-    ("nbr", State(tick=10, id=3, pos_m=[1.0, 2.0], vel_mps=[0.0, 0.0], target=None)),
-    ("nbr", Round(tick=10, id=3, round=2, channel="cf", values=[0.5, 1.5], ints=[7])),
+    ("state", State(tick=10, id=3, pos_m=[1.0, 2.0, 0.5], vel_mps=[0.0, 0.0, 0.0], target=EST)),
+    ("state", State(tick=10, id=3, pos_m=[1.0, 2.0], vel_mps=[0.0, 0.0], target=None)),
+    ("consensus", ConsensusValues(tick=10, id=3, round=2, values=[0.5, 1.5, 3.0])),
+    ("sggp", SggpRound(tick=10, id=3, round=0, msgs=[Cand(3, 0, 2.5, 3, -1)], more=True)),
     ("cmd", Cmd(tick=10, id=3, accel_mps2=[0.3, -0.1])),
     ("belief", Belief(tick=10, id=3, com_m=[1.0, 1.0], n_neighbors=2, target=EST, dropped=1,
                       extra={"d_i": 0.25})),
@@ -47,10 +50,35 @@ def test_messages_are_tagged_arrays():
     assert raw == ["Cmd", 1, 2, [0.0, 0.0], 0]
 
 
-def test_nbr_union_dispatches_on_tag():
-    state, rnd = SAMPLES[1][1], SAMPLES[3][1]
-    assert isinstance(decode("nbr", encode(state)), State)
-    assert isinstance(decode("nbr", encode(rnd)), Round)
+def test_each_nbr_channel_decodes_only_its_own_type():
+    state, rnd, sggp = SAMPLES[1][1], SAMPLES[3][1], SAMPLES[4][1]
+    assert isinstance(decode("state", encode(state)), State)
+    assert isinstance(decode("consensus", encode(rnd)), ConsensusValues)
+    drops = DropCounter()
+    assert decode("state", encode(rnd), drops) is None            # a round on the state channel
+    assert decode("consensus", encode(sggp), drops) is None       # another channel's round
+    assert decode("sggp", encode(state), drops) is None
+    assert drops.by_reason == {"state": {"undecodable": 1}, "consensus": {"undecodable": 1},
+                               "sggp": {"undecodable": 1}}
+    assert p.round_channel("state") is p.CHANNELS["state"]
+    assert p.round_channel("consensus") is p.CHANNELS["consensus"]
+    assert p.round_channel("cmd") is None and p.round_channel("nope") is None
+
+
+def test_round_channels_are_registered_once_by_their_owner():
+    class Other(p.Values):
+        pass
+
+    assert p.ROUND_CHANNELS["consensus"] is ConsensusValues
+    p.register_round("consensus", ConsensusValues)        # the same registration again: a no-op
+    with pytest.raises(ValueError, match="already registered"):
+        p.register_round("consensus", Other)
+    with pytest.raises(ValueError, match="reserved"):
+        p.register_round("cmd", Other)
+    with pytest.raises(TypeError):
+        p.register_round("x", State)                       # not a round message
+    with pytest.raises(ValueError):
+        p.register_round("a/b", Other)                     # not a key chunk
 
 
 @pytest.mark.parametrize("payload", [b"", b"\xff\x00\x01", b"garbage", None, 42,
@@ -71,9 +99,10 @@ def test_undecodable_dropped_and_counted(payload):
     ("obs", lambda b: Obs(1, 2, 0.0, [0.0, 0.0], [0.0, 0.0], [],
                           [TargetSeen(1, [0.0, b], [0.0, 0.0])], [])),
     ("obs", lambda b: Obs(1, 2, 0.0, [0.0, 0.0], [0.0, 0.0], [], [], [ObstacleSeen([0.0, 0.0], b)])),
-    ("nbr", lambda b: State(1, 2, [0.0, 0.0], [0.0, 0.0],
-                            TargetEstimate(1, [0.0, 0.0], [b, 0.0], 1, 2))),
-    ("nbr", lambda b: Round(1, 2, 0, "cf", [1.0, b], [])),
+    ("state", lambda b: State(1, 2, [0.0, 0.0], [0.0, 0.0],
+                              TargetEstimate(1, [0.0, 0.0], [b, 0.0], 1, 2))),
+    ("consensus", lambda b: ConsensusValues(1, 2, 0, [1.0, b])),
+    ("sggp", lambda b: SggpRound(1, 2, 0, [Cand(2, 0, b, 2, -1)], False)),
     ("belief", lambda b: Belief(1, 2, [0.0, 0.0], 0, None, 0, {"q": b})),
     ("truth", lambda b: Truth(1, 0.0, [2], [[0.0, b]], [[0.0, 0.0]], [])),
     ("cmd", lambda b: Cmd(1, 2, [b, 0.0])),
@@ -101,24 +130,24 @@ def test_unknown_id_dropped_sender_links_and_relay_source():
     bad = [
         ("obs", Obs(1, 9, 0.0, [0.0, 0.0], [0.0, 0.0], [1], [], [])),        # sender
         ("obs", Obs(1, 2, 0.0, [0.0, 0.0], [0.0, 0.0], [1, 9], [], [])),     # link set
-        ("nbr", State(1, 2, [0.0, 0.0], [0.0, 0.0],
-                      TargetEstimate(1, [0.0, 0.0], [0.0, 0.0], 1, 9))),     # relay source
+        ("state", State(1, 2, [0.0, 0.0], [0.0, 0.0],
+                        TargetEstimate(1, [0.0, 0.0], [0.0, 0.0], 1, 9))),   # relay source
         ("truth", Truth(1, 0.0, [2, 9], [[0.0, 0.0]] * 2, [[0.0, 0.0]] * 2, [])),
     ]
     for kind, msg in bad:
         assert decode(kind, encode(msg), drops, known_ids=known) is None
-    assert drops.counts == {"obs": 2, "nbr": 1, "truth": 1}
+    assert drops.counts == {"obs": 2, "state": 1, "truth": 1}
     assert drops.by_reason["obs"] == {"unknown_id": 2}
 
 
 def test_count_as_and_snapshot():
     drops = DropCounter()
-    decode("nbr", b"junk", drops, count_as="cf")
-    decode("nbr", b"junk", drops, count_as="cf")
-    decode("nbr", b"junk", drops)
-    assert drops.counts == {"cf": 2, "nbr": 1}
-    assert drops.as_dict() == {"counts": {"cf": 2, "nbr": 1},
-                               "by_reason": {"cf": {"undecodable": 2}, "nbr": {"undecodable": 1}}}
+    decode("state", b"junk", drops, count_as="all")
+    decode("state", b"junk", drops, count_as="all")
+    decode("state", b"junk", drops)
+    assert drops.counts == {"all": 2, "state": 1}
+    assert drops.as_dict() == {"counts": {"all": 2, "state": 1},
+                               "by_reason": {"all": {"undecodable": 2}, "state": {"undecodable": 1}}}
     assert drops.total == 3
 
 
@@ -178,7 +207,10 @@ def test_key_builders():
     assert p.alive_sub("r1") == "swarm/r1/alive/*"
     assert p.truth_key("r1") == "swarm/r1/world/truth"
     assert p.ctl_key("r1") == "swarm/r1/ctl"
-    assert p.hist_key("r1", 7, "state", 42) == "swarm/r1/hist/7/state/42"
+    assert p.hist_key("r1", 7, "state", 42) == "swarm/r1/hist/7/state/42/0"
+    assert p.hist_key("r1", 7, "consensus", 42, 39) == "swarm/r1/hist/7/consensus/42/39"
+    assert p.parse_hist_key(p.hist_key("r1", 7, "consensus", 42, 39)) == ("consensus", 42, 39)
+    assert p.parse_hist_key("swarm/r1/hist/7/state/42") is None
     assert p.hist_queryable("r1", 7) == "swarm/r1/hist/7/**"
 
 
@@ -210,7 +242,7 @@ def test_key_parsers():
     lambda: p.obs_key("a/b", 1), lambda: p.obs_key("", 1), lambda: p.obs_key("r*", 1),
     lambda: p.obs_key("r", -1), lambda: p.obs_key("r", "3"), lambda: p.obs_key("r", True),
     lambda: p.nbr_key("r", (), 1, "state"), lambda: p.nbr_key("r", (0, 0), 1, "a/b"),
-    lambda: p.hist_key("r", 1, "state", -3), lambda: p.nbr_key("r", (0, 0), 1, "*"),
+    lambda: p.hist_key("r", 1, "state", -3), lambda: p.hist_key("r", 1, "state", 3, -1), lambda: p.nbr_key("r", (0, 0), 1, "*"),
     lambda: p.all_key("r", 1, "*"), lambda: p.nbr_cell_sub("r", (0,), "**"),
 ])
 def test_bad_key_parts_rejected(call):

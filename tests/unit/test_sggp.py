@@ -12,12 +12,12 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from agent.partition.sggp import (
-    Admit, Cand, Count, Echo, Grow, Phase, SggpAgent, from_wire, merge_assignment, merge_capacities,
+    Admit, Cand, Count, Echo, Grow, Phase, SggpAgent, SggpRound, merge_assignment, merge_capacities,
     merge_choice, merge_reference, random_selection, round_bound, run_sggp, sggp_order, sggp_reference,
-    target_distances, to_wire,
+    target_distances,
 )
 from agent.partition.reference import merge_table
-from agent.protocol import Round
+from agent import protocol as proto
 
 D_M = 7.5
 """Lattice distance d [m] of C3.3; neighbours within r = 1.2 d."""
@@ -85,7 +85,7 @@ def graphs(draw, max_n=14):
 
 
 def run_over_wire(nbrs, dists, theta_s, max_rounds):
-    """Like run_sggp, but every message goes through to_wire -> Round -> msgpack -> from_wire."""
+    """Like run_sggp, but every round's outbox travels as one SggpRound: msgpack and the sggp decoder."""
     agents = {i: SggpAgent(i, theta_s) for i in nbrs}
     inbox = {i: [] for i in agents}
     rounds = 0
@@ -94,12 +94,11 @@ def run_over_wire(nbrs, dists, theta_s, max_rounds):
         nxt = {i: [] for i in agents}
         for i, agent in agents.items():
             out, _ = agent.step(rounds, nbrs[i], {"distance_m": dists[i]}, inbox[i])
-            for m in out:
-                values, ints = to_wire(m)
-                raw = msgspec.msgpack.encode(Round(tick=7, id=i, round=rounds, channel="sggp", values=values, ints=ints))
-                wire = msgspec.msgpack.decode(raw, type=Round)
-                for j in nbrs[i]:
-                    nxt[j].append(from_wire(wire.values, wire.ints))
+            raw = proto.encode(SggpRound(tick=7, id=i, round=rounds, msgs=list(out), more=not agent.done))
+            wire = proto.decode("sggp", raw)
+            assert wire is not None and wire.msgs == list(out)
+            for j in nbrs[i]:
+                nxt[j].extend(wire.msgs)
         inbox, rounds = nxt, rounds + 1
     return {i for i, a in agents.items() if a.joined}, agents
 
@@ -310,16 +309,22 @@ def test_agent_api_counters_and_events():
     )
 )
 def test_wire_round_trip(msg):
-    values, ints = to_wire(msg)
-    assert all(isinstance(v, float) for v in values) and all(isinstance(k, int) for k in ints)
-    assert from_wire(values, ints) == msg
+    """Every SGGP message travels as itself inside an SggpRound, and decodes to an equal one."""
+    raw = proto.encode(SggpRound(3, 1, 0, [msg], True))
+    assert proto.decode("sggp", raw) == SggpRound(3, 1, 0, [msg], True)
 
 
-@pytest.mark.parametrize("values, ints", [([], []), ([], [9, 1]), ([], [1, 2, 0, 3]), ([float("nan")], [1, 2, 0, 3, -1]),
-                                          ([1.0], [2, 1, 3, 4]), ([], [5, 1, 2, 3, 0, 4]), ([], [4, 1, 2])])
-def test_malformed_wire_payloads_are_rejected(values, ints):
-    with pytest.raises(ValueError):
-        from_wire(values, ints)
+@pytest.mark.parametrize("payload", [
+    msgspec.msgpack.encode(["SggpRound", 1, 2, 0, [["Nope", 1]], True]),         # unknown message kind
+    msgspec.msgpack.encode(["SggpRound", 1, 2, 0, [["Cand", 1, 0]], True]),       # truncated Cand
+    msgspec.msgpack.encode(["SggpRound", 1, 2, 0, [["Cand", 1, 0, float("nan"), 3, -1]], True]),  # NaN distance
+    msgspec.msgpack.encode(["SggpRound", 1, 2, 0, [["Echo", 1, 2, 3]], 1]),       # `more` not a bool
+    msgspec.msgpack.encode(["Values", 1, 2, 0, [0.5]]),                           # another channel's type
+])
+def test_malformed_sggp_payloads_are_dropped_and_counted(payload):
+    drops = proto.DropCounter()
+    assert proto.decode("sggp", payload, drops) is None
+    assert drops.total == 1
 
 
 # --------------------------------------------------------------------------- RS

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.control.decide import View, decide, global_com, pre_exchange
+from agent.exchange import answer_batch
+from agent.tick import Rows, Sensing, plan, run_sync
 from agent.control.flocking import Edges, alpha_term, beta_term
 from agent.control.target_info import NO_STAMP, TargetBeliefs, relay_update
 from world.batch import decide_config, run_batch, target_paths
@@ -114,20 +115,14 @@ def _step_by_step(sc, q, p):
     paths = target_paths(sc)
     centers, radii = obstacle_arrays(sc)
     n, dim = q.shape
-    beliefs = TargetBeliefs.empty(n, dim)
-    ids = np.arange(n)
-    group = np.zeros(n, dtype=np.int64)
-    assigned = np.zeros(n, dtype=bool)
+    rows = Rows.start(np.arange(n), dim)
     sensors = Sensors(sc, paths)
     history = []
     for k in range(sc.sim.steps):
         obs = sensors.observe(q, p, k * sc.sim.dt_s)
-        sent, group = pre_exchange(k, ids, beliefs, group, assigned, obs.sensed)
-        com = global_com(obs.q, obs.p) if cfg.law == "single_com" else None
-        view = View(tick=k, q=obs.q, p=obs.p, edges=obs.edges, n_out=n, sent=sent,
-                    obstacle_centers=centers, obstacle_radii=radii, global_com=com, group=group)
-        u, beliefs, _ = decide(cfg, view)
-        history.append((obs, u, beliefs, q.copy(), p.copy()))
+        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii)
+        u = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges)).u
+        history.append((obs, u, rows.beliefs, q.copy(), p.copy()))
         q, p = integrate(q, p, u, sc.sim.dt_s)
     return history, q, p
 

@@ -1,0 +1,164 @@
+"""The tick plan: one tick of the rows an engine controls, the same in both engines.
+
+``plan(cfg, rows, sensing)`` is a generator. It runs the tick's order of operations and
+yields an exchange (agent/exchange.py) wherever the rows must hear their neighbours; the
+engine answers it (the batch engine by indexing over all agents, a node through Zenoh) and
+the plan goes on, ending with the command. In order:
+
+1. choose the target each row tracks and the estimate it broadcasts (``pre_exchange``);
+2. ``States``: broadcast the state, hear the link set's (and everyone's for Single-CoM);
+3. the partition protocol's round, while an event runs (``SparseRound`` on ``sggp``);
+4. relay target information over the heard states (``relay_update``);
+5. the law's own rounds (``law.exchange``: any number of ``DenseRound``/``SparseRound``);
+6. the law's command ``law.control``.
+
+Rows are the agents the caller controls: all of them (ids 0..n-1) in the batch engine, one in
+a node. Every step is written over rows plus a directed edge list, so both engines add the
+same floats in the same order and agree to the last bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from agent.control.decide import DecideConfig, Sensed, pre_exchange
+from agent.control.flocking import LawInputs
+from agent.control.law import RowRng
+from agent.control.registry import get_law
+from agent.control.target_info import TargetBeliefs, relay_update
+from agent.exchange import Exchange, Neighbourhood, SparseRound, States
+from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL
+from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
+
+__all__ = ["Rows", "Sensing", "Decision", "plan", "run_sync"]
+
+
+@dataclass
+class Rows:
+    """What an engine keeps between ticks for the rows it controls."""
+
+    ids: np.ndarray
+    """(n_out,) agent ids of the rows, increasing."""
+    beliefs: TargetBeliefs
+    """Target estimate each row holds after the last tick."""
+    group: np.ndarray
+    """(n_out,) index of the target each row tracks (its group)."""
+    assigned: np.ndarray
+    """(n_out,) whether the group was assigned by a partition protocol (else: the target it senses)."""
+    memory: dict[str, Any] = field(default_factory=dict)
+    """Law name -> that law's typed memory (its ``init_memory`` / ``exchange`` Struct)."""
+    partitioners: list[Partitioner] = field(default_factory=list)
+    """One per row when a partition protocol runs (else empty)."""
+    partition_events: dict[int, int] = field(default_factory=dict)
+    """Target index -> tick at which a row of these started a partition event for it."""
+
+    @classmethod
+    def start(cls, ids: np.ndarray, dim: int, partition: PartitionConfig = PartitionConfig()) -> "Rows":
+        ids = np.asarray(ids, dtype=np.int64)
+        n = len(ids)
+        parts = [Partitioner(int(i), partition) for i in ids] if partition.method != "none" else []
+        return cls(ids, TargetBeliefs.empty(n, dim), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool),
+                   partitioners=parts)
+
+    def columns(self) -> dict[str, float]:
+        """Named scalars of the laws' memories (e.g. d_alpha_mean), for the timeseries."""
+        out: dict[str, float] = {}
+        for name, memory in self.memory.items():
+            out.update(get_law(name).columns(memory))
+        return out
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What the rows' own sensors report at this tick."""
+
+    tick: int
+    q: np.ndarray
+    """(n_out, dim) own measured positions [m]."""
+    p: np.ndarray
+    """(n_out, dim) own measured velocities [m/s]."""
+    sensed: Sensed
+    """Targets each row senses, with what it measured."""
+    obstacle_centers: np.ndarray
+    """(K, dim) obstacles the rows can see [m]."""
+    obstacle_radii: np.ndarray
+    """(K,) their radii [m]."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The outcome of one tick."""
+
+    u: np.ndarray
+    """(n_out, dim) commanded acceleration [m/s^2]."""
+    law: str
+    """The law that ran (``control.law`` or a schedule phase)."""
+    view: Neighbourhood
+    """The view rows and edges the tick used."""
+
+
+def _partition_round(k: int, rows: Rows, s: Sensing, nb: Neighbourhood, r_m: float
+                     ) -> Generator[Exchange, Any, None]:
+    """One round of the partition protocol for every row (channel ``sggp``)."""
+    parts = rows.partitioners
+    n = len(parts)
+    mask = s.sensed.mask
+    local = alpha_neighbour_lists(nb.q, nb.edges.i, nb.edges.j, n, r_m)
+    for i, part in enumerate(parts):
+        m = part.new_target(mask[i])
+        if m is not None:
+            dist = float(np.linalg.norm(s.q[i] - s.sensed.pos_m[i, m]))
+            part.start(m, int(mask[i].sum()), dist, [int(nb.ids[j]) for j in local[i]])
+            rows.partition_events.setdefault(m, k)
+    out = [part.outgoing(k) if part.active else None for part in parts]
+    expect = [part.expected() if part.active else None for part in parts]
+    if any(o is not None for o in out) or any(e is not None for e in expect):
+        got = yield SparseRound(PARTITION_CHANNEL, 0, out, expect)
+        for part, want, msgs in zip(parts, expect, got):
+            if want is not None:
+                part.incoming(msgs)
+    for i, part in enumerate(parts):
+        rows.group[i], rows.assigned[i] = update_group(part, int(rows.group[i]), bool(rows.assigned[i]), mask[i])
+
+
+def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, Decision]:
+    """One tick of ``rows`` (see the module docstring); updates ``rows`` in place."""
+    k = s.tick
+    n = len(rows.ids)
+    sent, rows.group = pre_exchange(k, rows.ids, rows.beliefs, rows.group, rows.assigned, s.sensed)
+    name = cfg.law_at(k)
+    law = get_law(name)
+    nb: Neighbourhood = yield States(s.q, s.p, sent, everyone=law.needs.global_com)
+    if rows.partitioners:
+        yield from _partition_round(k, rows, s, nb, cfg.params.r_m)
+    beliefs = relay_update(nb.sent, nb.edges, n, want=rows.group, relay=cfg.relay)
+    if cfg.belief_timeout_ticks is not None:
+        beliefs.forget(beliefs.known & (k - beliefs.stamp > cfg.belief_timeout_ticks))
+    t_q, t_p = beliefs.at(k, cfg.dt_s)
+    x = LawInputs(q=nb.q, p=nb.p, edges=nb.edges, n_out=n, target_q=t_q, target_p=t_p,
+                  target_known=beliefs.known, obstacle_centers=s.obstacle_centers,
+                  obstacle_radii=s.obstacle_radii, global_com=nb.global_com,
+                  memory=rows.memory.get(name, law.init_memory(n)),
+                  rng=RowRng(cfg.seed, rows.ids, name) if law.needs.rng else None)
+    memory = yield from law.exchange(x, cfg.params, x.memory, x.rng)
+    if memory is not None:
+        rows.memory[name] = memory
+        x = replace(x, memory=memory)
+    u = law.control(x, cfg)
+    rows.beliefs = beliefs
+    return Decision(u, name, nb)
+
+
+def run_sync(gen: Generator[Exchange, Any, Decision], answer: Callable[[Exchange], Any]) -> Decision:
+    """Drive a plan with a synchronous ``answer`` (the batch engine, tests)."""
+    reply = None
+    while True:
+        try:
+            ex = gen.send(reply)
+        except StopIteration as stop:
+            return stop.value
+        reply = answer(ex)
