@@ -30,8 +30,9 @@ def node_settings(sc, run: str, agent_id: int) -> NodeSettings:
 
 def _message_loss(sc, agent_id: int):
     """Realtime: the radio's loss and partitions, applied by the receiving node."""
-    from world.physics import agent_rng
-    from world.radio import MessageLoss, radio_model
+    from agent.core.radio import MessageLoss
+    from agent.core.rng import agent_rng
+    from world.radio import radio_model
 
     model = radio_model(sc)
     if sc.sim.clock != "realtime" or model.ideal:

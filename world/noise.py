@@ -18,7 +18,7 @@ Models (``sensing.noise_model``):
   derivation (4.4)-(4.10) needs the norm bound ``||eps_q|| <= r_w``).
 
 Draws are a pure function of (seed, agent id, stream, tick): agent ``i``'s stream ``s`` is
-``world.physics.agent_rng(seed, i, s)``, jumped once per block of ``BLOCK`` ticks, so asking
+``agent.core.rng.agent_rng(seed, i, s)``, jumped once per block of ``BLOCK`` ticks, so asking
 for a tick twice (a handshake, a post-run metric) gives the same numbers and never shifts a
 later draw. Ground truth (metrics, ``world/truth``) stays noise-free.
 """
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from world.physics import agent_rng
+from agent.core.rng import agent_rng
 
 __all__ = ["NoiseSpec", "SensorNoise", "BLOCK", "noise_spec"]
 

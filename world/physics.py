@@ -7,15 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.core.rng import agent_rng  # re-exported: it lives with the agent (nodes draw from it too)
 from world.scenario import Scenario, Target
 
 __all__ = ["TargetPath", "integrate", "initial_state", "obstacle_arrays", "agent_rng"]
-
-
-def agent_rng(seed: int, agent_id: int, stream: str = "noise") -> np.random.Generator:
-    """The per-agent random stream, seeded from (seed, agent id, stream name)."""
-    tag = int.from_bytes(stream.encode()[:8].ljust(8, b"\0"), "little")
-    return np.random.default_rng([seed, agent_id, tag])
 
 
 @dataclass(frozen=True)

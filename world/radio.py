@@ -19,17 +19,15 @@ work on a real network too. Delay is not modelled (``radio.delay_ticks`` > 0 is 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial import cKDTree
 
 from agent.control.flocking import Edges
+from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split
 
-__all__ = ["link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG"]
-
-LOSS_TAG = 0x4C055
-"""World stream tag of the lockstep loss draws (seeded with (seed, LOSS_TAG, tick))."""
+__all__ = ["link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG", "Split"]
+# RadioModel, Split, MessageLoss and LOSS_TAG live in agent/core/radio.py (a node needs them
+# without world/); they are re-exported here for the world's callers.
 
 
 def link_edges(q: np.ndarray, range_m: float) -> Edges:
@@ -50,67 +48,6 @@ def neighbour_lists(edges: Edges, n: int) -> list[list[int]]:
     return [edges.j[bounds[k] : bounds[k + 1]].tolist() for k in range(n)]
 
 
-@dataclass(frozen=True)
-class Split:
-    """One partition window."""
-
-    start_s: float
-    end_s: float
-    ids: frozenset[int] | None
-    point_m: np.ndarray | None
-    normal_m: np.ndarray | None
-
-    def side(self, ids: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """(len(ids),) bool: on the split-off side."""
-        if self.ids is not None:
-            return np.isin(ids, list(self.ids))
-        return (q - self.point_m) @ self.normal_m > 0.0
-
-    def active(self, t_s: float) -> bool:
-        return self.start_s <= t_s < self.end_s
-
-
-@dataclass(frozen=True)
-class RadioModel:
-    """Loss and partitions of one run (pure; no clocks: time comes as t_s)."""
-
-    range_m: float
-    loss: float = 0.0
-    loss_exponent: float = 0.0
-    splits: tuple[Split, ...] = ()
-    seed: int = 0
-
-    @property
-    def ideal(self) -> bool:
-        return self.loss == 0.0 and not self.splits
-
-    def loss_probability(self, dist_m: np.ndarray) -> np.ndarray:
-        """p(d) = loss * (d / range) ** exponent, clipped to [0, 1]."""
-        if self.loss_exponent == 0.0:
-            return np.full(np.shape(dist_m), self.loss)
-        return np.clip(self.loss * (np.asarray(dist_m) / self.range_m) ** self.loss_exponent, 0.0, 1.0)
-
-    def cut(self, t_s: float, id_i: np.ndarray, id_j: np.ndarray, q_i: np.ndarray, q_j: np.ndarray) -> np.ndarray:
-        """(E,) bool: the message j -> i crosses an active partition."""
-        out = np.zeros(len(id_i), dtype=bool)
-        for sp in self.splits:
-            if sp.active(t_s):
-                out |= sp.side(id_i, q_i) != sp.side(id_j, q_j)
-        return out
-
-    def deliver(self, edges: Edges, q: np.ndarray, tick: int, t_s: float) -> Edges:
-        """Lockstep: the links of ``edges`` whose message of tick ``tick`` arrives."""
-        if self.ideal or edges.i.size == 0:
-            return edges
-        keep = ~self.cut(t_s, edges.i, edges.j, q[edges.i], q[edges.j])
-        if self.loss > 0.0:
-            z = q[edges.j] - q[edges.i]
-            p = self.loss_probability(np.sqrt(np.einsum("ek,ek->e", z, z)))
-            u = np.random.default_rng([self.seed, LOSS_TAG, tick]).random(edges.i.size)
-            keep &= u >= p
-        return Edges(edges.i[keep], edges.j[keep])
-
-
 def radio_model(sc) -> RadioModel:
     """The RadioModel of a scenario's ``[radio]`` table."""
     splits = []
@@ -120,32 +57,3 @@ def radio_model(sc) -> RadioModel:
                             np.asarray(sp.normal_m, float) if sp.normal_m is not None else None))
     return RadioModel(range_m=sc.radio_range_m, loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent,
                       splits=tuple(splits), seed=sc.seed)
-
-
-@dataclass
-class MessageLoss:
-    """Realtime: the receiving node's filter for inbound neighbour messages.
-
-    ``drop(sender, sender_pos, tick)`` applies ``RadioModel``'s loss and partitions with the
-    node's own seeded stream; distances use the positions the node knows (its own measured
-    position and the sender's broadcast one), as a real receiver would.
-    """
-
-    model: RadioModel
-    own_id: int
-    dt_s: float
-    rng: np.random.Generator
-    own_pos: np.ndarray | None = None
-
-    def drop(self, sender: int, sender_pos: list[float], tick: int) -> bool:
-        if self.model.ideal:
-            return False
-        q_j = np.asarray(sender_pos, dtype=float)[None, :]
-        q_i = q_j if self.own_pos is None else self.own_pos[None, :]
-        ids_i, ids_j = np.array([self.own_id]), np.array([sender])
-        if self.model.cut(tick * self.dt_s, ids_i, ids_j, q_i, q_j)[0]:
-            return True
-        if self.model.loss > 0.0:
-            p = float(self.model.loss_probability(np.linalg.norm(q_j - q_i, axis=1))[0])
-            return bool(self.rng.random() < p)
-        return False

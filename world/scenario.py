@@ -183,7 +183,7 @@ class Radio(_S):
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
     loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
-    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent (world/radio.py)."""
+    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent (agent/core/radio.py)."""
     loss_exponent: NonNeg = 0.0
     """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
     delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
