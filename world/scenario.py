@@ -15,6 +15,9 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from agent.config import LawConfig
+from agent.config import SchedulePhase as Phase
+
 __all__ = [
     "Scenario",
     "ScenarioError",
@@ -22,6 +25,8 @@ __all__ = [
     "scenario_names",
     "apply_override",
     "flocking_params",
+    "Control",
+    "Phase",
 ]
 
 
@@ -59,64 +64,16 @@ class Swarm(_S):
     """Initial speeds are uniform in [-init_speed, init_speed] per axis (0: at rest)."""
 
 
-class Control(_S):
-    law: str = "multi_com"
-    """One of agent.control registry names (no_com, single_com, multi_com, potential_field)."""
-    d_m: Pos = 7.5
-    k: Annotated[float, msgspec.Meta(gt=1)] = 1.2
-    eps: Pos = 0.1
-    a: Pos = 5.0
-    b: Pos = 5.0
-    h_alpha: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.2
-    h_beta: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.9
-    r_prime_ratio: Pos = 0.6
-    c1_alpha: NonNeg = 1500.0
-    c1_beta: NonNeg = 10000.0
-    c1_mt: NonNeg = 3.0
-    c1_sc: NonNeg = 3.0
-    c1_mc: NonNeg = 3.0
-    c2_alpha: NonNeg | None = None
-    c2_beta: NonNeg | None = None
-    c2_mt: NonNeg | None = None
-    c2_sc: NonNeg | None = None
-    c2_mc: NonNeg | None = None
-    lambda1: Pos = 9.0
-    """Potential-field gain (2.6), single-sensor law only."""
-    p_max_mps: NonNeg | None = None
-    """Speed cap ||p_mt^max|| of (2.9), single-sensor law only (None: no cap)."""
+class Control(LawConfig, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The ``[control]`` table. Every gain (d_m, k, c1_*, c2_*, K*, ...) and its default is
+    declared once, in ``agent.control.flocking.FlockingParams``; the law, lambda1, p_max_mps
+    and the schedule in ``agent.config.LawConfig``. Only the single-sensor law's target-speed
+    settings are scenario-only (an agent gets the resolved speed)."""
+
     target_speed_mode: Literal["true", "literal"] = "true"
     """Single-sensor law: 'literal' uses the dissertation's |p_mt| = |[3, 3]| with heading
     theta_mt (Section 2.1.3); 'true' uses the target's real velocity."""
     literal_target_velocity_mps: Vec = msgspec.field(default_factory=lambda: [3.0, 3.0])
-    schedule: list[Phase] = msgspec.field(default_factory=list)
-    """Laws that run before control.law, e.g. a rendezvous with no_com (Algorithm 3, option 2)."""
-    K1: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.95
-    """MIA navigation term switch (Algorithm 1, 0.9 < K1 < 1)."""
-    K2: NonNeg = 1000.0
-    K3: NonNeg = 1000.0
-    K4: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.8
-    """MIA damping zone ||q - q_t|| < K4 r (Algorithm 2, 0 < K4 < 1)."""
-    K_dam: NonNeg = 10.0
-    c_a: Pos | None = None
-    """Adaptive flocking (3.3); None: d_alpha = ||d||_sigma."""
-    c1_alpha_weak: NonNeg | None = None
-    """Adaptive flocking c1_alpha' (3.7); None: c1_alpha / 2."""
-    c1_mt_weak: NonNeg | None = None
-    """Adaptive flocking c1_mt' (3.8); None: 2 c1_mt."""
-    r_w_m: NonNeg = 0.0
-    """Multi-CoM-Shrink (4.10): the noise bound it designs for; its lattice distance is r - 2 r_w."""
-    c_pos: NonNeg = 30.0
-    """Multi-CoM-Cohesion (4.18): local position cohesion gain (c_pos = c1_mc makes it No-CoM)."""
-    c_ve: NonNeg | None = None
-    """Multi-CoM-Cohesion (4.18): local velocity cohesion gain; None: 2 sqrt(c_pos)."""
-    cohesion_obstacles: bool = True
-    """Multi-CoM-Cohesion: add the beta term (2.30) for obstacles (the analysis drops it)."""
-
-
-class Phase(_S):
-    until_s: NonNeg
-    """This law runs while t < until_s (phases in increasing order, then control.law)."""
-    law: str
 
 
 class Target(_S):
@@ -454,10 +411,5 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
 
 
 def flocking_params(sc: Scenario):
-    """FlockingParams from the scenario's control table: every gain and geometry field of
-    FlockingParams is read from the [control] key of the same name."""
-    from dataclasses import fields
-
-    from agent.control.flocking import FlockingParams
-
-    return FlockingParams(**{f.name: getattr(sc.control, f.name) for f in fields(FlockingParams) if f.init})
+    """The FlockingParams part of the scenario's [control] table (the table is a subclass)."""
+    return sc.control.params

@@ -47,6 +47,7 @@ def beta_repulsion(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.
 def own_parameters(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray,
                    prm: FlockingParams) -> np.ndarray:
     """(3.3)-(3.5): rows of [d_i^alpha, r_i^alpha, r_i] before agreement."""
+    prm = prm.resolved
     s = beta_repulsion(q, p, centers, radii, prm)
     d_i = np.where(s == 0.0, prm.d_alpha, prm.c_a / (np.abs(s) + 1.0))
     r_alpha_i = (np.sqrt(1.0 + prm.eps * (prm.k * inv_sigma(d_i, prm.eps)) ** 2) - 1.0) / prm.eps
@@ -82,6 +83,7 @@ class _Adaptive:
         return {**x.memory, "agreed": agreed, "r_active": agreed[:, 2].copy()}
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         agreed = x.memory["agreed"]
         d_i, r_alpha_i, r_i = agreed[:, 0], agreed[:, 1], agreed[:, 2]

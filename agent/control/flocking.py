@@ -16,8 +16,10 @@ Obstacle terms are accumulated obstacle by obstacle for the same reason.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from functools import cached_property
+from typing import Annotated, Callable, Protocol
 
+import msgspec
 import numpy as np
 
 from agent.control.primitives import (
@@ -32,6 +34,7 @@ from agent.control.primitives import (
 
 __all__ = [
     "FlockingParams",
+    "gains_of",
     "Edges",
     "LawInputs",
     "Law",
@@ -48,84 +51,128 @@ def _c2(c1: float, c2: float | None) -> float:
     return 2.0 * float(np.sqrt(c1)) if c2 is None else float(c2)
 
 
-@dataclass(frozen=True)
-class FlockingParams:
-    """Gains and geometry of the flocking laws (units: metres, seconds)."""
+Pos = Annotated[float, msgspec.Meta(gt=0)]
+NonNeg = Annotated[float, msgspec.Meta(ge=0)]
+Open01 = Annotated[float, msgspec.Meta(gt=0, lt=1)]
 
-    d_m: float
+_C2_TERMS = ("alpha", "beta", "mt", "sc", "mc")
+
+
+class FlockingParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, dict=True):
+    """Gains and geometry of the flocking laws (units: metres, seconds).
+
+    The one declaration of every gain, its default and its range: the scenario's
+    ``[control]`` table (world/scenario.py ``Control``) and an agent config's ``[control]``
+    (agent/config.py) are subclasses. Ranges are checked when decoding (TOML, msgpack);
+    constructing directly checks only d_m > 0 and k > 1.
+
+    Fields hold what was given: ``None`` means "the derived default" (c2_* = 2 sqrt(c1_*),
+    ...). ``resolved`` is the same gains with those filled in, which is what the laws read.
+    Derived geometry (r_m, r_alpha, d_alpha, r_prime_m, d_beta) is computed once, on first
+    use. Only scalars, so the struct hashes (noisy.py caches on it).
+    """
+
+    d_m: Pos = 7.5
     """Desired inter-agent distance d of the alpha-lattice (2.19)."""
-    k: float = 1.2
+    k: Annotated[float, msgspec.Meta(gt=1)] = 1.2
     """Ratio r / d (interaction range over lattice distance)."""
-    eps: float = 0.1
+    eps: Pos = 0.1
     """epsilon of the sigma-norm (2.24)."""
-    a: float = 5.0
-    b: float = 5.0
-    h_alpha: float = 0.2
+    a: Pos = 5.0
+    b: Pos = 5.0
+    """Parameters of the action function phi_alpha (0 < a <= b, checked by the scenario)."""
+    h_alpha: Open01 = 0.2
     """Bump parameter h of phi_alpha and a_ij."""
-    h_beta: float = 0.9
+    h_beta: Open01 = 0.9
     """Bump parameter h of phi_beta and b_ik."""
-    r_prime_ratio: float = 0.6
+    r_prime_ratio: Pos = 0.6
     """r' = r_prime_ratio * r: obstacle sensing range of the beta-agents (2.31)."""
-    c1_alpha: float = 1500.0
-    c1_beta: float = 10000.0
-    c1_mt: float = 3.0
+    c1_alpha: NonNeg = 1500.0
+    c1_beta: NonNeg = 10000.0
+    c1_mt: NonNeg = 3.0
     """Gain of the agent's own target-tracking feedback."""
-    c1_sc: float = 3.0
+    c1_sc: NonNeg = 3.0
     """Gain of the global CoM feedback (Single-CoM, 2.42)."""
-    c1_mc: float = 3.0
+    c1_mc: NonNeg = 3.0
     """Gain of the local CoM feedback (Multi-CoM, 2.43)."""
-    K1: float = 0.95
-    """MIA navigation term (Algorithm 1): weak attraction while ||q - q_t|| > K1 ||q(0) - q_t(0)||."""
-    K2: float = 1000.0
-    K3: float = 1000.0
-    K4: float = 0.8
-    """MIA damping term (Algorithm 2): active while ||q - q_t|| < K4 r."""
-    K_dam: float = 10.0
-    c_a: float | None = None
+    c2_alpha: NonNeg | None = None
+    c2_beta: NonNeg | None = None
+    c2_mt: NonNeg | None = None
+    c2_sc: NonNeg | None = None
+    c2_mc: NonNeg | None = None
+    """Velocity gains; None: 2 sqrt(c1_*) of the same term."""
+    K1: Open01 = 0.95
+    """MIA navigation term (Algorithm 1, 0.9 < K1 < 1): weak attraction while ||q - q_t|| > K1 ||q(0) - q_t(0)||."""
+    K2: NonNeg = 1000.0
+    K3: NonNeg = 1000.0
+    K4: Open01 = 0.8
+    """MIA damping term (Algorithm 2, 0 < K4 < 1): active while ||q - q_t|| < K4 r."""
+    K_dam: NonNeg = 10.0
+    c_a: Pos | None = None
     """Adaptive flocking (3.3): d_i = c_a / (|sum phi_beta| + 1) near obstacles (None: d_alpha)."""
-    c1_alpha_weak: float | None = None
+    c1_alpha_weak: NonNeg | None = None
     """Adaptive flocking (3.7): c1_alpha' < c1_alpha for agents with < 3 neighbours (None: c1_alpha / 2)."""
-    c1_mt_weak: float | None = None
+    c1_mt_weak: NonNeg | None = None
     """Adaptive flocking (3.8): c1_mt' > c1_mt for agents with < 3 neighbours (None: 2 c1_mt)."""
-    c2_alpha: float | None = None
-    c2_beta: float | None = None
-    c2_mt: float | None = None
-    c2_sc: float | None = None
-    c2_mc: float | None = None
-    r_w_m: float = 0.0
+    r_w_m: NonNeg = 0.0
     """Multi-CoM-Shrink (4.10): noise bound r_w; the law's lattice distance is r - 2 r_w."""
-    c_pos: float = 30.0
-    """Multi-CoM-Cohesion (4.18): local position cohesion gain."""
-    c_ve: float | None = None
+    c_pos: NonNeg = 30.0
+    """Multi-CoM-Cohesion (4.18): local position cohesion gain (c_pos = c1_mc makes it No-CoM)."""
+    c_ve: NonNeg | None = None
     """Multi-CoM-Cohesion (4.18): local velocity cohesion gain (None: 2 sqrt(c_pos))."""
     cohesion_obstacles: bool = True
-    """Multi-CoM-Cohesion: include the beta term (2.30)."""
-    r_m: float = field(init=False)
-    r_alpha: float = field(init=False)
-    d_alpha: float = field(init=False)
-    r_prime_m: float = field(init=False)
-    d_beta: float = field(init=False)
+    """Multi-CoM-Cohesion: include the beta term (2.30) (the analysis drops it)."""
 
     def __post_init__(self) -> None:
         if self.d_m <= 0 or self.k <= 1.0:
             raise ValueError(f"need d_m > 0 and k > 1, got d_m={self.d_m}, k={self.k}")
-        r = self.k * self.d_m
-        set_ = object.__setattr__
-        set_(self, "r_m", r)
-        set_(self, "r_alpha", sigma_norm_scalar(r, self.eps))
-        set_(self, "d_alpha", sigma_norm_scalar(self.d_m, self.eps))
-        set_(self, "r_prime_m", self.r_prime_ratio * r)
-        set_(self, "d_beta", sigma_norm_scalar(self.r_prime_ratio * r, self.eps))
+
+    # Derived geometry: cached on the instance on first use (msgspec's dict=True; the cache
+    # is not a field, so it is neither encoded nor compared nor hashed).
+    @cached_property
+    def r_m(self) -> float:
+        """r = k d: the interaction range."""
+        return self.k * self.d_m
+
+    @cached_property
+    def r_alpha(self) -> float:
+        return sigma_norm_scalar(self.r_m, self.eps)
+
+    @cached_property
+    def d_alpha(self) -> float:
+        return sigma_norm_scalar(self.d_m, self.eps)
+
+    @cached_property
+    def r_prime_m(self) -> float:
+        return self.r_prime_ratio * self.r_m
+
+    @cached_property
+    def d_beta(self) -> float:
+        return sigma_norm_scalar(self.r_prime_ratio * self.r_m, self.eps)
+
+    @cached_property
+    def resolved(self) -> "FlockingParams":
+        """These gains as the laws use them: every ``None`` replaced by its derived default and
+        every c2_* a float (itself when nothing changes)."""
+        fill: dict[str, object] = {f"c2_{t}": _c2(getattr(self, f"c1_{t}"), getattr(self, f"c2_{t}"))
+                                   for t in _C2_TERMS}
         if self.c_a is None:
-            set_(self, "c_a", self.d_alpha)
+            fill["c_a"] = self.d_alpha
         if self.c1_alpha_weak is None:
-            set_(self, "c1_alpha_weak", 0.5 * self.c1_alpha)
+            fill["c1_alpha_weak"] = 0.5 * self.c1_alpha
         if self.c1_mt_weak is None:
-            set_(self, "c1_mt_weak", 2.0 * self.c1_mt)
+            fill["c1_mt_weak"] = 2.0 * self.c1_mt
         if self.c_ve is None:
-            set_(self, "c_ve", _c2(self.c_pos, None))
-        for name in ("alpha", "beta", "mt", "sc", "mc"):
-            set_(self, f"c2_{name}", _c2(getattr(self, f"c1_{name}"), getattr(self, f"c2_{name}")))
+            fill["c_ve"] = _c2(self.c_pos, None)
+        if type(self) is FlockingParams and all(getattr(self, k) is not None and getattr(self, k) == v
+                                                for k, v in fill.items()):
+            return self
+        return FlockingParams(**{**gains_of(self), **fill})
+
+
+def gains_of(obj: object) -> dict[str, object]:
+    """The FlockingParams fields of ``obj`` (e.g. a scenario's [control] table), by name."""
+    return {name: getattr(obj, name) for name in FlockingParams.__struct_fields__}
 
 
 @dataclass(frozen=True)
@@ -159,6 +206,7 @@ def _alpha_edges(q: np.ndarray, e: Edges, prm: FlockingParams) -> tuple[np.ndarr
 
 def alpha_term(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> np.ndarray:
     """f_i^alpha (2.22): gradient term plus velocity consensus over alpha-neighbours."""
+    prm = prm.resolved
     z, mask = _alpha_edges(q, e, prm)
     sn = sigma_norm(z, prm.eps)
     grad = phi_alpha(sn, prm.r_alpha, prm.d_alpha, prm.h_alpha, prm.a, prm.b)[:, None] * sigma_grad(z, prm.eps)
@@ -173,6 +221,7 @@ def beta_term(
     q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray, prm: FlockingParams
 ) -> np.ndarray:
     """f_i^beta (2.30) over circular/spherical obstacles, accumulated obstacle by obstacle."""
+    prm = prm.resolved
     acc = np.zeros_like(q)
     for center, radius in zip(centers, radii):
         q_hat, p_hat = beta_agents(q, p, center, float(radius))
@@ -251,6 +300,7 @@ class _FlockingLaw:
     equation: str
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         qo, po = x.q[:n], x.p[:n]
         u = alpha_term(x.q, x.p, x.edges, n, prm)
@@ -262,6 +312,7 @@ class _FlockingLaw:
 
 
 def _single_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
+    prm = prm.resolved
     if x.global_com is None:
         raise ValueError("single_com needs the global CoM (all-to-all channel)")
     q_bar, p_bar = x.global_com
@@ -272,6 +323,7 @@ def _single_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
 
 
 def _multi_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
+    prm = prm.resolved
     q_c, p_c = local_com(x.q, x.p, x.edges, x.n_out, prm)
     return tracking_term(q_c, p_c, x.target_q, x.target_p, x.target_known, prm.c1_mc, prm.c2_mc)
 

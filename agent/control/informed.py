@@ -39,6 +39,7 @@ def nav_memory(x: LawInputs, prm: FlockingParams) -> dict[str, np.ndarray]:
 
 def navigation_term(x: LawInputs, prm: FlockingParams, d0: np.ndarray) -> np.ndarray:
     """Algorithm 1."""
+    prm = prm.resolved
     n = x.n_out
     q, p = x.q[:n], x.p[:n]
     dist = _dist(q, x.target_q)
@@ -69,6 +70,7 @@ class _InformedBaseline:
     equation = "3.1"
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         u = alpha_term(x.q, x.p, x.edges, n, prm)
         return u + tracking_term(x.q[:n], x.p[:n], x.target_q, x.target_p, x.target_known, prm.c1_mt, prm.c2_mt)

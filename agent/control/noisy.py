@@ -20,9 +20,9 @@ c_pos != c1_mc; the default c_pos = 30 (c_ve = 2 sqrt(30)).
 
 from __future__ import annotations
 
-from dataclasses import replace
 from functools import lru_cache
 
+import msgspec
 import numpy as np
 
 from agent.control.flocking import (
@@ -35,15 +35,17 @@ __all__ = ["shrunk_params", "cohesion_term", "NOISY_LAWS"]
 @lru_cache(maxsize=32)
 def shrunk_params(prm: FlockingParams) -> FlockingParams:
     """Same range r, lattice distance d = r - 2 r_w (4.10), hence d_alpha of (4.11)."""
+    prm = prm.resolved
     r = prm.r_m
     d_new = r - 2.0 * prm.r_w_m
     if not 2.0 * prm.r_w_m < d_new:
         raise ValueError(f"multi_com_shrink needs 2 r_w < r - 2 r_w (4.10); r = {r}, r_w = {prm.r_w_m}")
-    return replace(prm, d_m=d_new, k=r / d_new)
+    return msgspec.structs.replace(prm, d_m=d_new, k=r / d_new)
 
 
 def _multi_com(x: LawInputs, prm: FlockingParams, beta: bool = True) -> np.ndarray:
     """(4.1) on the rows' estimates: alpha + beta + own tracking + local-CoM tracking."""
+    prm = prm.resolved
     n = x.n_out
     qo, po = x.q[:n], x.p[:n]
     u = alpha_term(x.q, x.p, x.edges, n, prm)
@@ -56,6 +58,7 @@ def _multi_com(x: LawInputs, prm: FlockingParams, beta: bool = True) -> np.ndarr
 
 def cohesion_term(x: LawInputs, prm: FlockingParams) -> np.ndarray:
     """-c_pos d_il - c_ve v_il (4.17, 4.18): pull towards the local average state."""
+    prm = prm.resolved
     n = x.n_out
     q_c, p_c = local_com(x.q, x.p, x.edges, n, prm)
     return -prm.c_pos * (x.q[:n] - q_c) - prm.c_ve * (x.p[:n] - p_c)

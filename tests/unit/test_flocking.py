@@ -95,7 +95,7 @@ def test_com_dynamics_of_single_com_and_no_com(seed, n, dim):
     """Without obstacles and with everyone knowing the target, the alpha terms cancel in the
     mean, so q_bar'' = -(c1_mt + c1_sc)(q_bar - q_t) - (c2_mt + c2_sc)(p_bar - p_t) (2.47)."""
     q, p, rng = _random_swarm(seed, n, dim, 25.0)
-    prm = FlockingParams(d_m=7.5, c1_mt=rng.uniform(0.5, 5), c1_sc=rng.uniform(0.5, 5))
+    prm = FlockingParams(d_m=7.5, c1_mt=rng.uniform(0.5, 5), c1_sc=rng.uniform(0.5, 5)).resolved
     e = link_edges(q, prm.r_m)
     q_t, p_t = rng.uniform(-50, 50, dim), rng.uniform(-10, 10, dim)
     tq, tp = np.tile(q_t, (n, 1)), np.tile(p_t, (n, 1))
@@ -147,7 +147,7 @@ def test_multi_com_tracks_the_local_com():
     q_t, p_t = np.array([10.0, 20.0]), np.array([2.0, 2.0])
     x = _inputs(q, p, link_edges(q, 2 * r), 2, np.tile(q_t, (2, 1)), np.tile(p_t, (2, 1)), np.ones(2, bool))
     u = LAWS["multi_com"](x, PRM)
-    c1, c2 = PRM.c1_mt + PRM.c1_mc, PRM.c2_mt + PRM.c2_mc
+    c1, c2 = PRM.c1_mt + PRM.c1_mc, PRM.resolved.c2_mt + PRM.resolved.c2_mc
     np.testing.assert_allclose(u, -c1 * (q - q_t) - c2 * (p - p_t))
 
 
@@ -234,7 +234,9 @@ def test_beta_term_sums_over_obstacles():
 
 
 def test_params_derived_quantities():
-    prm = FlockingParams(d_m=7.5, k=1.2, c1_alpha=100.0, c1_beta=400.0, c1_mt=4.0, c2_mt=0.5)
+    raw = FlockingParams(d_m=7.5, k=1.2, c1_alpha=100.0, c1_beta=400.0, c1_mt=4.0, c2_mt=0.5)
+    assert raw.c2_alpha is None and raw.c_ve is None  # the fields hold what was given
+    prm = raw.resolved
     assert prm.r_m == pytest.approx(9.0)
     assert prm.r_prime_m == pytest.approx(0.6 * 9.0)
     assert prm.c2_alpha == pytest.approx(20.0)
@@ -242,6 +244,9 @@ def test_params_derived_quantities():
     assert prm.c2_mt == 0.5  # an explicit c2 is kept
     for name in ("sc", "mc"):
         assert getattr(prm, f"c2_{name}") == pytest.approx(2.0 * math.sqrt(getattr(prm, f"c1_{name}")))
+    assert prm.c_a == prm.d_alpha and prm.c1_alpha_weak == 50.0 and prm.c1_mt_weak == 8.0
+    assert prm.c_ve == pytest.approx(2.0 * math.sqrt(30.0))
+    assert prm.resolved is prm and hash(raw) != hash(prm)
     assert prm.r_alpha == pytest.approx(sigma_norm_scalar(9.0, prm.eps))
     assert prm.d_alpha == pytest.approx(sigma_norm_scalar(7.5, prm.eps))
     assert prm.d_beta == pytest.approx(sigma_norm_scalar(5.4, prm.eps))
@@ -251,3 +256,18 @@ def test_params_derived_quantities():
 def test_params_reject_invalid_geometry(kwargs):
     with pytest.raises(ValueError, match="d_m"):
         FlockingParams(**kwargs)
+
+
+def test_params_are_one_declaration_with_the_scenario():
+    """[control] is a FlockingParams subclass: same keys, same defaults, same ranges."""
+    import msgspec
+
+    from world.scenario import Control, ScenarioError, load_scenario
+
+    assert set(FlockingParams.__struct_fields__) <= set(Control.__struct_fields__)
+    assert Control().params == FlockingParams()
+    with pytest.raises(ScenarioError, match=r"^control\.k: Expected `float` > 1\.0$"):
+        load_scenario("ch2_sine", ["control.k=1.0"])
+    with pytest.raises(msgspec.ValidationError, match="h_alpha"):
+        msgspec.convert({"h_alpha": 1.5}, FlockingParams)
+    assert msgspec.structs.replace(PRM, d_m=5.0).r_m == pytest.approx(6.0)  # no stale derived values
