@@ -50,9 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
+    from agent.config import node_settings
     from agent.node import run_host
-    from agent.settings import node_settings
     from world.scenario import ScenarioError
+    from world.to_agent import agent_config
 
     try:
         sc = load_any_scenario(args.scenario, args.overrides)
@@ -64,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    settings = [node_settings(sc, args.run, i) for i in ids]
+    cfg = agent_config(sc)
+    settings = [node_settings(cfg, args.run, i) for i in ids]
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()

@@ -1,23 +1,51 @@
-"""Configuration an agent reads: the law and its gains.
+"""What ONE agent needs to run, with no world types: ``AgentConfig``.
+
+A robot installs only ``agent/``; it is started with an agent config (a TOML file written
+by hand or by ``swarm agent-config SCENARIO``, or the msgpack file the launcher writes) and
+builds its runtime settings with ``node_settings(cfg, run, agent_id)``. The simulator maps a
+scenario onto this (world/to_agent.py ``agent_config``); nothing here imports world/.
+
+Strict like a scenario: unknown keys, wrong types and out-of-range values are errors that
+name the key (``control.k: Expected `float` > 1.0``).
 
 ``LawConfig`` is the part of a ``[control]`` table every agent runs: the law, its schedule
 and, inherited from ``agent.control.flocking.FlockingParams``, every gain with its one
-default. The scenario's ``[control]`` table (world/scenario.py ``Control``) extends it.
+default. The scenario's ``[control]`` table (world/scenario.py ``Control``) extends it too.
 """
 
 from __future__ import annotations
 
+import tomllib
 from functools import cached_property
-from typing import Annotated
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import msgspec
 
+from agent.control.decide import DecideConfig
 from agent.control.flocking import FlockingParams, gains_of
+from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
+from agent.core.radio import LinkLoss, MessageLoss, build_radio_model
+from agent.core.rng import agent_rng
 
-__all__ = ["SchedulePhase", "LawConfig"]
+if TYPE_CHECKING:
+    from agent.node import NodeSettings
+
+__all__ = [
+    "AgentConfig", "AgentControl", "LawConfig", "SchedulePhase", "PartitionSpec", "ConfigError", "CELL_MARGIN",
+    "node_settings", "decide_config", "message_loss", "load_agent_config", "parse_agent_config",
+    "dump_agent_config", "apply_override", "convert_strict",
+]
 
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
 Pos = Annotated[float, msgspec.Meta(gt=0)]
+
+CELL_MARGIN = 0.25
+"""Default listen radius = comm range * (1 + CELL_MARGIN): subscriptions run ahead of motion."""
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message is one line naming the key."""
 
 
 class SchedulePhase(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -44,3 +72,257 @@ class LawConfig(FlockingParams, frozen=True, kw_only=True, forbid_unknown_fields
     def params(self) -> FlockingParams:
         """The gains alone, as a FlockingParams (hashable: no lists)."""
         return FlockingParams(**gains_of(self))
+
+    def check(self) -> None:
+        """Rules across keys (ranges are checked by decoding); raises ConfigError naming the key."""
+        if self.law not in LAW_NAMES:
+            raise ConfigError(f"control.law: unknown law {self.law!r}; known: {', '.join(LAW_NAMES)}")
+        for idx, ph in enumerate(self.schedule):
+            if ph.law not in LAW_NAMES:
+                raise ConfigError(f"control.schedule[{idx}].law: unknown law {ph.law!r}")
+            if idx and ph.until_s <= self.schedule[idx - 1].until_s:
+                raise ConfigError(f"control.schedule[{idx}].until_s: phases must be in increasing order")
+        if self.a > self.b:
+            raise ConfigError("control.a: must be <= control.b (phi(0) = 0 needs 0 < a <= b, eq. 2.26)")
+        if "multi_com_shrink" in {self.law, *(ph.law for ph in self.schedule)}:
+            r_w = self.r_w_m
+            if not 0.0 < 4.0 * r_w < self.r_m:
+                raise ConfigError(f"control.r_w_m: multi_com_shrink needs 0 < r_w < r / 4 (2 r_w < d = r - 2 r_w, "
+                                  f"eq. 4.10); got r_w = {r_w}, r = {self.r_m:g}")
+
+
+class AgentControl(LawConfig, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """An agent config's ``[control]``: the law config plus what the scenario resolves elsewhere."""
+
+    literal_target_speed_mps: NonNeg | None = None
+    """Potential-field law: use this |p_mt| with the target's heading instead of its real speed
+    (the scenario's target_speed_mode = 'literal'); None: the real speed."""
+    relay: bool = True
+    """Relay target estimates from neighbours (Section 2.2.2); false: own sensing only."""
+    belief_timeout_ticks: Annotated[int, msgspec.Meta(ge=0)] | None = None
+    """Forget an estimate this many ticks after it was sensed (None: never)."""
+
+
+class PartitionSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Splitting the network when a new target appears (Section 3.3); the scenario's [partition]."""
+
+    method: Literal["none", "sggp", "rs"] = "none"
+    """sggp: seed-growing graph partition by message passing; rs: random selection baseline."""
+    rs_seed: int = 0
+    """RS: the pre-shared seed every agent draws the same selection from."""
+
+
+class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Everything one agent needs to run its node (the same file for every agent of a swarm)."""
+
+    n_agents: Annotated[int, msgspec.Meta(ge=1, le=100000)]
+    """Swarm size: agent ids are 0 .. n_agents-1."""
+    dt_s: Pos
+    """Time step [s]: tick k is t = k dt_s (schedules, belief ages, realtime partitions)."""
+    dim: Literal[2, 3] = 2
+    seed: int = 0
+    """Run seed: the realtime radio-loss stream is agent_rng(seed, id, 'rt_loss')."""
+    n_targets: Annotated[int, msgspec.Meta(ge=1)] = 1
+    """Target indices a node accepts in its obs (0 .. n_targets-1)."""
+    control: AgentControl = msgspec.field(default_factory=AgentControl)
+    partition: PartitionSpec = msgspec.field(default_factory=PartitionSpec)
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    comm_range_m: Pos | None = None
+    """Communication range [m]; None: r = control.k * control.d_m."""
+    cell_side_m: Pos | None = None
+    """Side of the spatial cells of nbr/<cell>/... keys (None: comm_range_m). Must be the same
+    for every agent of the swarm, or they do not hear each other."""
+    listen_radius_m: Pos | None = None
+    """Subscribe to every cell within this distance (None: comm_range_m * (1 + CELL_MARGIN))."""
+    recovery_after_s: Pos = 1.0
+    """Lockstep: ask a silent neighbour's history queryable after this long [s]."""
+    round_deadline_s: Pos = 10.0
+    """Lockstep: a neighbour still missing after recovery for this long is dropped [s]."""
+    belief_every: Annotated[int, msgspec.Meta(ge=1)] = 10
+    """Publish a belief (telemetry) every this many ticks."""
+    stale_ticks: Annotated[int, msgspec.Meta(ge=0)] = 5
+    """Realtime: neighbour states older than this many ticks are ignored."""
+    radio: LinkLoss = msgspec.field(default_factory=LinkLoss)
+    """Realtime only: the loss and partitions the node applies to inbound neighbour messages
+    (p(d) uses comm_range_m as the range). In lockstep the world applies them to the link set."""
+
+    def __post_init__(self) -> None:
+        self.control.check()
+        if self.control.law == "potential_field" and self.dim != 2:
+            raise ConfigError("dim: the potential_field law (2.6-2.11) is planar; use dim = 2")
+        if self.partition.method == "sggp" and self.clock == "realtime":
+            raise ConfigError("partition.method: sggp runs its rounds in lockstep only (clock = 'lockstep')")
+        if self.listen_radius_m is not None and self.listen_radius_m < self.comm_m:
+            raise ConfigError(f"listen_radius_m: must be >= the comm range ({self.comm_m:g} m)")
+        for idx, sp in enumerate(self.radio.partitions):
+            key = f"radio.partitions[{idx}]"
+            if sp.end_s <= sp.start_s:
+                raise ConfigError(f"{key}.end_s: must be after start_s")
+            if (sp.ids is None) == (sp.point_m is None):
+                raise ConfigError(f"{key}: give either ids or point_m + normal_m")
+            if sp.ids is not None and any(not 0 <= i < self.n_agents for i in sp.ids):
+                raise ConfigError(f"{key}.ids: ids must be in 0..{self.n_agents - 1}")
+            if sp.point_m is not None:
+                if sp.normal_m is None:
+                    raise ConfigError(f"{key}.normal_m: required with point_m")
+                for f in ("point_m", "normal_m"):
+                    if len(getattr(sp, f)) != self.dim:
+                        raise ConfigError(f"{key}.{f}: expected {self.dim} components")
+
+    @property
+    def comm_m(self) -> float:
+        """The communication range in use [m]."""
+        return self.comm_range_m if self.comm_range_m is not None else self.control.r_m
+
+
+# --------------------------------------------------------------------------- runtime settings
+
+def decide_config(cfg: AgentConfig) -> DecideConfig:
+    """The control decision's configuration (shared verbatim with the batch engine)."""
+    c = cfg.control
+    return DecideConfig(law=c.law, params=c.params, dt_s=cfg.dt_s, lambda1=c.lambda1, p_max_mps=c.p_max_mps,
+                        literal_target_speed_mps=c.literal_target_speed_mps,
+                        schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
+                        relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks)
+
+
+def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:
+    """Realtime: the radio's loss and partitions, applied by the receiving node (None: none)."""
+    if cfg.clock != "realtime":
+        return None
+    model = build_radio_model(cfg.comm_m, cfg.radio, cfg.seed)
+    if model.ideal:
+        return None
+    return MessageLoss(model, agent_id, cfg.dt_s, agent_rng(cfg.seed, agent_id, "rt_loss"))
+
+
+def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
+    """The runtime settings of node ``agent_id`` of run ``run``."""
+    from agent.node import NodeSettings
+    from agent.partition.runtime import PartitionConfig
+
+    if not 0 <= agent_id < cfg.n_agents:
+        raise ConfigError(f"agent id {agent_id} outside 0..{cfg.n_agents - 1} (n_agents = {cfg.n_agents})")
+    comm = cfg.comm_m
+    dcfg = decide_config(cfg)
+    return NodeSettings(
+        run=run, id=agent_id, n_agents=cfg.n_agents, dim=cfg.dim, decide=dcfg,
+        needs_global_com=bool(set(dcfg.laws()) & NEEDS_GLOBAL_COM), n_targets=cfg.n_targets,
+        cell_side_m=cfg.cell_side_m if cfg.cell_side_m is not None else comm,
+        partition=PartitionConfig(cfg.partition.method, cfg.n_agents, cfg.partition.rs_seed),
+        listen_radius_m=cfg.listen_radius_m if cfg.listen_radius_m is not None else comm * (1.0 + CELL_MARGIN),
+        clock=cfg.clock, comm_range_m=comm,
+        recovery_after_s=cfg.recovery_after_s, round_deadline_s=cfg.round_deadline_s,
+        belief_every=cfg.belief_every, stale_ticks=cfg.stale_ticks, message_loss=message_loss(cfg, agent_id),
+    )
+
+
+# --------------------------------------------------------------------------- files
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``a.b.c=value`` (value parsed as TOML, else taken as a string) in place."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: expected key=value")
+    key, raw = assignment.split("=", 1)
+    key = key.strip()
+    parts = key.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            try:
+                node = node[int(part)]
+            except (ValueError, IndexError):
+                raise ConfigError(f"{key}: no element {part!r}") from None
+            continue
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, (dict, list)):
+            raise ConfigError(f"{key}: {'.'.join(parts[: depth + 1])} is not a table")
+        node = nxt
+    last = parts[-1]
+    if isinstance(node, list):
+        try:
+            node[int(last)] = _parse_value(raw)
+        except (ValueError, IndexError):
+            raise ConfigError(f"{key}: no element {last!r}") from None
+    else:
+        node[last] = _parse_value(raw)
+
+
+def _msgspec_key(err: str) -> str:
+    """Turn msgspec's '... - at `$.swarm.n`' into 'swarm.n: ...'."""
+    if " - at `$" in err:
+        msg, at = err.rsplit(" - at `$", 1)
+        path = at.rstrip("`").lstrip(".")
+        return f"{path}: {msg}" if path else msg
+    return err
+
+
+def convert_strict(data: dict[str, Any], typ: type) -> Any:
+    """``msgspec.convert(data, typ, strict=True)``; errors become one-line ConfigErrors naming the key."""
+    try:
+        return msgspec.convert(data, typ, strict=True)
+    except msgspec.ValidationError as exc:
+        msg = str(exc)
+        if msg.startswith("Object contains unknown field"):
+            field_name = msg.split("`")[1]
+            where = _msgspec_key(msg).split(":")[0]
+            path = where if where.startswith("Object") else f"{where}.{field_name}"
+            raise ConfigError(f"{path.replace('Object contains unknown field `' + field_name + '`', field_name)}: "
+                              "unknown key") from None
+        raise ConfigError(_msgspec_key(msg)) from None
+
+
+def parse_agent_config(text: str, overrides: list[str] = (), source: str = "agent config") -> AgentConfig:
+    """An AgentConfig from TOML text, after ``--set`` style overrides."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: invalid TOML: {exc}") from None
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return convert_strict(data, AgentConfig)
+
+
+def load_agent_config(path: str | Path, overrides: list[str] = ()) -> AgentConfig:
+    """An agent config file: TOML, or ``.msgpack`` (what the launcher writes)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"--config {str(path)!r}: {exc.strerror or exc}") from None
+    if path.suffix == ".msgpack":
+        try:
+            data = msgspec.msgpack.decode(raw)
+        except msgspec.DecodeError as exc:
+            raise ConfigError(f"{path}: not an agent config: {exc}") from None
+        for assignment in overrides:
+            apply_override(data, assignment)
+        return convert_strict(data, AgentConfig)
+    return parse_agent_config(raw.decode(), overrides, str(path))
+
+
+def _drop_none(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list):
+        return [_drop_none(v) for v in obj]
+    return obj
+
+
+def dump_agent_config(cfg: AgentConfig, header: str = "") -> str:
+    """TOML text of ``cfg`` (needs tomli_w). TOML has no null: an unset optional key (None:
+    its derived default) is left out, which reads back as the same config."""
+    import tomli_w
+
+    data = _drop_none(msgspec.to_builtins(cfg))
+    data["control"] = {"law": data["control"].pop("law"), **data["control"]}  # the law first: easier to read
+    text = tomli_w.dumps(data)
+    lines = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return lines + ("\n" if lines else "") + text

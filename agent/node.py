@@ -64,7 +64,7 @@ class NodeSettings:
     partition: PartitionConfig = PartitionConfig()
     stale_ticks: int = 5
     message_loss: object | None = None
-    """Realtime: a ``world.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
+    """Realtime: an ``agent.core.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
 
 
 @dataclass

@@ -68,17 +68,11 @@ class RunResult:
 
 
 def decide_config(sc: Scenario) -> DecideConfig:
-    c = sc.control
-    literal = None
-    if c.law == "potential_field" and c.target_speed_mode == "literal":
-        literal = float(np.linalg.norm(c.literal_target_velocity_mps))
-    timeout = None
-    if np.isfinite(sc.sensing.belief_timeout_s):
-        timeout = int(round(sc.sensing.belief_timeout_s / sc.sim.dt_s))
-    return DecideConfig(law=c.law, params=flocking_params(sc), dt_s=sc.sim.dt_s, lambda1=c.lambda1,
-                        p_max_mps=c.p_max_mps, literal_target_speed_mps=literal,
-                        schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
-                        relay=sc.sensing.relay, belief_timeout_ticks=timeout)
+    """The nodes' own DecideConfig (agent/config.py via world/to_agent.py): one mapping for both engines."""
+    from agent.config import decide_config as from_agent_config
+    from world.to_agent import agent_config
+
+    return from_agent_config(agent_config(sc))
 
 
 def target_paths(sc: Scenario) -> list[TargetPath]:

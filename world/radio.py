@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from agent.control.flocking import Edges
-from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split
+from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split, build_radio_model
 
 __all__ = ["link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG", "Split"]
 # RadioModel, Split, MessageLoss and LOSS_TAG live in agent/core/radio.py (a node needs them
@@ -50,10 +50,4 @@ def neighbour_lists(edges: Edges, n: int) -> list[list[int]]:
 
 def radio_model(sc) -> RadioModel:
     """The RadioModel of a scenario's ``[radio]`` table."""
-    splits = []
-    for sp in sc.radio.partitions:
-        splits.append(Split(sp.start_s, sp.end_s, frozenset(sp.ids) if sp.ids is not None else None,
-                            np.asarray(sp.point_m, float) if sp.point_m is not None else None,
-                            np.asarray(sp.normal_m, float) if sp.normal_m is not None else None))
-    return RadioModel(range_m=sc.radio_range_m, loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent,
-                      splits=tuple(splits), seed=sc.seed)
+    return build_radio_model(sc.radio_range_m, sc.radio, sc.seed)

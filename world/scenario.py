@@ -15,13 +15,16 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from agent.config import LawConfig
+from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict
 from agent.config import SchedulePhase as Phase
+from agent.config import apply_override as _apply_override
+from agent.core.radio import LinkLoss, RadioPartition
 
 __all__ = [
     "Scenario",
     "ScenarioError",
     "load_scenario",
+    "load_any_scenario",
     "scenario_names",
     "apply_override",
     "flocking_params",
@@ -110,13 +113,8 @@ class Informed(_S):
     ids: list[int] = msgspec.field(default_factory=list)
 
 
-class Partition(_S):
-    """Splitting the network when a new target appears (Section 3.3)."""
-
-    method: Literal["none", "sggp", "rs"] = "none"
-    """sggp: seed-growing graph partition by message passing; rs: random selection baseline."""
-    rs_seed: int = 0
-    """RS: the pre-shared seed every agent draws the same selection from."""
+Partition = PartitionSpec
+"""The ``[partition]`` table (declared with the agent config: agent/config.py ``PartitionSpec``)."""
 
 
 class Obstacle(_S):
@@ -124,28 +122,15 @@ class Obstacle(_S):
     radius_m: Pos
 
 
-class RadioPartition(_S):
-    """A time window in which no message crosses between a set of agents and the rest."""
+class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The ``[radio]`` table: range and delay here; loss, loss_exponent and ``[[radio.partitions]]``
+    (start_s, end_s, ids or point_m + normal_m) are declared in agent/core/radio.py ``LinkLoss``,
+    which an agent config's ``[radio]`` uses too."""
 
-    start_s: NonNeg
-    end_s: float
-    ids: list[int] | None = None
-    """The agents split off; or give a line (point_m, normal_m) instead."""
-    point_m: Vec | None = None
-    normal_m: Vec | None = None
-    """Agents with normal . (q - point) > 0 (true positions, each tick) are split off."""
-
-
-class Radio(_S):
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
-    loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
-    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent (agent/core/radio.py)."""
-    loss_exponent: NonNeg = 0.0
-    """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
     delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
     """Not modelled yet: any value > 0 is rejected (world/radio.py)."""
-    partitions: list[RadioPartition] = msgspec.field(default_factory=list)
 
 
 class Sensing(_S):
@@ -250,13 +235,10 @@ def _validate(sc: Scenario) -> None:
     vec("swarm.box_max_m", sc.swarm.box_max_m)
     if any(lo > hi for lo, hi in zip(sc.swarm.box_min_m, sc.swarm.box_max_m)):
         raise ScenarioError("swarm.box_min_m: must be <= swarm.box_max_m on every axis")
-    if sc.control.law not in registry.LAW_NAMES:
-        raise ScenarioError(f"control.law: unknown law {sc.control.law!r}; known: {', '.join(registry.LAW_NAMES)}")
-    for idx, ph in enumerate(sc.control.schedule):
-        if ph.law not in registry.LAW_NAMES:
-            raise ScenarioError(f"control.schedule[{idx}].law: unknown law {ph.law!r}")
-        if idx and ph.until_s <= sc.control.schedule[idx - 1].until_s:
-            raise ScenarioError(f"control.schedule[{idx}].until_s: phases must be in increasing order")
+    try:
+        sc.control.check()  # law, schedule, a <= b, the Shrink design range: the agent's own checks
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     if sc.informed.select == "ids" and any(not 0 <= i < sc.swarm.n for i in sc.informed.ids):
         raise ScenarioError(f"informed.ids: ids must be in 0..{sc.swarm.n - 1}")
     for idx, t in enumerate(sc.targets):
@@ -283,8 +265,6 @@ def _validate(sc: Scenario) -> None:
         g = sc.metrics.gate.obstacles
         if len(g) != 2 or any(not 0 <= k < len(sc.obstacles) for k in g):
             raise ScenarioError("metrics.gate.obstacles: two valid obstacle indices needed")
-    if sc.control.a > sc.control.b:
-        raise ScenarioError("control.a: must be <= control.b (phi(0) = 0 needs 0 < a <= b, eq. 2.26)")
     if sc.control.law == "potential_field" and dim != 2:
         raise ScenarioError("sim.dim: the potential_field law (2.6-2.11) is planar; use dim = 2")
     if sc.sensing.obstacle_range_m < sc.control.r_prime_ratio * sc.r_m:
@@ -300,13 +280,7 @@ def _validate(sc: Scenario) -> None:
 
 
 def _validate_noisy(sc: Scenario) -> None:
-    """Chapter 4 keys: the Shrink design range (4.10), radio partitions, no delay yet."""
-    laws = {sc.control.law, *(ph.law for ph in sc.control.schedule)}
-    if "multi_com_shrink" in laws:
-        r_w = sc.control.r_w_m
-        if not 0.0 < 4.0 * r_w < sc.r_m:
-            raise ScenarioError(f"control.r_w_m: multi_com_shrink needs 0 < r_w < r / 4 (2 r_w < d = r - 2 r_w, "
-                                f"eq. 4.10); got r_w = {r_w}, r = {sc.r_m:g}")
+    """Chapter 4 keys: radio partitions, no delay yet (the Shrink design range: LawConfig.check)."""
     if sc.radio.delay_ticks:
         raise ScenarioError("radio.delay_ticks: message delay is not modelled in any engine yet; use 0")
     for idx, sp in enumerate(sc.radio.partitions):
@@ -324,40 +298,12 @@ def _validate_noisy(sc: Scenario) -> None:
                     raise ScenarioError(f"radio.partitions[{idx}].{f}: expected {sc.sim.dim} components")
 
 
-def _parse_value(raw: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        return raw
-
-
 def apply_override(data: dict[str, Any], assignment: str) -> None:
     """Apply ``a.b.c=value`` (value parsed as TOML, else taken as a string) in place."""
-    if "=" not in assignment:
-        raise ScenarioError(f"--set {assignment!r}: expected key=value")
-    key, raw = assignment.split("=", 1)
-    key = key.strip()
-    parts = key.split(".")
-    node: Any = data
-    for depth, part in enumerate(parts[:-1]):
-        if isinstance(node, list):
-            try:
-                node = node[int(part)]
-            except (ValueError, IndexError):
-                raise ScenarioError(f"{key}: no element {part!r}") from None
-            continue
-        nxt = node.setdefault(part, {})
-        if not isinstance(nxt, (dict, list)):
-            raise ScenarioError(f"{key}: {'.'.join(parts[: depth + 1])} is not a table")
-        node = nxt
-    last = parts[-1]
-    if isinstance(node, list):
-        try:
-            node[int(last)] = _parse_value(raw)
-        except (ValueError, IndexError):
-            raise ScenarioError(f"{key}: no element {last!r}") from None
-    else:
-        node[last] = _parse_value(raw)
+    try:
+        _apply_override(data, assignment)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def scenario_names() -> list[str]:
@@ -376,15 +322,6 @@ def _read(name_or_path: str) -> tuple[str, str]:
     raise ScenarioError(f"scenario {name_or_path!r} not found (neither a file nor one of: {', '.join(scenario_names())})")
 
 
-def _msgspec_key(err: str) -> str:
-    """Turn msgspec's '... - at `$.swarm.n`' into 'swarm.n: ...'."""
-    if " - at `$" in err:
-        msg, at = err.rsplit(" - at `$", 1)
-        path = at.rstrip("`").lstrip(".")
-        return f"{path}: {msg}" if path else msg
-    return err
-
-
 def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None = None) -> Scenario:
     """Load a named scenario (package data) or a TOML path, apply overrides, validate."""
     text, _ = _read(name_or_path)
@@ -397,17 +334,21 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
     if seed is not None:
         data["seed"] = seed
     try:
-        sc = msgspec.convert(data, Scenario, strict=True)
-    except msgspec.ValidationError as exc:
-        msg = str(exc)
-        if msg.startswith("Object contains unknown field"):
-            field_name = msg.split("`")[1]
-            where = _msgspec_key(msg).split(":")[0]
-            path = where if where.startswith("Object") else f"{where}.{field_name}"
-            raise ScenarioError(f"{path.replace('Object contains unknown field `' + field_name + '`', field_name)}: unknown key") from None
-        raise ScenarioError(_msgspec_key(msg)) from None
+        sc = convert_strict(data, Scenario)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     _validate(sc)
     return sc
+
+
+def load_any_scenario(spec: str, overrides: list[str] = ()) -> Scenario:
+    """A scenario by name, .toml path, or a resolved .msgpack file (``msgspec.msgpack.encode(sc)``)."""
+    if spec.endswith(".msgpack"):
+        try:
+            return msgspec.msgpack.decode(Path(spec).read_bytes(), type=Scenario)
+        except (OSError, msgspec.DecodeError) as exc:
+            raise ScenarioError(f"{spec}: {exc}") from None
+    return load_scenario(spec, overrides)
 
 
 def flocking_params(sc: Scenario):

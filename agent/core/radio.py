@@ -19,15 +19,40 @@ package, so a node needs nothing from world/ (world/radio.py re-exports them).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
+import msgspec
 import numpy as np
 
 from agent.control.flocking import Edges
 
-__all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG"]
+__all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG", "RadioPartition", "LinkLoss", "build_radio_model"]
 
 LOSS_TAG = 0x4C055
 """World stream tag of the lockstep loss draws (seeded with (seed, LOSS_TAG, tick))."""
+
+
+class RadioPartition(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A time window in which no message crosses between a set of agents and the rest
+    (one ``[[radio.partitions]]`` entry of a scenario or an agent config)."""
+
+    start_s: Annotated[float, msgspec.Meta(ge=0)]
+    end_s: float
+    ids: list[int] | None = None
+    """The agents split off; or give a line (point_m, normal_m) instead."""
+    point_m: list[float] | None = None
+    normal_m: list[float] | None = None
+    """Agents with normal . (q - point) > 0 are split off (the world: true positions, each tick)."""
+
+
+class LinkLoss(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Loss and partitions on top of the range (the scenario's ``[radio]`` extends this)."""
+
+    loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent."""
+    loss_exponent: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
+    partitions: list[RadioPartition] = msgspec.field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -89,6 +114,17 @@ class RadioModel:
             u = np.random.default_rng([self.seed, LOSS_TAG, tick]).random(edges.i.size)
             keep &= u >= p
         return Edges(edges.i[keep], edges.j[keep])
+
+
+def build_radio_model(range_m: float, link: LinkLoss, seed: int) -> RadioModel:
+    """The RadioModel of a range and a ``LinkLoss`` table (a scenario's ``[radio]`` is one)."""
+    splits = []
+    for sp in link.partitions:
+        splits.append(Split(sp.start_s, sp.end_s, frozenset(sp.ids) if sp.ids is not None else None,
+                            np.asarray(sp.point_m, float) if sp.point_m is not None else None,
+                            np.asarray(sp.normal_m, float) if sp.normal_m is not None else None))
+    return RadioModel(range_m=range_m, loss=link.loss, loss_exponent=link.loss_exponent,
+                      splits=tuple(splits), seed=seed)
 
 
 @dataclass

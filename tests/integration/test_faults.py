@@ -11,13 +11,14 @@ import pytest
 
 from agent import protocol as proto
 from agent.node import Host
-from agent.settings import node_settings
+from agent.config import node_settings
 from agent.transport import Transport, make_config
 from world.batch import run_batch
 from world.launch import LaunchError, free_port, run_processes
 from world.process import WorldServer
 from world.router import Router
 from world.scenario import load_scenario
+from world.to_agent import agent_config
 
 pytestmark = pytest.mark.integration
 
@@ -29,6 +30,7 @@ async def _run_inproc(sc, *, host_filters=None, kill_host_at=None, garbage_at=No
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     n = sc.swarm.n
+    cfg = agent_config(sc)
     groups = [list(range(0, n // 2)), list(range(n // 2, n))]
     host_filters = host_filters or [None, None]
     with Router([ep]):
@@ -41,7 +43,7 @@ async def _run_inproc(sc, *, host_filters=None, kill_host_at=None, garbage_at=No
                 tr.open()
                 h = Host(tr, run)
                 hosts.append(h)
-                tasks.append(asyncio.create_task(h.serve([node_settings(sc, run, i) for i in ids])))
+                tasks.append(asyncio.create_task(h.serve([node_settings(cfg, run, i) for i in ids])))
 
             def progress(k, _total):
                 if kill_host_at is not None and k == kill_host_at:

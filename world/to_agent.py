@@ -1,0 +1,46 @@
+"""Scenario -> AgentConfig: the part of a scenario one agent needs (agent/config.py).
+
+The batch engine's control decision (world/batch.py ``decide_config``), the launcher's
+agent processes (world/launch.py) and ``swarm agent-config`` all go through
+``agent_config``, so every engine runs the agents with the same values. ``swarm-agent
+--scenario`` finds ``agent_config_from_spec`` through the ``swarmsense.agent_config`` entry
+point (pyproject.toml): agent/ never imports world/.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.config import AgentConfig, AgentControl, LawConfig, PartitionSpec
+from agent.core.radio import LinkLoss
+from world.scenario import Scenario, load_any_scenario
+
+__all__ = ["agent_config", "agent_config_from_spec"]
+
+
+def agent_config(sc: Scenario) -> AgentConfig:
+    """The AgentConfig every agent of scenario ``sc`` runs with (validated scenario expected)."""
+    c = sc.control
+    literal = None
+    if c.law == "potential_field" and c.target_speed_mode == "literal":
+        literal = float(np.linalg.norm(c.literal_target_velocity_mps))
+    timeout = None
+    if np.isfinite(sc.sensing.belief_timeout_s):
+        timeout = int(round(sc.sensing.belief_timeout_s / sc.sim.dt_s))
+    law = {name: getattr(c, name) for name in LawConfig.__struct_fields__}
+    law["schedule"] = list(c.schedule)
+    return AgentConfig(
+        n_agents=sc.swarm.n, dt_s=sc.sim.dt_s, dim=sc.sim.dim, seed=sc.seed, n_targets=max(1, len(sc.targets)),
+        control=AgentControl(**law, literal_target_speed_mps=literal, relay=sc.sensing.relay,
+                             belief_timeout_ticks=timeout),
+        partition=PartitionSpec(method=sc.partition.method, rs_seed=sc.partition.rs_seed),
+        clock=sc.sim.clock, comm_range_m=sc.radio.range_m,  # None: r = k d, as in the scenario
+        recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
+        belief_every=sc.sim.record_every,
+        radio=LinkLoss(loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent, partitions=list(sc.radio.partitions)),
+    )
+
+
+def agent_config_from_spec(spec: str, overrides: list[str] = ()) -> AgentConfig:
+    """``swarm-agent --scenario SPEC --set ...``: a scenario name, .toml or .msgpack path."""
+    return agent_config(load_any_scenario(spec, list(overrides)))
