@@ -1,5 +1,11 @@
 """`swarm-agent`: run one sensor node (or, for the launcher, a few node actors) against
-any world or bridge reachable over Zenoh."""
+any world or bridge reachable over Zenoh.
+
+An agent runs from an agent config (``--config agent.toml``; agent/config.py), which is all
+a robot with only agent/ installed needs. ``--scenario NAME`` also works where the simulator
+(world/) is installed: the scenario -> agent config converter is found through the
+``swarmsense.agent_config`` entry point group, so this package never imports world/.
+"""
 
 from __future__ import annotations
 
@@ -8,20 +14,14 @@ import asyncio
 import logging
 import signal
 import sys
-from pathlib import Path
 
-__all__ = ["main", "load_any_scenario", "parse_ids"]
+__all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP"]
 
+ENTRY_POINT_GROUP = "swarmsense.agent_config"
+"""Entry point group of the scenario -> AgentConfig converters (name ``scenario``)."""
 
-def load_any_scenario(spec: str, overrides: list[str]):
-    """A scenario by name, .toml path, or the launcher's resolved .msgpack file."""
-    import msgspec
-
-    from world.scenario import Scenario, load_scenario
-
-    if spec.endswith(".msgpack"):
-        return msgspec.msgpack.decode(Path(spec).read_bytes(), type=Scenario)
-    return load_scenario(spec, overrides)
+NO_WORLD = ("--scenario needs the world package installed (the swarmsense simulator); "
+            "use --config agent.toml (made by `swarm agent-config SCENARIO` where world is installed)")
 
 
 def parse_ids(text: str) -> list[int]:
@@ -36,6 +36,21 @@ def parse_ids(text: str) -> list[int]:
     return out
 
 
+def scenario_converter():
+    """``f(spec, overrides) -> AgentConfig`` from the installed ``swarmsense.agent_config``
+    entry point named ``scenario``; a ConfigError saying what to do when there is none."""
+    from importlib.metadata import entry_points
+
+    from agent.config import ConfigError
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP, name="scenario"):
+        try:
+            return ep.load()
+        except ImportError:
+            break
+    raise ConfigError(NO_WORLD)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="swarm-agent", description="one swarmsense sensor node")
     g = ap.add_mutually_exclusive_group(required=True)
@@ -44,29 +59,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                     help="Zenoh router/peer to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
-    ap.add_argument("--scenario", required=True, help="scenario name or path (the agent reads its law and gains)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", metavar="FILE",
+                     help="agent config: a TOML file (see `swarm agent-config`) or the launcher's .msgpack")
+    src.add_argument("--scenario", metavar="NAME",
+                     help="scenario name or path, converted to an agent config (needs the world package)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a key of the agent config (with --config) or of the scenario (with --scenario)")
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
-    from agent.config import node_settings
+    from agent.config import load_agent_config, node_settings
     from agent.node import run_host
-    from world.scenario import ScenarioError
-    from world.to_agent import agent_config
 
     try:
-        sc = load_any_scenario(args.scenario, args.overrides)
+        if args.config is not None:
+            cfg = load_agent_config(args.config, args.overrides)
+        else:
+            cfg = scenario_converter()(args.scenario, args.overrides)
         ids = [args.id] if args.id is not None else parse_ids(args.ids)
-        bad = [i for i in ids if not 0 <= i < sc.swarm.n]
+        bad = [i for i in ids if not 0 <= i < cfg.n_agents]
         if bad:
-            raise ScenarioError(f"--id: {bad} outside 0..{sc.swarm.n - 1} (swarm.n = {sc.swarm.n})")
-    except (ScenarioError, ValueError) as exc:
+            raise ValueError(f"--id: {bad} outside 0..{cfg.n_agents - 1} (n_agents = {cfg.n_agents})")
+        settings = [node_settings(cfg, args.run, i) for i in ids]
+    except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    cfg = agent_config(sc)
-    settings = [node_settings(cfg, args.run, i) for i in ids]
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()

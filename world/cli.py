@@ -168,6 +168,29 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _agent_config(args: argparse.Namespace) -> int:
+    """``swarm agent-config``: the agent config of a scenario, as TOML, for ``swarm-agent --config``."""
+    import shlex
+
+    from agent.config import dump_agent_config
+    from world.to_agent import agent_config
+
+    sc = load_scenario(args.scenario, args.overrides, seed=args.seed)
+    words = ["swarm", "agent-config", args.scenario, *(w for o in args.overrides for w in ("--set", o))]
+    if args.seed is not None:
+        words += ["--seed", str(args.seed)]
+    header = (f"Agent config of scenario {sc.name!r}, made by: {shlex.join(words)}\n"
+              f"Run a node with: swarm-agent --id K --connect tcp/ROUTER:7447 --run RUN --config FILE\n"
+              "Every agent of the swarm needs the same file (and the world the same scenario).")
+    text = dump_agent_config(agent_config(sc), header=header)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text)
+        print(f"swarm agent-config: wrote {args.out} ({sc.swarm.n} agents, law {sc.control.law})", file=sys.stderr)
+    return 0
+
+
 def _dashboard(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -238,6 +261,12 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
+    ac = sub.add_parser("agent-config", help="write the agent config of a scenario (TOML for swarm-agent --config)")
+    ac.add_argument("scenario", help="scenario name or .toml path")
+    ac.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario key first, as for swarm run")
+    ac.add_argument("--seed", type=int, default=None)
+    ac.add_argument("--out", type=Path, default=None, help="file to write (default: standard output)")
     sw = sub.add_parser("sweep", help="grid of noise/radio settings x laws x repeats (batch engine, parallel)")
     sw.add_argument("scenario", help="scenario name or .toml path")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
@@ -258,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
             for name in scenario_names():
                 print(f"{name:24s} {load_scenario(name).description}")
             return 0
+        if args.verb == "agent-config":
+            return _agent_config(args)
         if args.verb == "sweep":
             from world.sweep import main as sweep_main
 

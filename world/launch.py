@@ -25,6 +25,7 @@ from world.batch import RunResult
 from world.process import StartupError, serve_world
 from world.router import Router
 from world.scenario import Scenario
+from world.to_agent import agent_config
 
 __all__ = ["run_processes", "LaunchError", "free_port"]
 
@@ -65,8 +66,8 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
     run = f"{sc.name}-{secrets.token_hex(3)}"
     procs: list[tuple[list[int], subprocess.Popen]] = []
     with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]):
-        spec = Path(tmp) / "scenario.msgpack"
-        spec.write_bytes(msgspec.msgpack.encode(sc))
+        spec = Path(tmp) / "agent.msgpack"  # the agents get an agent config, not the scenario
+        spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
         logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
         logs.mkdir(parents=True, exist_ok=True)
         try:
@@ -77,7 +78,7 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
             for ids in groups:
                 err = open(logs / f"agent-{ids[0]}.log", "wb")
                 cmd = [sys.executable, "-m", "agent.cli", "--ids", f"{ids[0]}-{ids[-1]}", "--connect", endpoint,
-                       "--run", run, "--scenario", str(spec), *(extra_agent_args or [])]
+                       "--run", run, "--config", str(spec), *(extra_agent_args or [])]
                 procs.append((ids, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err, env=_env())))
                 time.sleep(STAGGER_S)
 

@@ -272,7 +272,7 @@ async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Prog
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agent.cli import load_any_scenario
+    from world.scenario import load_any_scenario
     from world.scenario import ScenarioError
 
     ap = argparse.ArgumentParser(prog="swarm-world", description="the swarmsense world simulator as a Zenoh process")

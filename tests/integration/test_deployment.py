@@ -28,8 +28,14 @@ def test_router_world_and_single_node_agents(tmp_path):
                                   "--connect", ep, "--run", run, "--out", str(tmp_path / "out")],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.append(world)
+        # Agents 0 and 1 convert the scenario themselves; agent 2 runs from `swarm agent-config`'s
+        # file alone: all three must run the same node.
+        cfg = tmp_path / "agent.toml"
+        subprocess.run([sys.executable, "-m", "world.cli", "agent-config", "ch2_sine", *SET, "--out", str(cfg)],
+                       check=True, timeout=60)
+        source = [["--scenario", "ch2_sine", *SET]] * 2 + [["--config", str(cfg)]]
         agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep,
-                                    "--run", run, "--scenario", "ch2_sine", *SET],
+                                    "--run", run, *source[k]],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(3)]
         procs += agents
         _, err = world.communicate(timeout=90)

@@ -88,3 +88,17 @@ def test_overrides_apply_to_a_config_file(tmp_path):
         load_agent_config(tmp_path / "missing.toml")
     with pytest.raises(ConfigError, match="agent id 4 outside 0..3"):
         node_settings(cfg, "r", 4)
+
+
+def test_swarm_agent_config_verb(tmp_path, capsys):
+    from world.cli import main
+
+    out = tmp_path / "agent.toml"
+    assert main(["agent-config", "ch2_sine", "--set", "swarm.n=3", "--seed", "5", "--out", str(out)]) == 0
+    cfg = load_agent_config(out)
+    assert cfg == agent_config(load_scenario("ch2_sine", ["swarm.n=3"], seed=5))
+    assert "--set swarm.n=3 --seed 5" in out.read_text().splitlines()[0]
+    assert main(["agent-config", "ch2_sine", "--set", "swarm.nn=3"]) == 2
+    assert "swarm.nn: unknown key" in capsys.readouterr().err
+    assert main(["agent-config", "ch2_sine"]) == 0
+    assert parse_agent_config(capsys.readouterr().out) == agent_config(load_scenario("ch2_sine"))
