@@ -19,7 +19,6 @@ from there) and must only read memory, e.g. a `RecentRing`.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import collections
 import json
@@ -31,7 +30,7 @@ from typing import Literal
 import zenoh
 
 __all__ = [
-    "Mode", "make_config", "add_zenoh_args", "config_from_args",
+    "Mode", "make_config",
     "Transport", "Handle", "Subscription", "SampleQueue", "RecentRing",
 ]
 
@@ -71,26 +70,6 @@ def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequ
     if lease_ms is not None:
         c.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
     return c
-
-
-def add_zenoh_args(parser: argparse.ArgumentParser, *, mode: Mode = "client",
-                   listen: Sequence[str] = ()) -> argparse.ArgumentParser:
-    """The shared Zenoh flags of every swarmsense process."""
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default=mode)
-    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("--listen", "-l", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to listen on (repeatable; default {list(listen) or 'none'})")
-    g.add_argument("--lease-ms", type=int, default=None,
-                   help="link lease [ms]: how fast a hung peer is declared dead")
-    parser.set_defaults(_listen_default=list(listen))
-    return parser
-
-
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    listen = args.listen if args.listen is not None else args._listen_default
-    return make_config(args.mode, args.connect, listen, args.lease_ms)
 
 
 # --------------------------------------------------------------------------- handles
