@@ -270,7 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     sw = sub.add_parser("sweep", help="grid of noise/radio settings x laws x repeats (batch engine, parallel)")
     sw.add_argument("scenario", help="scenario name or .toml path")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
-                    help="a scenario key or alias (noise.sigma, noise.bound) and its values (repeatable)")
+                    help="a scenario key and its values (repeatable); or a sweep-only alias, not a scenario key: "
+                         "noise.sigma (every sensing.noise_*sigma* key, gaussian) or noise.bound "
+                         "(sensing.noise_bound_m, bounded)")
     sw.add_argument("--laws", default="no_com,multi_com_shrink,multi_com_cohesion", help="comma-separated laws")
     sw.add_argument("--repeat", type=int, default=1, metavar="R", help="seeds seed..seed+R-1 per cell")
     sw.add_argument("--workers", type=int, default=2, help="worker processes (spawned)")

@@ -331,6 +331,9 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
         raise ScenarioError(f"{name_or_path}: invalid TOML: {exc}") from None
     for assignment in overrides:
         apply_override(data, assignment)
+    if "noise" in data:
+        raise ScenarioError("noise: unknown key (noise.sigma and noise.bound are aliases of `swarm sweep --grid` "
+                            "only; in a scenario set the sensing.noise_* keys)")
     if seed is not None:
         data["seed"] = seed
     try:

@@ -7,7 +7,9 @@ results are one CSV row per run (``runs.csv``), a table of means over the repeat
 of the mean CoM error (``heatmap_<law>.png``: rows = all grid keys but the last, columns =
 the last).
 
-Grid keys are scenario keys (``radio.loss``, ``sensing.noise_bound_m``, ...) or aliases:
+Grid keys are scenario keys (``radio.loss``, ``sensing.noise_bound_m``, ...) or these
+sweep-only aliases, which are NOT scenario keys (a scenario or ``--set`` rejects them) and
+each set several real keys (docs/scenarios.md, "Sweep-only aliases"):
 
 * ``noise.sigma``: every Gaussian scale at once (own position and velocity, target position
   and velocity; the C4.1 setting is 1);

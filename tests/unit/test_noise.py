@@ -146,3 +146,16 @@ def test_realtime_message_loss_applies_the_same_settings_at_the_receiver():
     split = Split(1.0, 2.0, frozenset({1}), None, None)
     rx = MessageLoss(RadioModel(range_m=19.0, splits=(split,)), 0, 0.002, np.random.default_rng(0), np.zeros(2))
     assert rx.drop(1, [5.0, 0.0], 600) and not rx.drop(1, [5.0, 0.0], 100) and not rx.drop(2, [5.0, 0.0], 600)
+
+
+def test_noise_aliases_are_sweep_only():
+    """noise.sigma / noise.bound expand to real keys in a sweep; a scenario rejects them by name."""
+    from world.scenario import ScenarioError, load_scenario
+    from world.sweep import SweepSpec, expand, parse_grid
+
+    with pytest.raises(ScenarioError, match=r"^noise: unknown key \(noise.sigma and noise.bound are aliases"):
+        load_scenario("ch4_sine", ["noise.sigma=1"])
+    runs = expand(SweepSpec("ch4_sine", parse_grid(["noise.sigma=2", "noise.bound=0.5"]), ("no_com",)))
+    sc = load_scenario("ch4_sine", runs[0]["overrides"])
+    assert sc.sensing.noise_model == "bounded" and sc.sensing.noise_bound_m == 0.5  # the later alias wins
+    assert sc.sensing.noise_pos_sigma_m == 2.0 and sc.sensing.noise_target_vel_sigma_mps == 2.0
