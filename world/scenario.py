@@ -3,6 +3,13 @@
 A scenario is decoded into msgspec Structs with ``forbid_unknown_fields=True``: a typo
 is an error naming the key. ``--set a.b=value`` overrides any key before validation.
 See docs/scenarios.md for every field.
+
+The tables an agent also reads are declared once, in the agent package, and extended or
+reused here: ``[control]`` (agent.control.flocking.FlockingParams -> agent.config.LawConfig
+-> Control), ``[[control.schedule]]`` (agent.config.SchedulePhase), ``[partition]``
+(agent.config.PartitionSpec), ``[radio]`` loss and ``[[radio.partitions]]``
+(agent.core.radio.LinkLoss, RadioPartition). world/to_agent.py maps a scenario onto an
+agent's config.
 """
 
 from __future__ import annotations
@@ -30,6 +37,9 @@ __all__ = [
     "flocking_params",
     "Control",
     "Phase",
+    "Partition",
+    "Radio",
+    "RadioPartition",
 ]
 
 
