@@ -3,6 +3,13 @@
 A scenario is decoded into msgspec Structs with ``forbid_unknown_fields=True``: a typo
 is an error naming the key. ``--set a.b=value`` overrides any key before validation.
 See docs/scenarios.md for every field.
+
+The tables an agent also reads are declared once, in the agent package, and extended or
+reused here: ``[control]`` (agent.control.flocking.FlockingParams -> agent.config.LawConfig
+-> Control), ``[[control.schedule]]`` (agent.config.SchedulePhase), ``[partition]``
+(agent.config.PartitionSpec), ``[radio]`` loss and ``[[radio.partitions]]``
+(agent.core.radio.LinkLoss, RadioPartition). world/to_agent.py maps a scenario onto an
+agent's config.
 """
 
 from __future__ import annotations
@@ -15,13 +22,24 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict
+from agent.config import SchedulePhase as Phase
+from agent.config import apply_override as _apply_override
+from agent.core.radio import LinkLoss, RadioPartition
+
 __all__ = [
     "Scenario",
     "ScenarioError",
     "load_scenario",
+    "load_any_scenario",
     "scenario_names",
     "apply_override",
     "flocking_params",
+    "Control",
+    "Phase",
+    "Partition",
+    "Radio",
+    "RadioPartition",
 ]
 
 
@@ -59,66 +77,16 @@ class Swarm(_S):
     """Initial speeds are uniform in [-init_speed, init_speed] per axis (0: at rest)."""
 
 
-class Control(_S):
-    law: str = "multi_com"
-    """One of agent.control registry names (no_com, single_com, multi_com, potential_field)."""
-    d_m: Pos = 7.5
-    k: Annotated[float, msgspec.Meta(gt=1)] = 1.2
-    eps: Pos = 0.1
-    a: Pos = 5.0
-    b: Pos = 5.0
-    h_alpha: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.2
-    h_beta: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.9
-    r_prime_ratio: Pos = 0.6
-    c1_alpha: NonNeg = 1500.0
-    c1_beta: NonNeg = 10000.0
-    c1_mt: NonNeg = 3.0
-    c1_sc: NonNeg = 3.0
-    c1_mc: NonNeg = 3.0
-    c2_alpha: NonNeg | None = None
-    c2_beta: NonNeg | None = None
-    c2_mt: NonNeg | None = None
-    c2_sc: NonNeg | None = None
-    c2_mc: NonNeg | None = None
-    lambda1: Pos = 9.0
-    """Potential-field gain (2.6), single-sensor law only."""
-    p_max_mps: NonNeg | None = None
-    """Speed cap ||p_mt^max|| of (2.9), single-sensor law only (None: no cap)."""
+class Control(LawConfig, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The ``[control]`` table. Every gain (d_m, k, c1_*, c2_*, K*, ...) and its default is
+    declared once, in ``agent.control.flocking.FlockingParams``; the law, lambda1, p_max_mps
+    and the schedule in ``agent.config.LawConfig``. Only the single-sensor law's target-speed
+    settings are scenario-only (an agent gets the resolved speed)."""
+
     target_speed_mode: Literal["true", "literal"] = "true"
     """Single-sensor law: 'literal' uses the dissertation's |p_mt| = |[3, 3]| with heading
     theta_mt (Section 2.1.3); 'true' uses the target's real velocity."""
     literal_target_velocity_mps: Vec = msgspec.field(default_factory=lambda: [3.0, 3.0])
-    schedule: list[Phase] = msgspec.field(default_factory=list)
-    """Laws that run before control.law, e.g. a rendezvous with no_com (Algorithm 3, option 2)."""
-    K1: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.95
-    """MIA navigation term switch (Algorithm 1, 0.9 < K1 < 1)."""
-    K2: NonNeg = 1000.0
-    K3: NonNeg = 1000.0
-    K4: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.8
-    """MIA damping zone ||q - q_t|| < K4 r (Algorithm 2, 0 < K4 < 1)."""
-    K_dam: NonNeg = 10.0
-    c_a: Pos | None = None
-    """Adaptive flocking (3.3); None: d_alpha = ||d||_sigma."""
-    c1_alpha_weak: NonNeg | None = None
-    """Adaptive flocking c1_alpha' (3.7); None: c1_alpha / 2."""
-    c1_mt_weak: NonNeg | None = None
-    """Adaptive flocking c1_mt' (3.8); None: 2 c1_mt."""
-    r_w_m: NonNeg = 0.0
-    """Multi-CoM-Shrink (4.10): the noise bound it designs for; its lattice distance is r - 2 r_w."""
-    c_pos: NonNeg = 30.0
-    """Multi-CoM-Cohesion (4.18): local position cohesion gain (c_pos = c1_mc makes it No-CoM)."""
-    c_ve: NonNeg | None = None
-    """Multi-CoM-Cohesion (4.18): local velocity cohesion gain; None: 2 sqrt(c_pos)."""
-    cohesion_obstacles: bool = True
-    """Multi-CoM-Cohesion: add the beta term (2.30) for obstacles (the analysis drops it)."""
-    consensus_rounds: Annotated[int, msgspec.Meta(ge=1, le=200)] = 5
-    """consensus_rendezvous: rounds of average consensus per tick (l)."""
-
-
-class Phase(_S):
-    until_s: NonNeg
-    """This law runs while t < until_s (phases in increasing order, then control.law)."""
-    law: str
 
 
 class Target(_S):
@@ -155,13 +123,8 @@ class Informed(_S):
     ids: list[int] = msgspec.field(default_factory=list)
 
 
-class Partition(_S):
-    """Splitting the network when a new target appears (Section 3.3)."""
-
-    method: Literal["none", "sggp", "rs"] = "none"
-    """sggp: seed-growing graph partition by message passing; rs: random selection baseline."""
-    rs_seed: int = 0
-    """RS: the pre-shared seed every agent draws the same selection from."""
+Partition = PartitionSpec
+"""The ``[partition]`` table (declared with the agent config: agent/config.py ``PartitionSpec``)."""
 
 
 class Obstacle(_S):
@@ -169,28 +132,15 @@ class Obstacle(_S):
     radius_m: Pos
 
 
-class RadioPartition(_S):
-    """A time window in which no message crosses between a set of agents and the rest."""
+class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The ``[radio]`` table: range and delay here; loss, loss_exponent and ``[[radio.partitions]]``
+    (start_s, end_s, ids or point_m + normal_m) are declared in agent/core/radio.py ``LinkLoss``,
+    which an agent config's ``[radio]`` uses too."""
 
-    start_s: NonNeg
-    end_s: float
-    ids: list[int] | None = None
-    """The agents split off; or give a line (point_m, normal_m) instead."""
-    point_m: Vec | None = None
-    normal_m: Vec | None = None
-    """Agents with normal . (q - point) > 0 (true positions, each tick) are split off."""
-
-
-class Radio(_S):
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
-    loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
-    """Per-message loss probability p(d) = loss * (d / range_m) ** loss_exponent (world/radio.py)."""
-    loss_exponent: NonNeg = 0.0
-    """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
     delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
     """Not modelled yet: any value > 0 is rejected (world/radio.py)."""
-    partitions: list[RadioPartition] = msgspec.field(default_factory=list)
 
 
 class Sensing(_S):
@@ -295,13 +245,10 @@ def _validate(sc: Scenario) -> None:
     vec("swarm.box_max_m", sc.swarm.box_max_m)
     if any(lo > hi for lo, hi in zip(sc.swarm.box_min_m, sc.swarm.box_max_m)):
         raise ScenarioError("swarm.box_min_m: must be <= swarm.box_max_m on every axis")
-    if sc.control.law not in registry.LAW_NAMES:
-        raise ScenarioError(f"control.law: unknown law {sc.control.law!r}; known: {', '.join(registry.LAW_NAMES)}")
-    for idx, ph in enumerate(sc.control.schedule):
-        if ph.law not in registry.LAW_NAMES:
-            raise ScenarioError(f"control.schedule[{idx}].law: unknown law {ph.law!r}")
-        if idx and ph.until_s <= sc.control.schedule[idx - 1].until_s:
-            raise ScenarioError(f"control.schedule[{idx}].until_s: phases must be in increasing order")
+    try:
+        sc.control.check()  # law, schedule, a <= b, the Shrink design range: the agent's own checks
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     if sc.informed.select == "ids" and any(not 0 <= i < sc.swarm.n for i in sc.informed.ids):
         raise ScenarioError(f"informed.ids: ids must be in 0..{sc.swarm.n - 1}")
     for idx, t in enumerate(sc.targets):
@@ -328,8 +275,6 @@ def _validate(sc: Scenario) -> None:
         g = sc.metrics.gate.obstacles
         if len(g) != 2 or any(not 0 <= k < len(sc.obstacles) for k in g):
             raise ScenarioError("metrics.gate.obstacles: two valid obstacle indices needed")
-    if sc.control.a > sc.control.b:
-        raise ScenarioError("control.a: must be <= control.b (phi(0) = 0 needs 0 < a <= b, eq. 2.26)")
     if sc.control.law == "potential_field" and dim != 2:
         raise ScenarioError("sim.dim: the potential_field law (2.6-2.11) is planar; use dim = 2")
     if sc.sensing.obstacle_range_m < sc.control.r_prime_ratio * sc.r_m:
@@ -345,13 +290,7 @@ def _validate(sc: Scenario) -> None:
 
 
 def _validate_noisy(sc: Scenario) -> None:
-    """Chapter 4 keys: the Shrink design range (4.10), radio partitions, no delay yet."""
-    laws = {sc.control.law, *(ph.law for ph in sc.control.schedule)}
-    if "multi_com_shrink" in laws:
-        r_w = sc.control.r_w_m
-        if not 0.0 < 4.0 * r_w < sc.r_m:
-            raise ScenarioError(f"control.r_w_m: multi_com_shrink needs 0 < r_w < r / 4 (2 r_w < d = r - 2 r_w, "
-                                f"eq. 4.10); got r_w = {r_w}, r = {sc.r_m:g}")
+    """Chapter 4 keys: radio partitions, no delay yet (the Shrink design range: LawConfig.check)."""
     if sc.radio.delay_ticks:
         raise ScenarioError("radio.delay_ticks: message delay is not modelled in any engine yet; use 0")
     for idx, sp in enumerate(sc.radio.partitions):
@@ -369,40 +308,12 @@ def _validate_noisy(sc: Scenario) -> None:
                     raise ScenarioError(f"radio.partitions[{idx}].{f}: expected {sc.sim.dim} components")
 
 
-def _parse_value(raw: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        return raw
-
-
 def apply_override(data: dict[str, Any], assignment: str) -> None:
     """Apply ``a.b.c=value`` (value parsed as TOML, else taken as a string) in place."""
-    if "=" not in assignment:
-        raise ScenarioError(f"--set {assignment!r}: expected key=value")
-    key, raw = assignment.split("=", 1)
-    key = key.strip()
-    parts = key.split(".")
-    node: Any = data
-    for depth, part in enumerate(parts[:-1]):
-        if isinstance(node, list):
-            try:
-                node = node[int(part)]
-            except (ValueError, IndexError):
-                raise ScenarioError(f"{key}: no element {part!r}") from None
-            continue
-        nxt = node.setdefault(part, {})
-        if not isinstance(nxt, (dict, list)):
-            raise ScenarioError(f"{key}: {'.'.join(parts[: depth + 1])} is not a table")
-        node = nxt
-    last = parts[-1]
-    if isinstance(node, list):
-        try:
-            node[int(last)] = _parse_value(raw)
-        except (ValueError, IndexError):
-            raise ScenarioError(f"{key}: no element {last!r}") from None
-    else:
-        node[last] = _parse_value(raw)
+    try:
+        _apply_override(data, assignment)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def scenario_names() -> list[str]:
@@ -421,15 +332,6 @@ def _read(name_or_path: str) -> tuple[str, str]:
     raise ScenarioError(f"scenario {name_or_path!r} not found (neither a file nor one of: {', '.join(scenario_names())})")
 
 
-def _msgspec_key(err: str) -> str:
-    """Turn msgspec's '... - at `$.swarm.n`' into 'swarm.n: ...'."""
-    if " - at `$" in err:
-        msg, at = err.rsplit(" - at `$", 1)
-        path = at.rstrip("`").lstrip(".")
-        return f"{path}: {msg}" if path else msg
-    return err
-
-
 def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None = None) -> Scenario:
     """Load a named scenario (package data) or a TOML path, apply overrides, validate."""
     text, _ = _read(name_or_path)
@@ -439,27 +341,29 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
         raise ScenarioError(f"{name_or_path}: invalid TOML: {exc}") from None
     for assignment in overrides:
         apply_override(data, assignment)
+    if "noise" in data:
+        raise ScenarioError("noise: unknown key (noise.sigma and noise.bound are aliases of `swarm sweep --grid` "
+                            "only; in a scenario set the sensing.noise_* keys)")
     if seed is not None:
         data["seed"] = seed
     try:
-        sc = msgspec.convert(data, Scenario, strict=True)
-    except msgspec.ValidationError as exc:
-        msg = str(exc)
-        if msg.startswith("Object contains unknown field"):
-            field_name = msg.split("`")[1]
-            where = _msgspec_key(msg).split(":")[0]
-            path = where if where.startswith("Object") else f"{where}.{field_name}"
-            raise ScenarioError(f"{path.replace('Object contains unknown field `' + field_name + '`', field_name)}: unknown key") from None
-        raise ScenarioError(_msgspec_key(msg)) from None
+        sc = convert_strict(data, Scenario)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     _validate(sc)
     return sc
 
 
+def load_any_scenario(spec: str, overrides: list[str] = ()) -> Scenario:
+    """A scenario by name, .toml path, or a resolved .msgpack file (``msgspec.msgpack.encode(sc)``)."""
+    if spec.endswith(".msgpack"):
+        try:
+            return msgspec.msgpack.decode(Path(spec).read_bytes(), type=Scenario)
+        except (OSError, msgspec.DecodeError) as exc:
+            raise ScenarioError(f"{spec}: {exc}") from None
+    return load_scenario(spec, overrides)
+
+
 def flocking_params(sc: Scenario):
-    """FlockingParams from the scenario's control table: every gain and geometry field of
-    FlockingParams is read from the [control] key of the same name."""
-    from dataclasses import fields
-
-    from agent.control.flocking import FlockingParams
-
-    return FlockingParams(**{f.name: getattr(sc.control, f.name) for f in fields(FlockingParams) if f.init})
+    """The FlockingParams part of the scenario's [control] table (the table is a subclass)."""
+    return sc.control.params

@@ -78,6 +78,7 @@ def beta_repulsion(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.
 def own_parameters(q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray,
                    prm: FlockingParams) -> np.ndarray:
     """(3.3)-(3.5): rows of [d_i^alpha, r_i^alpha, r_i] before agreement."""
+    prm = prm.resolved
     s = beta_repulsion(q, p, centers, radii, prm)
     d_i = np.where(s == 0.0, prm.d_alpha, prm.c_a / (np.abs(s) + 1.0))
     r_alpha_i = (np.sqrt(1.0 + prm.eps * (prm.k * inv_sigma(d_i, prm.eps)) ** 2) - 1.0) / prm.eps
@@ -124,6 +125,7 @@ class _Adaptive(LawBase):
         return {"d_alpha_i": float(memory.d_alpha[0]), "r_i": float(memory.r_active[0])}
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         agreed = x.memory.agreed
         d_i, r_alpha_i, r_i = agreed[:, 0], agreed[:, 1], agreed[:, 2]

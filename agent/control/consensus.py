@@ -72,6 +72,7 @@ class _ConsensusRendezvous(LawBase):
         return ConsensusMemory(est)
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         u = alpha_term(x.q, x.p, x.edges, n, prm)
         return u - prm.c1_mc * (x.q[:n] - x.memory.estimate) - prm.c2_mc * x.p[:n]

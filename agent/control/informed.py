@@ -52,6 +52,7 @@ def nav_memory(x: LawInputs, memory: NavMemory | None) -> NavMemory:
 
 def navigation_term(x: LawInputs, prm: FlockingParams, d0: np.ndarray) -> np.ndarray:
     """Algorithm 1."""
+    prm = prm.resolved
     n = x.n_out
     q, p = x.q[:n], x.p[:n]
     dist = _dist(q, x.target_q)
@@ -82,6 +83,7 @@ class _InformedBaseline(LawBase):
     example = _EXAMPLE
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
+        prm = prm.resolved
         n = x.n_out
         u = alpha_term(x.q, x.p, x.edges, n, prm)
         return u + tracking_term(x.q[:n], x.p[:n], x.target_q, x.target_p, x.target_known, prm.c1_mt, prm.c2_mt)
