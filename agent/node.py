@@ -48,6 +48,8 @@ HISTORY_TICKS = 32
 """How many ticks of sent messages a node keeps for recovery queries."""
 HISTORY_MAX = 4096
 """Upper bound on the messages in the history ring (many rounds per tick)."""
+ROUTE_CACHE_MAX = 65536
+"""Keys whose channel the host remembers (a key is one sender in one cell on one channel)."""
 
 
 @dataclass(frozen=True)
@@ -456,6 +458,7 @@ class Host:
         self._cells: dict[tuple[int, ...], tuple[object, set[Node]]] = {}
         self._global: list[Node] = []
         self._known = range(0)
+        self._routes: dict[str, tuple[str, proto.Channel | None]] = {}
 
     def hold_cell(self, cell: tuple[int, ...], node: Node) -> None:
         entry = self._cells.get(cell)
@@ -475,11 +478,23 @@ class Host:
             entry[0].close()
             del self._cells[cell]
 
-    def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
-        if channel is None:
+    def _route(self, key: str) -> tuple[str, proto.Channel | None]:
+        """``nbr/<cell>/<id>/<channel>`` -> (channel, its decoder or None), cached per key."""
+        hit = self._routes.get(key)
+        if hit is None:
             parsed = proto.parse_nbr_key(key)
             channel = parsed[3] if parsed else "nbr"
-        decoder = proto.round_channel("state" if channel == "all" else channel)
+            hit = (channel, proto.round_channel(channel))
+            if len(self._routes) >= ROUTE_CACHE_MAX:
+                self._routes.clear()
+            self._routes[key] = hit
+        return hit
+
+    def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
+        if channel is None:
+            channel, decoder = self._route(key)
+        else:
+            decoder = proto.round_channel("state" if channel == "all" else channel)
         if decoder is None:
             for node in listeners:
                 node.drops.add(channel, "unknown_channel")

@@ -55,6 +55,8 @@ async def _run_inproc(sc, *, host_filters=None, kill_host_at=None, garbage_at=No
                     wtr.put(proto.nbr_key(run, cell, 1, "state"), proto.encode(
                         proto.State(k, 1, [float("nan"), 0.0], [0.0, 0.0], None)))
                     wtr.put(proto.obs_key(run, 0), b"not msgpack at all")
+                    wtr.put(proto.nbr_key(run, cell, 1, "nope"), proto.encode(
+                        proto.State(k, 1, [0.0, 0.0], [0.0, 0.0], None)))   # a channel no feature registered
 
             res_q = [[8.0, 8.0]]
             world.progress = progress
@@ -107,6 +109,7 @@ def test_bad_payloads_are_counted_not_fatal():
     assert any(k.startswith("state:undecodable") for k in dropped), dropped
     assert any(k.startswith("state:nonfinite") for k in dropped), dropped
     assert any(k.startswith("obs:undecodable") for k in dropped), dropped
+    assert any(k.startswith("nope:unknown_channel") for k in dropped), dropped
     assert res.extra["deadline_drops"] == 0
     assert np.abs(run_batch(sc).final_q - res.final_q).max() < 1e-9
 
