@@ -43,6 +43,9 @@ def test_realtime_nodes_apply_the_radio_loss_to_inbound_messages():
     lost = res.extra["dropped"].get("state:radio_loss", 0)
     kept = res.extra["messages"]["received"].get("state", 0)
     total = lost + kept
-    assert total > 1000
+    # How many states arrive depends on how fast the nodes run (a starved node acts on fewer
+    # obs): ~3000 on a quiet 2-core machine, 268 measured while both cores were busy. The
+    # check is statistical in whatever total arrived.
+    assert total > 150
     # binomial(total, 0.5): 5 standard deviations
     assert abs(lost / total - 0.5) < 5 * (0.25 / total) ** 0.5
