@@ -1,0 +1,250 @@
+"""Chapter 5 learning pieces: numbers computed by hand, the literal (5.4)'s geometric growth,
+the cooperative sums in a node's view equal to the batch engine's (bit for bit). MAF:
+test_learning_maf.py."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from agent.control.flocking import Edges
+from agent.learning import qlearning as ql
+from agent.learning.params import LearningParams
+
+ALPHA, GAMMA = 0.5, 0.05
+D_M = 16.0
+"""Lattice distance d of 5.5.1 [m]; neighbours within r = 1.2 d = 19.2 m."""
+
+
+def tri_lattice(rows: int, cols: int, d: float = D_M) -> np.ndarray:
+    """A rows x cols patch of the triangular (hexagonal, alpha-) lattice [m]."""
+    return np.array([((c + 0.5 * (r % 2)) * d, r * d * math.sqrt(3) / 2) for r in range(rows) for c in range(cols)])
+
+
+def graph(adj: np.ndarray) -> tuple[Edges, list[list[int]]]:
+    """The batch engine's edges (sorted by (i, j)) and each row's neighbour list."""
+    ei, ej = np.nonzero(adj)
+    return Edges(ei.astype(np.intp), ej.astype(np.intp)), [list(np.nonzero(row)[0]) for row in adj]
+
+
+def lattice_graph(rows=3, cols=5):
+    p = tri_lattice(rows, cols)
+    dist = np.linalg.norm(p[:, None] - p[None], axis=2)
+    adj = (dist < 1.2 * D_M) & (dist > 0)
+    return adj, *graph(adj)
+
+
+def node_views(nbrs):
+    """Per agent: its view [self, neighbours by id] and the star edges a node passes."""
+    return [([i] + sorted(nb), Edges.star(len(nb))) for i, nb in enumerate(nbrs)]
+
+
+# --------------------------------------------------------------------------- params
+
+
+def test_params_defaults_and_decoding():
+    p = LearningParams()
+    assert (p.method, p.alpha, p.gamma, p.exploration, p.epsilon, p.temperature) == \
+        ("cooperative_sum", 0.5, 0.05, "epsilon", 0.1, 1.0)
+    assert (p.reward_cap, p.max_predators, p.maf_max_rounds, p.divergence_threshold, p.n_actions) == (6, 1, 20, 1e12, 4)
+    assert p.reset_each_episode is False and p.uses_maf
+    assert msgspec.convert({}, LearningParams) == p
+    q = msgspec.toml.decode(b'method = "independent"\nalpha = 0.3\nmax_neighbours = 6', type=LearningParams)
+    assert q.alpha == 0.3 and not q.uses_maf and q.max_neighbours_for(15) == 6
+    assert p.max_neighbours_for(15) == 14
+
+
+@pytest.mark.parametrize("bad", [
+    {"alpha": 0.0}, {"alpha": 1.5}, {"gamma": 1.0}, {"gamma": -0.1}, {"epsilon": 1.1}, {"temperature": 0.0},
+    {"max_predators": 0}, {"maf_max_rounds": 0}, {"maf_max_rounds": 1001}, {"divergence_threshold": 0.0},
+    {"n_actions": 5}, {"method": "cooperative"}, {"exploration": "softmax"}, {"alpah": 0.1}, {"reward_cap": 1.5},
+])
+def test_params_reject(bad):
+    with pytest.raises(msgspec.ValidationError):
+        msgspec.convert(bad, LearningParams)
+
+
+# --------------------------------------------------------------------------- state, reward, (5.3)
+
+
+def test_state_index_and_reward():
+    assert ql.n_states(1, 14) == 30  # 2n states for n = 15, one predator (5.2)
+    s = ql.state_index(np.array([0, 1, 3, 1, -1]), np.array([0, 6, 2, 20, 3]), 1, 14)
+    assert s.tolist() == [0, 21, 17, 29, 3]  # n_p clipped to 1, |N| to 14; s = 15 n_p + |N|
+    grid = ql.state_index(np.repeat([0, 1], 15), np.tile(np.arange(15), 2), 1, 14)
+    assert sorted(grid.tolist()) == list(range(30))
+    assert ql.reward(np.array([0, 3, 6, 9])).tolist() == [0.0, 3.0, 6.0, 6.0]
+    assert ql.reward(np.array([5]), cap=4).tolist() == [4.0]
+
+
+def test_q_update_two_agents_by_hand():
+    Q = ql.zeros(2, 4, 2)
+    Q[0, 0, 1], Q[0, 2] = 1.0, [2.0, -1.0]
+    Q[1, 1, 0], Q[1, 3] = 4.0, [0.5, 0.5]
+    before = Q.copy()
+    s, a, r, s_next = np.array([0, 1]), np.array([1, 0]), np.array([3.0, 2.0]), np.array([2, 3])
+    new, dq = ql.q_update(Q, s, a, r, s_next, ALPHA, GAMMA)
+    # agent 0: 1 + 0.5 (3 + 0.05 * 2 - 1) = 2.05; agent 1: 4 + 0.5 (2 + 0.05 * 0.5 - 4) = 3.0125
+    assert new[0, 0, 1] == pytest.approx(2.05, abs=1e-15) and new[1, 1, 0] == pytest.approx(3.0125, abs=1e-15)
+    assert dq == pytest.approx([1.05, 0.9875], abs=1e-15)
+    assert np.array_equal(Q, before)  # the input is not changed
+    changed = new != before
+    assert changed.sum() == 2 and changed[0, 0, 1] and changed[1, 1, 0]
+    masked, dq_m = ql.q_update(Q, s, a, r, s_next, ALPHA, GAMMA, mask=np.array([True, False]))
+    assert np.array_equal(masked[1], before[1]) and dq_m[1] == 0.0 and masked[0, 0, 1] == new[0, 0, 1]
+    # s' = s: the max is over the table before the update: Q(0, .) = [1, 3], a = 0, r = 1
+    one = ql.zeros(1, 1, 2)
+    one[0, 0] = [1.0, 3.0]
+    out, _ = ql.q_update(one, np.array([0]), np.array([0]), np.array([1.0]), np.array([0]), ALPHA, GAMMA)
+    assert out[0, 0].tolist() == pytest.approx([1.0 + 0.5 * (1.0 + 0.05 * 3.0 - 1.0), 3.0])
+
+
+# --------------------------------------------------------------------------- cooperation
+
+
+def chain3():
+    """Chain 0 - 1 - 2 with Q_i(s_i, a_i) = 1, 2, 4 and Q_i(s_i, .) = [0, 1], [2, 0], [0, 4]."""
+    adj = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], bool)
+    edges, _ = graph(adj)
+    Q = ql.zeros(3, 2, 2)
+    s, a = np.array([0, 1, 0]), np.array([1, 0, 1])
+    Q[0, 0], Q[1, 1], Q[2, 0] = [0.0, 1.0], [2.0, 0.0], [0.0, 4.0]
+    return Q, s, a, edges
+
+
+def test_cooperative_updates_by_hand():
+    Q, s, a, edges = chain3()
+    before = Q.copy()
+    q_sa = ql.q_of_action(Q, s, a)
+    assert q_sa.tolist() == [1.0, 2.0, 4.0]
+    lit, dq = ql.coop_literal(Q, s, a, q_sa, edges, 3)
+    assert ql.q_of_action(lit, s, a).tolist() == [3.0, 7.0, 6.0] and dq.tolist() == [2.0, 5.0, 2.0]
+    avg, _ = ql.coop_average(Q, s, a, q_sa, edges, 3)
+    assert ql.q_of_action(avg, s, a) == pytest.approx([1.5, 7 / 3, 3.0])
+    part, dq_p = ql.coop_literal(Q, s, a, q_sa, edges, 3, mask=np.array([False, True, False]))
+    assert ql.q_of_action(part, s, a).tolist() == [1.0, 7.0, 4.0] and dq_p.tolist() == [0.0, 5.0, 0.0]
+    table = ql.coop_sum_table(ql.q_of_state(Q, s), edges, 3)
+    assert table.tolist() == [[2.0, 1.0], [2.0, 5.0], [2.0, 4.0]]
+    assert np.array_equal(Q, before) and (lit != before).sum() == 3
+
+
+def test_cooperative_node_view_equals_batch_bit_for_bit():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n = int(rng.integers(1, 9))
+        adj = (rng.random((n, n)) < 0.5) & ~np.eye(n, dtype=bool)  # directed: radio loss
+        edges, nbrs = graph(adj)
+        Q = rng.normal(0.0, 3.0, (n, 4, 3))
+        s, a = rng.integers(0, 4, n), rng.integers(0, 3, n)
+        q_sa, q_row = ql.q_of_action(Q, s, a), ql.q_of_state(Q, s)
+        batch = [f(Q, s, a, q_sa, edges, n)[0] for f in (ql.coop_literal, ql.coop_average)]
+        table = ql.coop_sum_table(q_row, edges, n)
+        for i, (view, star) in enumerate(node_views(nbrs)):
+            for f, b in zip((ql.coop_literal, ql.coop_average), batch):
+                assert np.array_equal(f(Q[[i]], s[[i]], a[[i]], q_sa[view], star, 1)[0][0], b[i])
+            assert np.array_equal(ql.coop_sum_table(q_row[view], star, 1)[0], table[i])
+
+
+def run_rounds(update: str, rounds: int, adj, edges, epsilon: float, seed=0):
+    """Each agent in the state [1, |N_i|]; per round (5.3), the cooperative step, then an
+    epsilon-greedy action on the method's table. Returns per round (max |Q|, diverged), the
+    last Q and the last selection table."""
+    n = adj.shape[0]
+    Q, rng = ql.zeros(n, ql.n_states(1, n - 1), 4), np.random.default_rng(seed)
+    s, r = ql.state_index(np.ones(n, int), adj.sum(1), 1, n - 1), ql.reward(adj.sum(1))
+    a, peaks, table = np.zeros(n, int), [], None
+    for _ in range(rounds):
+        Q, _ = ql.q_update(Q, s, a, r, s, ALPHA, GAMMA)
+        if update in ("literal", "average"):
+            step = ql.coop_literal if update == "literal" else ql.coop_average
+            Q, _ = step(Q, s, a, ql.q_of_action(Q, s, a), edges, n)
+        table = ql.coop_sum_table(ql.q_of_state(Q, s), edges, n) if update == "sum" else ql.q_of_state(Q, s)
+        a = ql.select_actions(table, "epsilon", epsilon, 1.0, rng.random((n, ql.N_DRAWS)))
+        peaks.append(ql.divergence(Q, 1e12))
+    return np.array(peaks), Q, table
+
+
+def test_literal_update_grows_like_the_spectral_radius_and_is_flagged():
+    adj, edges, _ = lattice_graph()  # 15 agents, 3 rows of 5, d = 16 m, r = 19.2 m
+    growth = (1 - ALPHA * (1 - GAMMA)) * (1 + np.linalg.eigvalsh(adj.astype(float)).max())
+    assert growth == pytest.approx(2.85, abs=0.01)  # CLAIMS C5.2 "Checked here"
+    # greedy: each agent keeps the action it first took, so Q(s_i, a_i) <- (I + A)(c Q + alpha r)
+    peaks, _, _ = run_rounds("literal", 40, adj, edges, epsilon=0.0)
+    assert peaks[-1, 0] / peaks[-2, 0] == pytest.approx(growth, rel=1e-6)
+    flagged = peaks[:, 1].astype(bool).tolist()
+    assert not flagged[0] and flagged[-1] and flagged.index(True) in range(20, 32)
+    peaks_eps, _, _ = run_rounds("literal", 40, adj, edges, epsilon=0.3)  # exploring: still geometric
+    assert peaks_eps[-1, 1] and peaks_eps[-1, 0] / peaks_eps[-11, 0] > 1.5 ** 10
+
+
+def test_average_and_sum_table_stay_bounded():
+    adj, edges, _ = lattice_graph()
+    bound = 6.0 / (1 - GAMMA)  # max r / (1 - gamma)
+    for update in ("average", "sum"):
+        peaks, Q, table = run_rounds(update, 400, adj, edges, epsilon=0.3)
+        assert peaks[:, 0].max() <= bound + 1e-9 and not ql.divergence(Q, 1e12)[1]
+    assert np.abs(table).max() <= (1 + adj.sum(1).max()) * bound + 1e-9
+
+
+# --------------------------------------------------------------------------- action selection
+
+
+def draws(*rows):
+    return np.array(rows, dtype=float)
+
+
+def test_greedy_breaks_ties_uniformly_by_the_draw():
+    t = np.array([[1.0, 3.0, 3.0, 0.0]] * 4)
+    got = ql.select_actions(t, "greedy", 0.0, 1.0, draws(*[[0.0, 0.0, u] for u in (0.0, 0.49, 0.5, 0.99)]))
+    assert got.tolist() == [1, 1, 2, 2]
+    u = (np.arange(1000) + 0.5) / 1000
+    many = ql.select_actions(np.tile([5.0, 1.0, 5.0, 5.0], (1000, 1)), "greedy", 0, 1,
+                             np.column_stack([u, u, u]))
+    assert np.bincount(many, minlength=4).tolist() == [333, 0, 334, 333]  # floor(3u) on a 1000-grid
+
+
+def test_epsilon_greedy_explores_on_draw_zero():
+    t = np.array([[0.0, 0.0, 0.0, 9.0]] * 3)
+    d = draws([0.05, 0.7, 0.0], [0.5, 0.7, 0.0], [0.09, 0.1, 0.0])
+    assert ql.select_actions(t, "epsilon", 0.1, 1.0, d).tolist() == [2, 3, 0]  # floor(0.7*4) = 2
+    assert ql.select_actions(t, "epsilon", 0.0, 1.0, d).tolist() == [3, 3, 3]
+    assert ql.select_actions(t, "epsilon", 1.0, 1.0, d).tolist() == [2, 2, 0]
+
+
+def test_boltzmann_by_hand_and_numerically_stable():
+    t = np.array([[0.0, math.log(3.0)]] * 2)  # P = [1/4, 3/4]
+    d = draws([0.9, 0.2, 0.9], [0.0, 0.3, 0.0])
+    with np.errstate(all="raise"):
+        assert ql.select_actions(t, "boltzmann", 0.0, 1.0, d).tolist() == [0, 1]
+        assert ql.select_actions(t + 1000.0, "boltzmann", 0.0, 1.0, d).tolist() == [0, 1]
+        assert ql.select_actions(t * 1e6, "boltzmann", 0.0, 1e-300, d).tolist() == [1, 1]
+    T = 0.7
+    q = np.array([0.0, 1.0, 2.0, 3.0])
+    u = np.random.default_rng(3).random((40000, 3))
+    freq = np.bincount(ql.select_actions(np.tile(q, (40000, 1)), "boltzmann", 0, T, u), minlength=4) / 40000
+    assert freq == pytest.approx(np.exp(q / T) / np.exp(q / T).sum(), abs=0.01)
+
+
+def test_selection_survives_a_diverged_table():
+    t = np.array([[np.nan, 1.0, np.inf, np.inf], [np.nan] * 4, [-np.inf] * 4])
+    d = draws([0.0, 0.1, 0.9], [0.0, 0.1, 0.9], [0.0, 0.1, 0.9])
+    assert ql.select_actions(t, "greedy", 0, 1, d).tolist() == [3, 3, 3]
+    assert ql.select_actions(t, "boltzmann", 0, 1, d).tolist() == [2, 0, 0]
+    with pytest.raises(ValueError):
+        ql.select_actions(t, "greedy", 0, 1, d[:, :2])
+    with pytest.raises(ValueError):
+        ql.select_actions(t, "greedy", 0, 1, np.ones((3, 3)))
+
+
+def test_divergence():
+    Q = ql.zeros(2, 3, 4)
+    assert ql.divergence(Q, 10.0) == (0.0, False)
+    Q[1, 2, 3] = -7.0
+    assert ql.divergence(Q, 10.0) == (7.0, False) and ql.divergence(Q, 5.0) == (7.0, True)
+    for bad in (np.nan, np.inf, -np.inf):
+        Q[0, 0, 0] = bad
+        assert ql.divergence(Q, 10.0) == (math.inf, True)
+    assert ql.divergence(np.zeros((0, 3, 4)), 1.0) == (0.0, False)
