@@ -1,6 +1,6 @@
 """Chapter 5 learning pieces: numbers computed by hand, the literal (5.4)'s geometric growth,
-the cooperative sums in a node's view equal to the batch engine's (bit for bit). MAF:
-test_learning_maf.py."""
+the cooperative sums in a node's view equal to the batch engine's (bit for bit) and the safe
+places. MAF: test_learning_maf.py."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pytest
 from agent.control.flocking import Edges
 from agent.learning import qlearning as ql
 from agent.learning.params import LearningParams
+from agent.learning.safe_places import safe_places
 
 ALPHA, GAMMA = 0.5, 0.05
 D_M = 16.0
@@ -248,3 +249,46 @@ def test_divergence():
         Q[0, 0, 0] = bad
         assert ql.divergence(Q, 10.0) == (math.inf, True)
     assert ql.divergence(np.zeros((0, 3, 4)), 1.0) == (0.0, False)
+
+
+# --------------------------------------------------------------------------- safe places
+
+
+def test_safe_places_2d_geometry():
+    c, v = np.array([3.0, -2.0]), np.array([2.0, 2.0])  # a velocity: only its direction counts
+    P = safe_places(c, v, 10.0)
+    rel = P - c
+    h = v / np.linalg.norm(v)
+    assert P.shape == (4, 2) and np.linalg.norm(rel, axis=1) == pytest.approx([10.0] * 4)
+    ang = np.degrees(np.arctan2(h[0] * rel[:, 1] - h[1] * rel[:, 0], rel @ h))
+    assert ang == pytest.approx([-90.0, -30.0, 30.0, 90.0])
+    assert np.all(rel @ h >= -1e-9)  # none behind the network, towards the predator
+    mirror = 2 * np.outer(rel @ h, h) - rel  # reflection across the predator's trajectory
+    assert mirror[::-1] == pytest.approx(rel)
+    rows = safe_places(np.zeros((5, 2)) + c, np.tile(v, (5, 1)), 10.0)
+    assert rows.shape == (5, 4, 2) and np.array_equal(rows[3], P)
+
+
+def test_safe_places_3d():
+    c = np.array([1.0, 2.0, 5.0])
+    P2 = safe_places(c[:2], np.array([0.0, -1.0]), 7.0)
+    P3 = safe_places(c, np.array([0.0, -1.0, 0.0]), 7.0)
+    assert P3[:, :2] == pytest.approx(P2) and P3[:, 2] == pytest.approx([5.0] * 4)
+    v = np.array([1.0, 1.0, -1.0])  # diving predator
+    h = v / np.linalg.norm(v)
+    rel = safe_places(c, v, 7.0) - c
+    assert np.linalg.norm(rel, axis=1) == pytest.approx([7.0] * 4)
+    assert np.degrees(np.arccos(rel @ h / 7.0)) == pytest.approx([90.0, 30.0, 30.0, 90.0])
+    lat = rel[3] / 7.0  # theta = +90: the lateral direction, horizontal and orthogonal to h
+    assert lat @ h == pytest.approx(0.0, abs=1e-12) and lat[2] == pytest.approx(0.0, abs=1e-12)
+    vert = safe_places(c, np.array([0.0, 0.0, -3.0]), 7.0) - c
+    assert np.linalg.norm(vert, axis=1) == pytest.approx([7.0] * 4)
+
+
+@pytest.mark.parametrize("center, heading, dist", [
+    ([0.0, 0.0], [0.0, 0.0], 1.0), ([0.0, 0.0], [np.nan, 1.0], 1.0), ([0.0, 0.0], [1.0, 0.0], 0.0),
+    ([0.0] * 4, [1.0, 0.0, 0.0, 0.0], 1.0), ([0.0, 0.0], [1.0, 0.0, 0.0], 1.0),
+])
+def test_safe_places_reject(center, heading, dist):
+    with pytest.raises(ValueError):
+        safe_places(np.array(center), np.array(heading), dist)
