@@ -1,6 +1,6 @@
 """Chapter 5 learning pieces: numbers computed by hand, the literal (5.4)'s geometric growth,
-the cooperative sums in a node's view equal to the batch engine's (bit for bit) and the safe
-places. MAF: test_learning_maf.py."""
+the cooperative sums in a node's view equal to the batch engine's (bit for bit), the safe
+places and the topology measure T. MAF: test_learning_maf.py."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from agent.control.flocking import Edges
 from agent.learning import qlearning as ql
 from agent.learning.params import LearningParams
 from agent.learning.safe_places import safe_places
+from agent.learning.topology import topology_step
 
 ALPHA, GAMMA = 0.5, 0.05
 D_M = 16.0
@@ -292,3 +293,19 @@ def test_safe_places_3d():
 def test_safe_places_reject(center, heading, dist):
     with pytest.raises(ValueError):
         safe_places(np.array(center), np.array(heading), dist)
+
+
+# --------------------------------------------------------------------------- topology T
+
+
+def test_topology_by_hand():
+    prev = [{1, 2}, {0, 2}, {0, 1}, set(), {1, 2, 3}, {1, 2}]
+    cur = [{1, 2}, {0, 3}, {0, 1, 3}, [1, 2], np.array([1, 4, 5]), {3}]
+    T, T_i = topology_step(prev, cur)
+    # same; one replaced; size 2 -> 3; size 0 -> 2; two replaced; size 2 -> 1 (only the size counts)
+    assert T_i.tolist() == [0, 1, 1, 2, 2, 1] and T == 7
+    _, _, nbrs = lattice_graph()
+    T0, T0_i = topology_step(nbrs, [list(x) for x in nbrs])  # a frozen lattice: T = 0
+    assert T0 == 0 and T0_i.shape == (15,) and not T0_i.any()
+    with pytest.raises(ValueError):
+        topology_step([{1}], [{1}, {0}])
