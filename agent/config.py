@@ -27,6 +27,7 @@ from agent.control.flocking import FlockingParams, gains_of
 from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
 from agent.core.radio import LinkLoss, MessageLoss, build_radio_model
 from agent.core.rng import agent_rng
+from agent.learning.params import LearningParams
 
 if TYPE_CHECKING:
     from agent.node import NodeSettings
@@ -124,8 +125,12 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     """Run seed: the realtime radio-loss stream is agent_rng(seed, id, 'rt_loss')."""
     n_targets: Annotated[int, msgspec.Meta(ge=1)] = 1
     """Target indices a node accepts in its obs (0 .. n_targets-1)."""
+    n_predators: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """Predator indices a node accepts in its obs (Chapter 5; 0: none)."""
     control: AgentControl = msgspec.field(default_factory=AgentControl)
     partition: PartitionSpec = msgspec.field(default_factory=PartitionSpec)
+    learning: LearningParams = msgspec.field(default_factory=LearningParams)
+    """Chapter 5: what a learning agent (law predator_avoidance) learns with."""
     clock: Literal["lockstep", "realtime"] = "lockstep"
     comm_range_m: Pos | None = None
     """Communication range [m]; None: r = control.k * control.d_m."""
@@ -183,7 +188,8 @@ def decide_config(cfg: AgentConfig) -> DecideConfig:
     return DecideConfig(law=c.law, params=c.params.resolved, dt_s=cfg.dt_s, lambda1=c.lambda1,
                         p_max_mps=c.p_max_mps, literal_target_speed_mps=c.literal_target_speed_mps,
                         schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
-                        relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks, seed=cfg.seed)
+                        relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks, seed=cfg.seed,
+                        n_agents=cfg.n_agents, learning=cfg.learning)
 
 
 def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:
@@ -207,7 +213,7 @@ def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
     dcfg = decide_config(cfg)
     return NodeSettings(
         run=run, id=agent_id, n_agents=cfg.n_agents, dim=cfg.dim, decide=dcfg,
-        needs_global_com=bool(set(dcfg.laws()) & NEEDS_GLOBAL_COM), n_targets=cfg.n_targets,
+        needs_global_com=bool(set(dcfg.laws()) & NEEDS_GLOBAL_COM), n_targets=cfg.n_targets, n_predators=cfg.n_predators,
         cell_side_m=cfg.cell_side_m if cfg.cell_side_m is not None else comm,
         partition=PartitionConfig(cfg.partition.method, cfg.n_agents, cfg.partition.rs_seed),
         listen_radius_m=cfg.listen_radius_m if cfg.listen_radius_m is not None else comm * (1.0 + CELL_MARGIN),

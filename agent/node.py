@@ -73,6 +73,8 @@ class NodeSettings:
     n_targets: int = 1
     partition: PartitionConfig = PartitionConfig()
     stale_ticks: int = 5
+    n_predators: int = 0
+    """Predators in the scenario (Chapter 5): the size of the node's predator table."""
     message_loss: object | None = None
     """Realtime: an ``agent.core.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
 
@@ -264,7 +266,8 @@ class Node:
 
     # ------------------------------------------------------------------ answering the tick plan
     def _sensing(self, obs: proto.Obs) -> Sensing:
-        m, dim = self.s.n_targets, self.s.dim
+        s = self.s
+        m, dim = s.n_targets, s.dim
         mask = np.zeros((1, m), dtype=bool)
         pos = np.zeros((1, m, dim))
         vel = np.zeros((1, m, dim))
@@ -278,8 +281,19 @@ class Node:
             radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
         else:
             centers, radii = np.zeros((0, dim)), np.zeros(0)
+        predators = None
+        if s.n_predators:
+            pm = np.zeros((1, s.n_predators), dtype=bool)
+            pp = np.zeros((1, s.n_predators, dim))
+            pv = np.zeros((1, s.n_predators, dim))
+            for seen in obs.predators:
+                if 0 <= seen.target < s.n_predators:
+                    pm[0, seen.target] = True
+                    pp[0, seen.target] = seen.pos_m
+                    pv[0, seen.target] = seen.vel_mps
+            predators = Sensed(pm, pp, pv)
         return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
-                       Sensed(mask, pos, vel), centers, radii)
+                       Sensed(mask, pos, vel), centers, radii, predators, obs.episode)
 
     @staticmethod
     def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:

@@ -106,6 +106,10 @@ class Obs(Msg):
     """Ids the agent can hear this tick (lockstep radio link set)."""
     targets: list[TargetSeen]
     obstacles: list[ObstacleSeen]
+    predators: list[TargetSeen] = []
+    """Predators within the predator detection range R2 (Chapter 5; ``target`` = predator index)."""
+    episode: int = 0
+    """Learning episode this tick belongs to (Chapter 5; 0 outside episode runs)."""
 
 
 class State(Msg):

@@ -87,6 +87,10 @@ class Sensing:
     """(K, dim) obstacles the rows can see [m]."""
     obstacle_radii: np.ndarray
     """(K,) their radii [m]."""
+    predators: Sensed | None = None
+    """Predators each row senses within R2 (Chapter 5), else None."""
+    episode: int = 0
+    """Learning episode (Chapter 5 runs; 0 otherwise)."""
 
 
 @dataclass(frozen=True)
@@ -141,10 +145,11 @@ def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, 
     t_q, t_p = beliefs.at(k, cfg.dt_s)
     x = LawInputs(q=nb.q, p=nb.p, edges=nb.edges, n_out=n, target_q=t_q, target_p=t_p,
                   target_known=beliefs.known, obstacle_centers=s.obstacle_centers,
-                  obstacle_radii=s.obstacle_radii, global_com=nb.global_com,
+                  obstacle_radii=s.obstacle_radii, global_com=nb.global_com, tick=k, ids=nb.ids,
+                  predators=s.predators, episode=s.episode,
                   memory=rows.memory.get(name, law.init_memory(n)),
                   rng=RowRng(cfg.seed, rows.ids, name) if law.needs.rng else None)
-    memory = yield from law.exchange(x, cfg.params, x.memory, x.rng)
+    memory = yield from law.exchange(x, cfg, x.memory, x.rng)
     if memory is not None:
         rows.memory[name] = memory
         x = replace(x, memory=memory)

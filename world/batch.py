@@ -66,6 +66,8 @@ class RunResult:
     """Called at every recorded step (outside the control loop's maths)."""
     groups: list[np.ndarray] = field(default_factory=list)
     """Recorded group (tracked target index) per agent, one (n,) array per recorded step."""
+    rows: Rows | None = None
+    """Batch engine: the agents' state after the last tick (law memories, beliefs)."""
 
 
 def decide_config(sc: Scenario) -> DecideConfig:
@@ -131,26 +133,32 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
 
 def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
               q0: np.ndarray | None = None, p0: np.ndarray | None = None,
-              observers: list[Observer] = ()) -> RunResult:
-    """Run ``sc.sim.steps`` lockstep ticks; record every ``sim.record_every`` and the last."""
+              observers: list[Observer] = (), rows: Rows | None = None, episode: int = 0) -> RunResult:
+    """Run ``sc.sim.steps`` lockstep ticks; record every ``sim.record_every`` and the last.
+
+    ``rows``: the agents' state to start from (e.g. learned Q tables from a previous episode);
+    ``episode``: the learning episode (Chapter 5: the predators' spawn bearings, the law's reset).
+    The agents' final state is ``RunResult.rows``.
+    """
     start = time.perf_counter()
     cfg = decide_config(sc)
     paths = target_paths(sc)
-    sensors = Sensors(sc, paths)
+    sensors = Sensors(sc, paths, episode=episode)
     centers, radii = obstacle_arrays(sc)
     q, p = initial_state(sc)
     if q0 is not None:
         q, p = q0.copy(), p0.copy()
     n, dim = q.shape
     dt, steps = sc.sim.dt_s, sc.sim.steps
-    rows = Rows.start(np.arange(n), dim, PartitionConfig(sc.partition.method, n, sc.partition.rs_seed))
+    if rows is None:
+        rows = Rows.start(np.arange(n), dim, PartitionConfig(sc.partition.method, n, sc.partition.rs_seed))
     res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
             record(res, k, t, q, p, paths, rows.columns() or None, rows.group)
         obs = sensors.observe(q, p, t)
-        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii)
+        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
         decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
         q, p = integrate(q, p, decision.u, dt)
         if progress is not None:
@@ -162,6 +170,7 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         if rows.partition_events:
             res.extra["partition_events"] = {str(m): k for m, k in rows.partition_events.items()}
     res.final_q, res.final_p = q, p
+    res.rows = rows
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     res.wall_s = time.perf_counter() - start
     return res

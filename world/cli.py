@@ -191,6 +191,55 @@ def _agent_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _learn(args: argparse.Namespace) -> int:
+    """``swarm learn``: Chapter 5's learning episodes (batch engine)."""
+    import numpy as np
+
+    from world.learn import run_episodes, write_learning_outputs
+
+    overrides = list(args.overrides)
+    if args.method is not None:
+        overrides.append(f"learning.method={args.method!r}")
+    sc = load_scenario(args.scenario, overrides, seed=args.seed)
+    if sc.control.law != "predator_avoidance":
+        raise ScenarioError(f"control.law: swarm learn runs the learning law predator_avoidance, not {sc.control.law!r}")
+    episodes = args.episodes or sc.episodes.count
+    if episodes < 1:
+        raise ScenarioError("--episodes: must be >= 1")
+    q0 = None
+    if args.load_q is not None:
+        files = sorted(args.load_q.glob("agent-*.npy"), key=lambda f: int(f.stem.split("-")[1]))
+        if len(files) != sc.swarm.n:
+            raise ScenarioError(f"--load-q: {args.load_q} holds {len(files)} agent tables, the scenario has "
+                                f"{sc.swarm.n} agents")
+        q0 = np.stack([np.load(f) for f in files])
+    out = args.out or Path("runs") / f"{sc.name}-learn-{sc.learning.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, unit="episode", file=sys.stderr, dynamic_ncols=True)
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        res = run_episodes(sc, episodes, progress=progress, q0=q0)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = write_learning_outputs(res, out, sc.learning.method)
+    s = meta["summary"]
+    print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
+          f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
+          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
+    print(f"results in {out}/ (episodes.csv, metrics.json, q/)")
+    return 0
+
+
 def _dashboard(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -279,6 +328,17 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     sw.add_argument("--out", type=Path, default=None, help="folder (default runs/sweep-<name>-<time>)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    learn = sub.add_parser("learn", help="Chapter 5 learning episodes (batch engine): episodes.csv, metrics.json, q/")
+    learn.add_argument("scenario", help="a scenario whose law is predator_avoidance, e.g. ch5_predator")
+    learn.add_argument("--episodes", type=int, default=None, help="episodes to run (default: [episodes] count)")
+    learn.add_argument("--method", default=None, choices=["independent", "independent_maf", "cooperative_literal",
+                                                          "cooperative_sum", "cooperative_average"])
+    learn.add_argument("--out", type=Path, default=None)
+    learn.add_argument("--seed", type=int, default=None)
+    learn.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    learn.add_argument("--load-q", type=Path, default=None, metavar="DIR",
+                       help="start from the Q tables of an earlier run (its q/ folder)")
+    learn.add_argument("--quiet", action="store_true")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
@@ -301,6 +361,8 @@ def main(argv: list[str] | None = None) -> int:
             return bench_main(quick=args.quick, out=args.out)
         if args.verb == "report":
             return _report(args)
+        if args.verb == "learn":
+            return _learn(args)
         if args.verb == "dashboard":
             return _dashboard(args)
         if args.verb == "demo":

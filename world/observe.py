@@ -15,6 +15,7 @@ import numpy as np
 from agent.control.decide import Sensed
 from agent.control.flocking import Edges
 from world.physics import TargetPath
+from world.predators import PredatorField
 from world.noise import SensorNoise, noise_spec
 from world.radio import RadioModel, link_edges, radio_model
 from world.scenario import Scenario
@@ -32,6 +33,9 @@ class Observation:
     """The radio's link set this tick (true positions; lost and partitioned messages removed)."""
     sensed: Sensed
     """Per agent and target: sensed or not, and what was measured."""
+    predators: Sensed | None = None
+    """Per agent and predator: within R2 (``sensing.predator_range_m``) or not, and where it is
+    (None: the scenario has no predators)."""
 
 
 def target_truth(paths: list[TargetPath], t_s: float) -> list[tuple[np.ndarray, np.ndarray] | None]:
@@ -52,8 +56,13 @@ class Sensors:
     informed: dict[int, np.ndarray] = field(default_factory=dict)
     noise: SensorNoise | None = None
     radio: RadioModel | None = None
+    predator_field: PredatorField | None = None
+    episode: int = 0
 
     def __post_init__(self) -> None:
+        if self.predator_field is None and self.sc.predators:
+            self.predator_field = PredatorField(self.sc.predators, self.sc.sim.dim, self.sc.sim.dt_s, self.sc.seed,
+                                                self.episode)
         spec = noise_spec(self.sc.sensing)
         if spec.active and self.noise is None:
             self.noise = SensorNoise(spec, self.sc.seed, self.sc.swarm.n, self.sc.sim.dim, len(self.paths))
@@ -98,7 +107,30 @@ class Sensors:
             p_hat = p_hat + ep if ep is not None else p_hat
             tq = np.where(mask[:, :, None], tq + et_q, tq) if et_q is not None else tq
             tp = np.where(mask[:, :, None], tp + et_p, tp) if et_p is not None else tp
-        return Observation(q=q_hat, p=p_hat, edges=edges, sensed=Sensed(mask, tq, tp))
+        return Observation(q=q_hat, p=p_hat, edges=edges, sensed=Sensed(mask, tq, tp),
+                           predators=self._sense_predators(q, t_s))
+
+    def _sense_predators(self, q: np.ndarray, t_s: float) -> Sensed | None:
+        """Advance the predators to t (they chase the true centroid) and sense them within R2.
+        Predator observations are exact (sensor noise is not applied to them)."""
+        field_ = self.predator_field
+        if field_ is None:
+            return None
+        field_.step(q, t_s)
+        n, dim = q.shape
+        n_p = len(field_.specs)
+        dist = np.linalg.norm(q[:, None, :] - field_.pos_m[None, :, :], axis=2)
+        mask = field_.present[None, :] & (dist <= self.sc.sensing.predator_range_m)
+        pos = np.where(mask[:, :, None], field_.pos_m[None, :, :], 0.0)
+        vel = np.where(mask[:, :, None], field_.vel_mps[None, :, :], 0.0)
+        return Sensed(mask.reshape(n, n_p), pos.reshape(n, n_p, dim), vel.reshape(n, n_p, dim))
+
+    def predator_truth(self) -> list[tuple[np.ndarray, np.ndarray] | None]:
+        """(q, p) of every predator now, None while absent (for recording and the dashboard)."""
+        f = self.predator_field
+        if f is None:
+            return []
+        return [(f.pos_m[k].copy(), f.vel_mps[k].copy()) if f.present[k] else None for k in range(len(f.specs))]
 
     def informed_agents(self) -> np.ndarray:
         """(n,) bool: agents informed of any 'informed' target so far."""

@@ -153,7 +153,12 @@ class WorldServer:
                 clear = np.linalg.norm(centers - obs.q[i], axis=1) - radii
                 seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
-            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen)
+            predators = []
+            if obs.predators is not None:
+                pr = obs.predators
+                predators = [proto.TargetSeen(int(m), pr.pos_m[i, m].tolist(), pr.vel_mps[i, m].tolist())
+                             for m in np.flatnonzero(pr.mask[i])]
+            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators)
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths) -> None:

@@ -26,6 +26,7 @@ from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict
 from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
 from agent.core.radio import LinkLoss, RadioPartition
+from agent.learning.params import LearningParams
 
 __all__ = [
     "Scenario",
@@ -166,6 +167,37 @@ class Sensing(_S):
     """Neighbours relay target estimates (Section 2.2.2); false: only own sensing counts."""
     belief_timeout_s: float = math.inf
     """Forget a target estimate this long after it was sensed."""
+    predator_range_m: Pos = 60.0
+    """R2 of Section 5.3.1: an agent senses a predator within this distance (Chapter 5)."""
+
+
+class Predator(_S):
+    """A predator (Section 5.3.1): spawns outside the network and heads for its centre, faster
+    than the prey. The world moves it; agents sense it within ``sensing.predator_range_m``."""
+
+    speed_mps: Pos = 40.0
+    """Constant speed [m/s] (faster than the prey)."""
+    appear_s: NonNeg = 0.0
+    """When it spawns [s]."""
+    disappear_s: float = math.inf
+    spawn_distance_m: Pos = 120.0
+    """Spawn point: this far from the prey's true centroid at appear_s [m]."""
+    bearing_deg: float | None = None
+    """Direction of the spawn point from the centroid [deg, counter-clockwise from +x]; None:
+    drawn uniformly from the world's stream (seed, predator index, episode)."""
+
+
+class Episodes(_S):
+    """Learning episodes (``swarm learn``, Chapter 5): what changes from one to the next."""
+
+    count: Annotated[int, msgspec.Meta(ge=1)] = 1
+    """Episodes ``swarm learn`` runs unless --episodes says otherwise."""
+    random_obstacles: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """Per episode, this many obstacles at random, replacing [[obstacles]] (0: keep those)."""
+    obstacle_radius_m: list[float] = msgspec.field(default_factory=lambda: [6.0, 12.0])
+    """[min, max] radius of a random obstacle [m]."""
+    obstacle_distance_m: list[float] = msgspec.field(default_factory=lambda: [50.0, 110.0])
+    """[min, max] distance of a random obstacle's centre from the deployment box's centre [m]."""
 
 
 class Gate(_S):
@@ -207,6 +239,9 @@ class Scenario(_S):
     control: Control = msgspec.field(default_factory=Control)
     targets: list[Target] = msgspec.field(default_factory=list)
     obstacles: list[Obstacle] = msgspec.field(default_factory=list)
+    predators: list[Predator] = msgspec.field(default_factory=list)
+    learning: LearningParams = msgspec.field(default_factory=LearningParams)
+    episodes: Episodes = msgspec.field(default_factory=Episodes)
     informed: Informed = msgspec.field(default_factory=Informed)
     partition: Partition = msgspec.field(default_factory=Partition)
     radio: Radio = msgspec.field(default_factory=Radio)
@@ -287,6 +322,25 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError("sensing.belief_timeout_s: must be > 0 (inf: never forget)")
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
+    _validate_predators(sc)
+
+
+def _validate_predators(sc: Scenario) -> None:
+    """Chapter 5: predators, R2 >= R1 = r', episodes."""
+    r_prime = sc.control.r_prime_ratio * sc.r_m
+    if sc.predators and sc.sensing.predator_range_m < r_prime:
+        raise ScenarioError(f"sensing.predator_range_m: the detection range R2 must be >= R1 = r' = {r_prime:g} m "
+                            "(a predator is repelled within r', so it must be sensed there)")
+    for idx, pr in enumerate(sc.predators):
+        if pr.disappear_s <= pr.appear_s:
+            raise ScenarioError(f"predators[{idx}].disappear_s: must be after appear_s")
+    if len(sc.predators) > sc.learning.max_predators and sc.control.law == "predator_avoidance":
+        raise ScenarioError(f"learning.max_predators: {len(sc.predators)} predators but the state space counts "
+                            f"at most {sc.learning.max_predators} (n_p is clipped): raise learning.max_predators")
+    ep = sc.episodes
+    for key, pair in (("obstacle_radius_m", ep.obstacle_radius_m), ("obstacle_distance_m", ep.obstacle_distance_m)):
+        if len(pair) != 2 or not 0 < pair[0] <= pair[1]:
+            raise ScenarioError(f"episodes.{key}: expected [min, max] with 0 < min <= max, got {pair}")
 
 
 def _validate_noisy(sc: Scenario) -> None:

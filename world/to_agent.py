@@ -31,9 +31,11 @@ def agent_config(sc: Scenario) -> AgentConfig:
     law["schedule"] = list(c.schedule)
     return AgentConfig(
         n_agents=sc.swarm.n, dt_s=sc.sim.dt_s, dim=sc.sim.dim, seed=sc.seed, n_targets=max(1, len(sc.targets)),
+        n_predators=len(sc.predators),
         control=AgentControl(**law, literal_target_speed_mps=literal, relay=sc.sensing.relay,
                              belief_timeout_ticks=timeout),
         partition=PartitionSpec(method=sc.partition.method, rs_seed=sc.partition.rs_seed),
+        learning=sc.learning,
         clock=sc.sim.clock, comm_range_m=sc.radio.range_m,  # None: r = k d, as in the scenario
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,

@@ -96,8 +96,9 @@ class _Adaptive(LawBase):
                                 "obstacles.1.center_m=[-12.0, 10.0]", "obstacles.1.radius_m=8.0",
                                 "sim.record_every=40"))
 
-    def exchange(self, x: LawInputs, prm: FlockingParams, memory: AdaptiveMemory | None, rng):
+    def exchange(self, x: LawInputs, cfg, memory: AdaptiveMemory | None, rng):
         """One round of (3.6): send own (3.3)-(3.5) parameters, average the neighbours'."""
+        prm = cfg.params
         n = x.n_out
         own = own_parameters(x.q[:n], x.p[:n], x.obstacle_centers, x.obstacle_radii, prm)
         vals = yield DenseRound(ROUND, 0, own, AdaptiveValues)

@@ -62,7 +62,8 @@ class _ConsensusRendezvous(LawBase):
     example = ("ch2_sine", ("swarm.n=10", "swarm.box_max_m=[12.0, 12.0]", "sim.steps=20", "sim.record_every=10",
                             "control.law='consensus_rendezvous'", "control.consensus_rounds=5"))
 
-    def exchange(self, x: LawInputs, prm: FlockingParams, memory: ConsensusMemory | None, rng):
+    def exchange(self, x: LawInputs, cfg, memory: ConsensusMemory | None, rng):
+        prm = cfg.params
         n = x.n_out
         deg = np.bincount(x.edges.i, minlength=n)[:n].astype(float)
         est = x.q[:n].copy()

@@ -7,6 +7,7 @@ No I/O, no clocks: time is the tick number.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,10 @@ class DecideConfig:
     """Forget an estimate this many ticks after it was sensed (None: never)."""
     seed: int = 0
     """Seed of the laws' per-agent random streams (``agent.control.law.RowRng``)."""
+    n_agents: int = 1
+    """Swarm size (ids 0 .. n_agents-1)."""
+    learning: Any = None
+    """Chapter 5: the ``[learning]`` table (``agent.learning.params.LearningParams``)."""
 
     def law_at(self, tick: int) -> str:
         t = tick * self.dt_s

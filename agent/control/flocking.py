@@ -285,6 +285,15 @@ class LawInputs:
     """The law's typed per-row memory (rows [:n_out]; its ``init_memory`` Struct, or None)."""
     rng: Any = None
     """Per-row random streams (``agent.control.law.RowRng``) when the law declares ``needs.rng``."""
+    tick: int = 0
+    """The tick being decided."""
+    ids: Any = None
+    """(n_rows,) agent id of every view row (controlled rows first)."""
+    predators: Any = None
+    """Predators the controlled rows sense (``agent.control.decide.Sensed``: mask (n_out, P), pos_m,
+    vel_mps), or None when the scenario has none (Chapter 5)."""
+    episode: int = 0
+    """Learning episode (Chapter 5 runs)."""
 
 
 Law = LawBase

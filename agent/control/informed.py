@@ -95,7 +95,7 @@ class _Mia(LawBase):
     def __init__(self, name: str, relative: bool, equation: str) -> None:
         self.name, self.relative, self.equation = name, relative, equation
 
-    def exchange(self, x: LawInputs, prm: FlockingParams, memory: NavMemory | None, rng):
+    def exchange(self, x: LawInputs, cfg, memory: NavMemory | None, rng):
         return (yield from no_rounds(nav_memory(x, memory)))
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:

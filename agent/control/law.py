@@ -9,7 +9,7 @@ A law is one object in ``agent.control.registry.LAWS`` with:
 * ``channels``: the round channels it exchanges on (each registered once, with its wire type,
   by ``agent.protocol.register_round``);
 * ``init_memory(n)``: its typed per-row memory (a ``msgspec.Struct``, or None);
-* ``exchange(x, prm, memory, rng)``: a generator that yields the protocol rounds the law needs
+* ``exchange(x, cfg, memory, rng)``: a generator that yields the protocol rounds the law needs
   this tick (``agent.exchange.DenseRound`` / ``SparseRound``), receives the neighbours'
   values, and returns the law's new memory. Any number of rounds, fixed or until a local stop
   condition with a bound. The default: no rounds, memory unchanged;
@@ -89,7 +89,8 @@ class LawBase:
     def init_memory(self, n: int) -> Any:
         return None
 
-    def exchange(self, x, prm, memory: Any, rng: RowRng | None) -> Generator[Any, Any, Any]:
+    def exchange(self, x, cfg, memory: Any, rng: RowRng | None) -> Generator[Any, Any, Any]:
+        """The law's rounds this tick (``cfg`` is the DecideConfig: ``cfg.params`` the gains)."""
         return (yield from no_rounds(memory))
 
     def control(self, x, cfg) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 
 from agent.control.adaptive import ADAPTIVE_LAWS
 from agent.control.consensus import CONSENSUS_LAWS
+from agent.learning.predator import PREDATOR_LAWS
 from agent.control.flocking import LAWS as FLOCKING_LAWS
 from agent.control.informed import INFORMED_LAWS
 from agent.control.law import LawBase, Needs
@@ -31,7 +32,7 @@ class _Idle(LawBase):
 
 LAWS: dict[str, LawBase] = {
     **FLOCKING_LAWS, **INFORMED_LAWS, **ADAPTIVE_LAWS, **NOISY_LAWS, **POTENTIAL_FIELD_LAWS,
-    **CONSENSUS_LAWS, "idle": _Idle(),
+    **CONSENSUS_LAWS, **PREDATOR_LAWS, "idle": _Idle(),
 }
 """Every valid ``control.law`` -> its law object."""
 

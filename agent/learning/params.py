@@ -76,6 +76,12 @@ class LearningParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     safe_distance_m: Pos = 60.0
     """Distance of the safe places from the network centre [m] (``safe_places``). Our choice:
     the text gives none; ~3 r at the chapter's d = 16 m, r = 19.2 m."""
+    learn_every_s: Pos = 0.05
+    """A learning step (state, Q update, action choice, MAF) every this many seconds of
+    simulated time (rounded to whole ticks); the alert floods every tick."""
+    reach_m: Pos = 5.0
+    """An agent within this distance of its chosen safe place has reached it: if it still senses
+    the predator it generates new safe places (the predator keeps attacking, Section 5.3.1)."""
 
     @property
     def uses_maf(self) -> bool:

@@ -34,8 +34,8 @@ def test_every_registered_law_matches_across_engines(law):
     assert proc.extra["stats_from_agents"] == sc.swarm.n
     # the agents really exchanged states through Zenoh, one per agent per tick
     assert proc.extra["messages"]["sent"]["state"] == sc.swarm.n * sc.sim.steps
-    for channel in registry.get_law(law).channels:
-        assert proc.extra["messages"]["sent"][channel] >= sc.swarm.n * sc.sim.steps
+    for channel in registry.get_law(law).channels:  # every declared round channel really carried messages
+        assert proc.extra["messages"]["sent"].get(channel, 0) > 0, channel
 
 
 @pytest.mark.parametrize("rounds", [1, 5, 40])

@@ -1,0 +1,94 @@
+"""Chapter 5: cooperative Q-learning of predator avoidance (law predator_avoidance, swarm learn)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agent.control import registry
+from world.batch import run_batch
+from world.cli import main as swarm_main
+from world.launch import run_processes
+from world.learn import run_episodes
+from world.scenario import ScenarioError, load_scenario
+
+pytestmark = pytest.mark.integration
+
+METHODS = ["independent", "independent_maf", "cooperative_literal", "cooperative_sum", "cooperative_average"]
+
+
+def _example(*extra):
+    name, overrides = registry.get_law("predator_avoidance").example
+    return load_scenario(name, [*overrides, *extra])
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_learning_method_is_identical_on_both_engines(method):
+    """Alert flooding, Q values on channel q and MAF's sparse rounds with a local stop travel over
+    Zenoh; the trajectories, and so every action and Q value behind them, match to the bit."""
+    sc = _example(f"learning.method={method!r}")
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=5)
+    assert np.abs(batch.final_q - proc.final_q).max() == 0.0
+    assert proc.extra["deadline_drops"] == 0
+    sent = proc.extra["messages"]["sent"]
+    assert sent["alert"] == sc.swarm.n * sc.sim.steps           # one alert round every tick
+    assert ("q" in sent) == method.startswith("cooperative")    # Q values leave an agent only on q
+    assert ("maf" in sent) == (method != "independent")
+    mem = batch.rows.memory["predator_avoidance"]
+    assert (mem.stamp >= 0).all()                               # the alert reached every agent
+    assert (mem.action >= 0).all() and mem.updates.sum() > 0
+
+
+def test_literal_write_back_grows_and_is_flagged_not_fatal():
+    """(5.4) written back into Q_i is not a contraction: over 3 episodes its max |Q| outgrows the
+    (5.3)-bounded variants' (measured on ch5_predator, 8 episodes: 12.6, 27.7, 30.6, 120, 477,
+    848, 848, 1273 against <= 4.9 for cooperative_sum and <= 2.6 for cooperative_average), and the
+    divergence detector flags it (threshold lowered to 25 so 3 episodes reach it)."""
+    over = ["learning.divergence_threshold=25.0"]
+    lit = run_episodes(load_scenario("ch5_predator", [*over, "learning.method='cooperative_literal'"]), 3)
+    summ = run_episodes(load_scenario("ch5_predator", [*over, "learning.method='cooperative_sum'"]), 3)
+    assert any(r.diverged for r in lit.rows) and np.isfinite(lit.q).all()
+    assert not any(r.diverged for r in summ.rows)
+    assert lit.rows[-1].q_abs_max > 4 * summ.rows[-1].q_abs_max
+    assert summ.rows[-1].q_abs_max <= 6 / (1 - 0.05) + 1e-9    # bounded by max r / (1 - gamma)
+
+
+def test_q_persists_across_episodes_and_episodes_differ():
+    sc = load_scenario("ch5_predator", ["sim.steps=1500", "swarm.n=10"])
+    res = run_episodes(sc, 2)
+    assert [r.episode for r in res.rows] == [0, 1]
+    assert res.q is not None and np.abs(res.q).max() > 0
+    again = run_episodes(sc, 1, q0=res.q)
+    assert again.rows[0].dq_mean != res.rows[0].dq_mean       # it started from the learned tables
+
+
+def test_swarm_learn_writes_episodes_metrics_and_tables(tmp_path, capsys):
+    out = tmp_path / "learn"
+    code = swarm_main(["learn", "ch5_predator", "--episodes", "2", "--quiet", "--out", str(out),
+                       "--set", "sim.steps=1500", "--set", "swarm.n=8", "--method", "independent_maf"])
+    assert code == 0
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    assert [r["episode"] for r in rows] == ["0", "1"]
+    for key in ("agreement", "connectivity_final", "connectivity_min", "topology_T", "reward_final", "dq_mean",
+                "q_abs_max", "episode_s"):
+        assert key in rows[0]
+    meta = json.loads((out / "metrics.json").read_text())
+    assert meta["method"] == "independent_maf"
+    for key in ("agreement_last10", "connectivity_final_last10", "episodes_to_agreement", "q_diverged"):
+        assert key in meta["summary"]
+    assert len(list((out / "q").glob("agent-*.npy"))) == 8
+    code = swarm_main(["learn", "ch5_predator", "--episodes", "1", "--quiet", "--out", str(tmp_path / "again"),
+                       "--set", "sim.steps=300", "--set", "swarm.n=8", "--load-q", str(out / "q")])
+    assert code == 0
+    assert swarm_main(["learn", "ch5_predator", "--quiet", "--set", "swarm.n=9", "--load-q", str(out / "q")]) == 2
+    assert "holds 8 agent tables" in capsys.readouterr().err
+    assert swarm_main(["learn", "ch2_sine", "--quiet"]) == 2
+
+
+def test_predators_must_be_sensed_where_they_repel():
+    with pytest.raises(ScenarioError, match="predator_range_m"):
+        load_scenario("ch5_predator", ["sensing.predator_range_m=5.0"])
