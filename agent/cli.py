@@ -14,6 +14,8 @@ import asyncio
 import logging
 import signal
 import sys
+from dataclasses import replace
+from pathlib import Path
 
 __all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP"]
 
@@ -34,6 +36,30 @@ def parse_ids(text: str) -> list[int]:
         else:
             out.append(int(part))
     return out
+
+
+def load_q_table(path: str, agent_id: int, cfg) -> "np.ndarray":
+    """The (S, A) Q table of ``agent_id`` from a file or a ``q/`` folder; ValueError if it does not fit."""
+    import numpy as np
+
+    from agent.learning.qlearning import n_states
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / f"agent-{agent_id}.npy"
+    if not p.is_file():
+        raise ValueError(f"--q-table: {p} not found")
+    if cfg.control.law != "predator_avoidance":
+        raise ValueError(f"--q-table: the law is {cfg.control.law!r}; only predator_avoidance learns a Q table")
+    try:
+        table = np.load(p, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--q-table: {p}: {exc}") from None
+    lp = cfg.learning
+    want = (n_states(lp.max_predators, lp.max_neighbours_for(cfg.n_agents)), lp.n_actions)
+    if table.shape != want or not np.isfinite(table).all():
+        raise ValueError(f"--q-table: {p} holds a {table.shape} table; this config needs {want}, all finite")
+    return table
 
 
 def scenario_converter():
@@ -66,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="scenario name or path, converted to an agent config (needs the world package)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a key of the agent config (with --config) or of the scenario (with --scenario)")
+    ap.add_argument("--q-table", metavar="FILE", default=None,
+                    help="learned Q table to start from (law predator_avoidance): an agent-<id>.npy from "
+                         "`swarm learn`'s q/ folder, or that folder (each actor loads its own id)")
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -83,7 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         if bad:
             raise ValueError(f"--id: {bad} outside 0..{cfg.n_agents - 1} (n_agents = {cfg.n_agents})")
         settings = [node_settings(cfg, args.run, i) for i in ids]
-    except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids
+        if args.q_table is not None:
+            settings = [replace(s, q_table=load_q_table(args.q_table, s.id, cfg)) for s in settings]
+    except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids or --q-table
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
     connect = args.connect or ["tcp/127.0.0.1:7447"]

@@ -75,6 +75,8 @@ class NodeSettings:
     stale_ticks: int = 5
     n_predators: int = 0
     """Predators in the scenario (Chapter 5): the size of the node's predator table."""
+    q_table: object | None = None
+    """Chapter 5: a learned (S, A) Q table the node starts from (``swarm-agent --q-table``)."""
     message_loss: object | None = None
     """Realtime: an ``agent.core.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
 
@@ -94,6 +96,8 @@ class Node:
         self.tick = -2
         self._last_obs_tick = -2
         self.rows = Rows.start(np.array([s.id]), s.dim, s.partition)
+        if s.q_table is not None:
+            self._seed_q_table(np.asarray(s.q_table, dtype=float))
         self._inbox: dict[tuple[str, int, int], dict[int, proto.Msg]] = {}
         """(channel, tick, round) -> sender id -> message."""
         self._latest: dict[int, proto.State] = {}
@@ -108,6 +112,16 @@ class Node:
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
+
+    def _seed_q_table(self, table: np.ndarray) -> None:
+        """Start the learning law from a trained table (its per-episode state starts afresh)."""
+        import msgspec
+
+        from agent.learning.predator import fresh_memory
+
+        lp = self.s.decide.learning
+        mem = fresh_memory(1, self.s.dim, lp, None, -1, lp.max_neighbours_for(self.s.n_agents))
+        self.rows.memory["predator_avoidance"] = msgspec.structs.replace(mem, q=table[None].copy())
 
     # ------------------------------------------------------------------ wiring
     def start(self) -> None:

@@ -49,6 +49,21 @@ def _batch(n: int, steps: int, law: str = "multi_com") -> dict:
             "agent_steps_per_s": round(n * steps / wall)}
 
 
+def _learn(episodes: int) -> dict:
+    """Chapter 5: CPU seconds per simulated second of a 15-agent learning episode (batch engine)."""
+    from world.learn import run_episodes
+
+    sc = load_scenario("ch5_predator", [])
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    run_episodes(sc, episodes)
+    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    sim_s = episodes * sc.sim.steps * sc.sim.dt_s
+    return {"engine": "batch", "what": "swarm learn ch5_predator", "n": sc.swarm.n, "episodes": episodes,
+            "sim_s": sim_s, "cpu_s": round(cpu, 2), "cpu_s_per_sim_s": round(cpu / sim_s, 3),
+            "wall_s_per_episode": round(wall / episodes, 2),
+            "projected_100_episodes_min": round(100 * wall / episodes / 60.0, 1)}
+
+
 def run_suite(quick: bool = False, log=print) -> dict:
     sizes = [20] if quick else [20, 50, 120]
     steps = {20: 100 if quick else 300, 50: 200, 120: 150}
@@ -74,6 +89,10 @@ def run_suite(quick: bool = False, log=print) -> dict:
         b = _batch(n, st)
         rows.append(b)
         log(f"  batch N={n}: {b['agent_steps_per_s']} agent-steps/s")
+    learn = _learn(1 if quick else 3)
+    rows.append(learn)
+    log(f"  swarm learn, 15 agents: {learn['cpu_s_per_sim_s']} CPU s per simulated s, "
+        f"{learn['wall_s_per_episode']} s per episode (100 episodes: ~{learn['projected_100_episodes_min']} min)")
     return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "python": sys.version.split()[0], "machine": platform.machine(), "rows": rows, "ratios": ratios}
 

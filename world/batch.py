@@ -68,6 +68,8 @@ class RunResult:
     """Recorded group (tracked target index) per agent, one (n,) array per recorded step."""
     rows: Rows | None = None
     """Batch engine: the agents' state after the last tick (law memories, beliefs)."""
+    predators: list[list[list[float] | None]] = field(default_factory=list)
+    """Recorded predator positions per recorded step (None: absent); empty without predators."""
 
 
 def decide_config(sc: Scenario) -> DecideConfig:
@@ -157,6 +159,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
             record(res, k, t, q, p, paths, rows.columns() or None, rows.group)
+            if sc.predators:
+                res.predators.append([None if tr is None else tr[0].tolist() for tr in sensors.predator_truth()])
         obs = sensors.observe(q, p, t)
         sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
         decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))

@@ -231,12 +231,12 @@ def _learn(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    meta = write_learning_outputs(res, out, sc.learning.method)
+    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots)
     s = meta["summary"]
     print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
           f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
           f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
-    print(f"results in {out}/ (episodes.csv, metrics.json, q/)")
+    print(f"results in {out}/ (episodes.csv, metrics.json, q/, plots/)")
     return 0
 
 
@@ -339,6 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     learn.add_argument("--load-q", type=Path, default=None, metavar="DIR",
                        help="start from the Q tables of an earlier run (its q/ folder)")
     learn.add_argument("--quiet", action="store_true")
+    learn.add_argument("--no-plots", action="store_true")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")

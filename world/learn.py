@@ -154,7 +154,7 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
     }
 
 
-def write_learning_outputs(res: LearnResult, out: Path, method: str) -> dict[str, object]:
+def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
     out.mkdir(parents=True, exist_ok=True)
     fields = list(EpisodeRow.__dataclass_fields__)
     with open(out / "episodes.csv", "w", newline="") as fh:
@@ -171,4 +171,8 @@ def write_learning_outputs(res: LearnResult, out: Path, method: str) -> dict[str
         qdir.mkdir(exist_ok=True)
         for i, table in enumerate(res.q):
             np.save(qdir / f"agent-{i}.npy", table)
+    if plots:
+        from world.learn_plots import plot_learning
+
+        plot_learning(res, out, method)
     return meta

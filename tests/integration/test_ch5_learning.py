@@ -92,3 +92,31 @@ def test_swarm_learn_writes_episodes_metrics_and_tables(tmp_path, capsys):
 def test_predators_must_be_sensed_where_they_repel():
     with pytest.raises(ScenarioError, match="predator_range_m"):
         load_scenario("ch5_predator", ["sensing.predator_range_m=5.0"])
+
+
+def test_a_robot_starts_from_a_learned_table(tmp_path):
+    """swarm-agent --q-table: the node's learning memory starts from the table swarm learn wrote."""
+    from agent.cli import load_q_table
+    from agent.config import node_settings
+    from agent.node import Node
+    from world.to_agent import agent_config
+
+    sc = load_scenario("ch5_predator", ["swarm.n=8"])
+    cfg = agent_config(sc)
+    table = np.arange(16 * 4, dtype=float).reshape(16, 4)     # (n_p in 0..1) x (|N| in 0..7) states
+    np.save(tmp_path / "agent-3.npy", table)
+    loaded = load_q_table(str(tmp_path), 3, cfg)
+    assert np.array_equal(loaded, table)
+
+    class _Host:
+        tr = None
+
+    from dataclasses import replace
+
+    node = Node(_Host(), replace(node_settings(cfg, "r", 3), q_table=loaded))
+    assert np.array_equal(node.rows.memory["predator_avoidance"].q[0], table)
+    np.save(tmp_path / "agent-4.npy", table[:5])
+    with pytest.raises(ValueError, match=r"needs \(16, 4\)"):
+        load_q_table(str(tmp_path), 4, cfg)
+    with pytest.raises(ValueError, match="not found"):
+        load_q_table(str(tmp_path), 5, cfg)

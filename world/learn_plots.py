@@ -1,0 +1,88 @@
+"""Figures of ``swarm learn`` (Figures 5.15-5.18 over episodes, and the last episode's escape)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+__all__ = ["plot_learning"]
+
+_ACTION_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
+
+
+def _episodes_figure(rows, path: Path, method: str) -> None:
+    ep = [r.episode for r in rows]
+    panels = [
+        ("agreement", "agreement (largest share of one action)", (0.0, 1.05)),
+        ("connectivity_final", "connectivity C at the end (Fig. 5.15)", (0.0, 1.05)),
+        ("topology_T", "topology T, summed over the escape (Fig. 5.16)", None),
+        ("dq_mean", "mean |Delta Q| per update (Fig. 5.17)", None),
+        ("reward_final", "global reward R at the end (Fig. 5.18)", None),
+    ]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7.0, 2.0 * len(panels)), sharex=True)
+    for ax, (key, label, ylim) in zip(axes, panels):
+        ax.plot(ep, [getattr(r, key) for r in rows], marker="o", ms=3, lw=1)
+        ax.set_ylabel(key)
+        ax.set_title(label, fontsize=9)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("episode")
+    fig.suptitle(f"swarm learn, method {method}: one point per episode", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _escape_figure(res, sc, path: Path, episode: int) -> None:
+    """The last episode: prey paths, the predator's path, the safe places, each agent's action."""
+    mem = res.rows.memory.get("predator_avoidance") if res.rows is not None else None
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    traj = np.array(res.positions)
+    for i in range(traj.shape[1]):
+        ax.plot(traj[:, i, 0], traj[:, i, 1], color="0.75", lw=0.6, zorder=1)
+    if res.predators:
+        track = np.array([p[0] if p and p[0] is not None else [np.nan, np.nan] for p in res.predators], dtype=float)
+        ax.plot(track[:, 0], track[:, 1], color="red", lw=1.2, label="predator path", zorder=2)
+        last = track[~np.isnan(track[:, 0])]
+        if len(last):
+            ax.add_patch(Circle(last[-1], 3.0, fill=False, color="red", lw=1.5, zorder=3))
+    for o in sc.obstacles:
+        ax.add_patch(Circle(o.center_m[:2], o.radius_m, color="0.4", alpha=0.6, zorder=2))
+    if mem is not None:
+        known = mem.stamp >= 0
+        if known.any():
+            src = np.bincount(mem.source[known]).argmax()
+            places = mem.places[np.flatnonzero(known & (mem.source == src))[0]]
+            for a, pl in enumerate(places):
+                ax.scatter(*pl[:2], marker="*", s=180, color=_ACTION_COLOURS[a % 4], edgecolor="k", zorder=4)
+                ax.annotate(f"safe place {a}", pl[:2], textcoords="offset points", xytext=(6, 6), fontsize=8)
+        colours = ["0.2" if a < 0 else _ACTION_COLOURS[a % 4] for a in mem.action]
+        ax.scatter(res.final_q[:, 0], res.final_q[:, 1], c=colours, s=28, edgecolor="k", zorder=5,
+                   label="prey at the end (colour: chosen safe place)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"episode {episode}: the escape", fontsize=10)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_learning(result, out: Path, method: str) -> list[Path]:
+    plots = out / "plots"
+    plots.mkdir(parents=True, exist_ok=True)
+    paths = [plots / "episodes.png"]
+    _episodes_figure(result.rows, paths[0], method)
+    if result.last is not None:
+        paths.append(plots / "escape_last_episode.png")
+        _escape_figure(result.last, result.last.scenario, paths[1], result.rows[-1].episode)
+    return paths
