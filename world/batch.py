@@ -43,6 +43,8 @@ class Frame:
     """The metrics row of this step (world/metrics.py Recorder)."""
     groups: np.ndarray | None = None
     """(n,) target/group index per agent, when groups exist."""
+    predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None
+    """(q, p) per predator, None while absent (Chapter 5; None: the scenario has none)."""
 
 
 Observer = Callable[[Frame], None]
@@ -95,7 +97,8 @@ def make_recorder(sc: Scenario) -> Recorder:
 
 
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath],
-           extra: dict[str, float] | None = None, groups: np.ndarray | None = None) -> None:
+           extra: dict[str, float] | None = None, groups: np.ndarray | None = None,
+           predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None) -> None:
     truth = target_truth(paths, t_s)
     active = [tr for tr in truth if tr is not None]
     tq = active[0][0] if active else None  # CoM error against the lowest-index present target
@@ -112,8 +115,11 @@ def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, 
     res.targets.append([tr[0].tolist() if tr is not None else None for tr in truth])
     if groups is not None:
         res.groups.append(np.asarray(groups).copy())
+    if predators is not None:
+        res.predators.append([None if tr is None else tr[0].tolist() for tr in predators])
     if res.observers:
-        frame = Frame(step, t_s, q.copy(), p.copy(), truth, row, None if groups is None else np.asarray(groups).copy())
+        frame = Frame(step, t_s, q.copy(), p.copy(), truth, row, None if groups is None else np.asarray(groups).copy(),
+                      predators)
         for obs in res.observers:
             obs(frame)
 
@@ -158,9 +164,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
-            record(res, k, t, q, p, paths, rows.columns() or None, rows.group)
-            if sc.predators:
-                res.predators.append([None if tr is None else tr[0].tolist() for tr in sensors.predator_truth()])
+            record(res, k, t, q, p, paths, rows.columns() or None, rows.group,
+                   sensors.predator_truth() if sc.predators else None)
         obs = sensors.observe(q, p, t)
         sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
         decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
@@ -168,7 +173,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
-        record(res, steps, steps * dt, q, p, paths, rows.columns() or None, rows.group)
+        record(res, steps, steps * dt, q, p, paths, rows.columns() or None, rows.group,
+               sensors.predator_truth() if sc.predators else None)
     if rows.partitioners:
         res.extra["partition"] = partition_stats(rows.partitioners)
         if rows.partition_events:

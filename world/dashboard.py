@@ -15,6 +15,7 @@ Entity layout (one batch per kind renders fast in the 2-D view, even for hundred
 ``swarm/com``                      the network's true centre of mass
 ``swarm/targets/<k>``              target k; ``swarm/targets/<k>/trail`` its path so far
 ``swarm/obstacles``                Ellipses2D / Ellipsoids3D (static)
+``swarm/predators/<k>``            predator k (Chapter 5), while present
 ``swarm/agent/<id>/belief``        (live source) agent id's local CoM estimate, with
                                    n_neighbors, dropped, target estimate and its free-form
                                    scalars as extra fields: the per-agent belief table
@@ -52,6 +53,7 @@ AGENT_RGB = (0, 150, 255)
 """Agents' colour when there are no groups (a saturated blue, easy to find in a screenshot)."""
 GROUP_RGB = [(0, 150, 255), (255, 120, 0), (40, 180, 60), (200, 40, 200), (230, 200, 0), (0, 200, 200)]
 TARGET_RGB = (230, 30, 30)
+PREDATOR_RGB = (140, 0, 160)
 LINK_RGB = (150, 150, 150, 140)
 OBSTACLE_RGB = (90, 90, 90)
 COM_RGB = (20, 20, 20)
@@ -147,6 +149,12 @@ class DashboardLogger:
             if len(trail) > 1:
                 self.rec.log(f"swarm/targets/{k}/trail", self._strips([trail], colors=TARGET_RGB,
                                                                       radii=rr.Radius.ui_points(1.0)))
+        for k, pr in enumerate(frame.predators or []):
+            if pr is None:
+                self.rec.log(f"swarm/predators/{k}", rr.Clear(recursive=False))
+                continue
+            self.rec.log(f"swarm/predators/{k}", self._pts([np.asarray(pr[0], float).tolist()], colors=PREDATOR_RGB,
+                                                            radii=rr.Radius.ui_points(9.0)))
         for key, v in frame.row.items():
             if key in _SKIP_COLUMNS or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 continue

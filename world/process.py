@@ -189,7 +189,8 @@ class WorldServer:
         for k in range(steps):
             t = k * dt
             if k % sc.sim.record_every == 0:
-                record(res, k, t, q, p, paths, groups=groups.copy())
+                record(res, k, t, q, p, paths, groups=groups.copy(),
+                       predators=sensors.predator_truth() if sc.predators else None)
                 self._publish_truth(k, t, q, p, paths)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
@@ -211,7 +212,8 @@ class WorldServer:
             q, p = integrate(q, p, u, dt)
             if self.progress is not None:
                 self.progress(k + 1, steps)
-        record(res, steps, steps * dt, q, p, paths, groups=groups.copy())
+        record(res, steps, steps * dt, q, p, paths, groups=groups.copy(),
+               predators=sensors.predator_truth() if sc.predators else None)
         self._publish_truth(steps, steps * dt, q, p, paths)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
