@@ -31,6 +31,13 @@ class RunSpec:
     """Extra overrides for ``--quick`` (fewer steps, agents or recorded frames)."""
     tag: str = ""
     """Tells apart runs of one scenario and law with different overrides (folder suffix)."""
+    episodes: int = 0
+    """> 0: a learning run (``swarm learn``) of this many episodes per seed, instead of one run."""
+    seeds: tuple[int, ...] = ()
+    """Learning runs: the seeds (each a separate learning history)."""
+    quick_episodes: int = 0
+    quick_seeds: tuple[int, ...] = ()
+    """``--quick`` replacements (0 / empty: the same as the full run)."""
 
     @property
     def folder(self) -> str:
@@ -124,7 +131,8 @@ def find(runs: list[Run], scenario: str, law: str | None = None, tag: str | None
     return hits[-1] if hits else None
 
 
-_TAGS = ("nodamp", "rs")
+_TAGS = ("nodamp", "rs", "independent", "independent_maf", "cooperative_sum", "cooperative_literal",
+         "cooperative_average")
 
 
 # --------------------------------------------------------------------------- figures
@@ -424,3 +432,123 @@ register(Claim("C4.1", "Under N(0,1) noise No-CoM loses connectivity; Multi-CoM-
                "(4.16) connect and stay connected, Shrink with a smaller network.",
                tuple(RunSpec(name, law, quick_overrides=("sim.record_every=10",))
                      for name in ("ch4_sine", "ch4_circle") for law in _C41_LAWS), _c41))
+
+
+# --------------------------------------------------------------------------- Chapter 5
+
+_C5_METHODS = ("independent", "independent_maf", "cooperative_sum", "cooperative_literal")
+_C5_EPISODES, _C5_SEEDS = 10, (1, 2, 3, 4, 5)
+
+
+def _c5_runs() -> tuple[RunSpec, ...]:
+    return tuple(RunSpec("ch5_predator", "predator_avoidance", overrides=(f"learning.method={m!r}",), tag=m,
+                         episodes=_C5_EPISODES, seeds=_C5_SEEDS, quick_episodes=3, quick_seeds=(1, 2),
+                         quick_overrides=("sim.steps=3000",))
+                 for m in _C5_METHODS)
+
+
+def _learning(runs: list[Run]) -> dict[str, dict]:
+    out = {}
+    for m in _C5_METHODS:
+        r = find(runs, "ch5_predator", "predator_avoidance", tag=m)
+        if r is not None and r.doc.get("learning"):
+            out[m] = r.doc["learning"]
+    return out
+
+
+def _late(per_seed: dict, key: str) -> list[float]:
+    """Per seed, the mean of ``key`` over the second half of the episodes."""
+    vals = []
+    for s in per_seed.values():
+        xs = s[key]
+        vals.append(float(np.mean(xs[len(xs) // 2:])))
+    return vals
+
+
+def _plot_learning(got: dict[str, dict], key: str, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 3.4))
+    for m, per_seed in got.items():
+        arr = np.array([s[key] for s in per_seed.values()], dtype=float)
+        ep = np.arange(arr.shape[1])
+        mean = arr.mean(axis=0)
+        ax.plot(ep, mean, marker="o", ms=3, label=f"{m} (mean of {arr.shape[0]} seeds)")
+        ax.fill_between(ep, arr.min(axis=0), arr.max(axis=0), alpha=0.15)
+    ax.set_xlabel("episode")
+    ax.set_ylabel(key)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
+    got = _learning(runs)
+    if "independent" not in got or "cooperative_sum" not in got:
+        return None
+    agree = {m: _late(s, "agreement") for m, s in got.items()}
+    conn = {m: _late(s, "connectivity_final") for m, s in got.items()}
+    n = len(agree["cooperative_sum"])
+    coop_ok = sum(a >= 0.9 for a in agree["cooperative_sum"])
+    ind_ok = sum(a < 0.6 for a in agree["independent"])
+    parts = [f"agreement over the second half of the episodes, per seed (mean): "
+             + "; ".join(f"{m} {', '.join(f'{a:.2f}' for a in v)} ({np.mean(v):.2f})" for m, v in agree.items()),
+             "final connectivity (mean over seeds): "
+             + ", ".join(f"{m} {np.mean(v):.2f}" for m, v in conn.items()),
+             f"cooperative_sum agrees (>= 0.9) in {coop_ok} of {n} seeds; independent stays below 0.6 in "
+             f"{ind_ok} of {len(agree['independent'])}"]
+    note = ("All gains, alpha, gamma, R2, speeds and the safe-place distance are ours (ch5_predator.toml). "
+            "c1_alpha = 100: the network stays mostly connected even when agents disagree, so connectivity "
+            "separates the methods less than agreement does.")
+    if "independent_maf" in got:
+        d = np.mean(agree["cooperative_sum"]) - np.mean(agree["independent_maf"])
+        winner = "Q sharing (cooperative_sum)" if d > 0.05 else ("MAF alone (independent_maf)" if d < -0.05 else
+                                                                "neither: a tie within 0.05")
+        parts.append(f"ablation: independent_maf {np.mean(agree['independent_maf']):.2f} vs cooperative_sum "
+                     f"{np.mean(agree['cooperative_sum']):.2f}, the better: {winner}")
+        note += (" The fair baseline for the cooperative update is independent_maf (the same MAF, no Q sharing): "
+                 "the claim credits (5.4) with agreement that the majority rounds produce.")
+    figs = [_plot_learning(got, "agreement", figdir / "c5_1_agreement.png", "C5.1: agreement per episode"),
+            _plot_learning(got, "connectivity_final", figdir / "c5_1_connectivity.png",
+                           "C5.1: final connectivity per episode")]
+    holds = coop_ok == n and ind_ok == len(agree["independent"])
+    return Verdict("; ".join(parts), bool(holds), figs, note)
+
+
+def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
+    got = _learning(runs)
+    if "cooperative_sum" not in got or "independent" not in got:
+        return None
+    parts, to_zero = [], {}
+    for m, per_seed in got.items():
+        first = np.mean([s["dq_mean"][0] for s in per_seed.values()])
+        last = np.mean([s["dq_mean"][-1] for s in per_seed.values()])
+        reward = max(max(s["reward_final"]) for s in per_seed.values())
+        qmax = max(max(s["q_abs_max"]) for s in per_seed.values())
+        div = sum(bool(s["q_diverged"]) for s in per_seed.values())
+        to_zero[m] = last < 0.1 * first
+        parts.append(f"{m}: mean |dQ| first -> last episode {first:.3g} -> {last:.3g}, max R {reward:.0f}, "
+                     f"max |Q| {qmax:.3g}" + (f", diverged in {div} of {len(per_seed)} seeds" if div else ""))
+    holds = to_zero["cooperative_sum"] and not to_zero["independent"]
+    figs = [_plot_learning(got, "dq_mean", figdir / "c5_2_dq.png", "C5.2: mean |Delta Q| per update, per episode"),
+            _plot_learning(got, "reward_final", figdir / "c5_2_reward.png", "C5.2: global reward R at the end")]
+    return Verdict("; ".join(parts), bool(holds), figs,
+                   "With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
+                   "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
+                   "and uses an all-to-all sum). The dissertation's R = 62 is what a complete 15-agent hexagonal "
+                   "lattice gives (interior agents 6 neighbours, border agents fewer).")
+
+
+register(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following agrees on one safe place by episode "
+               "~3 and keeps connectivity and topology afterwards; independent Q-learning (5.3) does not agree even "
+               "after 100 episodes.", _c5_runs(), _c51))
+register(Claim("C5.2", "Mean Delta-Q goes to zero for cooperative learning, not for independent; the global reward reaches "
+               "a stable maximum for cooperative only.", _c5_runs(), _c52))

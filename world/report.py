@@ -48,7 +48,7 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     specs = specs if specs is not None else run_specs()
     scenarios = [load_scenario(s.scenario, [f"control.law={s.law!r}", *s.overrides,
                                             *(s.quick_overrides if quick else ())]) for s in specs]
-    total = sum(sc.sim.steps for sc in scenarios)
+    total = sum(sc.sim.steps * max(1, len(_seeds(s, quick)) * _episodes(s, quick)) for s, sc in zip(specs, scenarios))
     bar = None if quiet else tqdm(total=total, desc="swarm report --reproduce" + (" --quick" if quick else ""),
                                   unit="step", file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
     dirs = []
@@ -64,6 +64,10 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
                     bar.update(done - last[0])
                     last[0] = done
 
+            if spec.episodes:
+                _reproduce_learning(spec, sc, folder, quick, progress, last)
+                dirs.append(folder)
+                continue
             dash = open_dashboard(sc, folder / "recording.rrd", say=lambda _m: None)
             try:
                 res = run_batch(sc, progress=progress, observers=[dash])
@@ -77,6 +81,45 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
         if bar is not None:
             bar.close()
     return dirs
+
+
+def _seeds(spec: RunSpec, quick: bool) -> tuple[int, ...]:
+    return (spec.quick_seeds or spec.seeds) if quick else spec.seeds
+
+
+def _episodes(spec: RunSpec, quick: bool) -> int:
+    return (spec.quick_episodes or spec.episodes) if quick else spec.episodes
+
+
+def _reproduce_learning(spec: RunSpec, sc, folder: Path, quick: bool, progress, last: list[int]) -> None:
+    """A learning run per seed into ``folder/seed-<s>/``, and ``folder/metrics.json`` over the seeds."""
+    import json
+    import time as _time
+
+    import msgspec
+
+    from world.learn import run_episodes, summary, write_learning_outputs
+
+    seeds, episodes = _seeds(spec, quick), _episodes(spec, quick)
+    t0 = _time.perf_counter()
+    per_seed: dict[str, object] = {}
+    done = [last[0]]
+    for k, seed in enumerate(seeds):
+        sc_s = msgspec.structs.replace(sc, seed=seed)
+        res = run_episodes(sc_s, episodes, progress=lambda e, _t: progress(done[0] + e * sc.sim.steps, 0))
+        done[0] += episodes * sc.sim.steps
+        write_learning_outputs(res, folder / f"seed-{seed}", sc.learning.method, plots=k == 0)
+        s = summary(res.rows)
+        s.update({key: [getattr(r, key) for r in res.rows]
+                  for key in ("agreement", "connectivity_final", "topology_T", "reward_final", "dq_mean", "q_abs_max")})
+        per_seed[str(seed)] = s
+    doc = {"scenario": sc.name, "law": sc.control.law, "method": sc.learning.method, "agents": sc.swarm.n,
+           "steps": sc.sim.steps, "episodes": episodes, "seeds": list(seeds),
+           "wall_s": round(_time.perf_counter() - t0, 1),
+           "reproduce": {"quick": quick, "overrides": list(spec.overrides) + list(spec.quick_overrides if quick else ())},
+           "learning": per_seed}
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def _rel(p: Path, base: Path) -> str:

@@ -7,8 +7,10 @@ from world.cli import main
 
 # C3.1 does not fully reproduce: Algorithm 3 keeps the network connected where (3.1) breaks it,
 # but the damping term leaves 0.46 x the initial distance of overshoot (0.52 without it).
+# C5.2 does not reproduce: with a constant learning rate the mean |Delta Q| plateaus for every method.
 EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "yes", "C3.3": "yes", "C3.4": "yes",
-            "C4.1": "yes"}
+            "C4.1": "yes", "C5.2": "no"}
+REPORTED = ("C5.1",)  # its verdict depends on the seeds; the quick variant runs 2 seeds x 3 episodes
 
 
 def test_reproduce_quick_reports_every_covered_claim(tmp_path):
@@ -19,11 +21,14 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
         row = re.search(rf"^\| {re.escape(claim)} \| (.+) \| (yes|no) \|$", report, re.M)
         assert row, claim
         assert row.group(2) == verdict, (claim, row.group(1))
+    for claim in REPORTED:
+        assert re.search(rf"^\| {re.escape(claim)} \| .+ seeds.+ \| (yes|no) \|$", report, re.M), claim
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", report)
     assert len(pngs) >= 6
     for p in pngs:
         assert (tmp_path / p).stat().st_size > 5000, p
-    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len(run_specs())
+    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes])
+    assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == 4 * 2  # methods x seeds
 
 
 def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
