@@ -479,6 +479,7 @@ def _plot_learning(got: dict[str, dict], key: str, path: Path, title: str) -> Pa
         ax.plot(ep, mean, marker="o", ms=3, label=f"{m} (mean of {arr.shape[0]} seeds)")
         ax.fill_between(ep, arr.min(axis=0), arr.max(axis=0), alpha=0.15)
     ax.set_xlabel("episode")
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_ylabel(key)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 __all__ = ["plot_learning"]
 
@@ -35,6 +36,7 @@ def _episodes_figure(rows, path: Path, method: str) -> None:
             ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("episode")
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
     fig.suptitle(f"swarm learn, method {method}: one point per episode", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
