@@ -184,6 +184,8 @@ class Truth(Msg):
     """Agent velocities [m/s; world frame]."""
     targets: list[list[float]]
     """Per target: position then velocity, flattened ([x, y, (z,) vx, vy, (vz)])."""
+    predators: list[list[float]] = []
+    """Per predator (Chapter 5): position then velocity, flattened like targets ([] while absent)."""
 
 
 class Control(Msg):

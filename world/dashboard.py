@@ -279,7 +279,9 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
         targets = [(np.asarray(t[:dim]), np.asarray(t[dim:2 * dim])) if len(t) >= 2 * dim else None for t in msg.targets]
         tq = targets[0][0] if targets and targets[0] is not None else None
         row = recorder.observe(msg.tick, msg.t_s, q, p, tq)
-        dash.logger.log_frame(Frame(msg.tick, msg.t_s, q, p, targets, row))
+        predators = [(np.asarray(t[:dim]), np.asarray(t[dim:2 * dim])) if len(t) >= 2 * dim else None
+                     for t in msg.predators] or None
+        dash.logger.log_frame(Frame(msg.tick, msg.t_s, q, p, targets, row, predators=predators))
         count[0] += 1
 
     def on_belief(_key: str, payload: bytes) -> None:

@@ -161,11 +161,13 @@ class WorldServer:
             msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators)
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
-    def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths) -> None:
+    def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, sensors=None) -> None:
         truth = target_truth(paths, t_s)
         targets = [np.concatenate(tr).tolist() if tr is not None else [] for tr in truth]
+        predators = [np.concatenate(pr).tolist() if pr is not None else []
+                     for pr in (sensors.predator_truth() if sensors is not None else [])]
         self.tr.put(proto.truth_key(self.run_id), proto.encode(
-            proto.Truth(tick, t_s, list(range(self.n)), q.tolist(), p.tolist(), targets)))
+            proto.Truth(tick, t_s, list(range(self.n)), q.tolist(), p.tolist(), targets, predators)))
 
     async def run(self) -> RunResult:
         sc = self.sc
@@ -191,7 +193,7 @@ class WorldServer:
             if k % sc.sim.record_every == 0:
                 record(res, k, t, q, p, paths, groups=groups.copy(),
                        predators=sensors.predator_truth() if sc.predators else None)
-                self._publish_truth(k, t, q, p, paths)
+                self._publish_truth(k, t, q, p, paths, sensors)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
             self._publish_obs(k, t, obs, centers, radii, live)
@@ -214,7 +216,7 @@ class WorldServer:
                 self.progress(k + 1, steps)
         record(res, steps, steps * dt, q, p, paths, groups=groups.copy(),
                predators=sensors.predator_truth() if sc.predators else None)
-        self._publish_truth(steps, steps * dt, q, p, paths)
+        self._publish_truth(steps, steps * dt, q, p, paths, sensors)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
         res.extra["ticks_per_s"] = round(steps / res.wall_s, 2)

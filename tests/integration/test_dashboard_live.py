@@ -20,7 +20,8 @@ async def test_live_dashboard_logs_truth_and_beliefs_until_the_world_stops(route
         for k in range(5):
             q = [[float(i * 7 + k), 1.0] for i in range(3)]
             tr.put(proto.truth_key("live1"), proto.encode(proto.Truth(k, 0.002 * k, [0, 1, 2], q, [[0.0, 0.0]] * 3,
-                                                                      [[50.0, 295.0, 35.0, 0.0]])))
+                                                                      [[50.0, 295.0, 35.0, 0.0]],
+                                                                      [[80.0 - k, 0.0, -40.0, 0.0]])))
             tr.put(proto.belief_key("live1", 1), proto.encode(proto.Belief(k, 1, [7.0, 1.0], 2, None, 0, {"d_i": 7.5})))
             await asyncio.sleep(0.05)
         tr.put(proto.ctl_key("live1"), proto.encode(proto.Control("stop", -1)))
@@ -28,3 +29,4 @@ async def test_live_dashboard_logs_truth_and_beliefs_until_the_world_stops(route
     dash.close()
     assert frames == 5
     assert (tmp_path / "recording.rrd").stat().st_size > 1000
+

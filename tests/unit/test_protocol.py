@@ -248,3 +248,13 @@ def test_key_parsers():
 def test_bad_key_parts_rejected(call):
     with pytest.raises(ValueError):
         call()
+
+
+def test_truth_and_obs_carry_predators_and_stay_readable_without_them():
+    """Chapter 5 added optional trailing fields; a message without them still decodes."""
+    t = decode("truth", encode(Truth(3, 0.1, [0], [[0.0, 0.0]], [[0.0, 0.0]], [], [[80.0, 1.0, -40.0, 0.0], []])))
+    assert t.predators == [[80.0, 1.0, -40.0, 0.0], []]
+    legacy = msgspec.msgpack.encode(["Truth", 3, 0.1, [0], [[0.0, 0.0]], [[0.0, 0.0]], []])
+    assert decode("truth", legacy).predators == []
+    o = decode("obs", msgspec.msgpack.encode(["Obs", 1, 2, 0.0, [0.0, 0.0], [0.0, 0.0], [], [], []]))
+    assert o.predators == [] and o.episode == 0
