@@ -1,4 +1,4 @@
-"""The claims of ../shared/CLAIMS.md as checks over run folders: a registry that chapters extend.
+"""The claims of docs/claims.md as checks over run folders: a registry that chapters extend.
 
 A `Claim` names the runs it needs (scenario, law, overrides) and a check: a function over
 the loaded runs (and a folder for its figures) returning a `Verdict` -- our figure as text,

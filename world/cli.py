@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     dash.add_argument("--keep-after-stop", action="store_true", help="do not end when the world broadcasts stop")
     _add_dashboard_args(dash, default_serve=True)
 
-    rep = sub.add_parser("report", help="figures and report.md comparing run folders with CLAIMS.md")
+    rep = sub.add_parser("report", help="figures and report.md comparing run folders with the claims of docs/claims.md")
     rep.add_argument("dirs", nargs="*", type=Path, help="run folders (or folders holding them)")
     rep.add_argument("--out", type=Path, default=None, help="report folder (default report/ or the --reproduce folder)")
     rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")

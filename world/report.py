@@ -1,4 +1,4 @@
-"""`swarm report`: figures (PNG) and report.md comparing run folders with ../shared/CLAIMS.md.
+"""`swarm report`: figures (PNG) and report.md comparing run folders with the claims of docs/claims.md.
 
 ``build_report(dirs, out)`` loads every run folder (metrics.json, timeseries.csv) found in or
 under ``dirs``, runs each registered claim check (world/claims.py) and writes, for every
@@ -155,7 +155,7 @@ def build_report(dirs: list[Path], out: Path, quick: bool = False, wall_s: float
             details += [f"*Note.* {verdict.note}", ""]
         details += [f"![{claim.id}]({_rel(f, out)})" for f in verdict.figures] + [""]
     if not covered:
-        lines.append("| - | the given folders cover no claim of CLAIMS.md | - |")
+        lines.append("| - | the given folders cover no claim of docs/claims.md | - |")
     lines += ["", *details, "## Runs", "", "| folder | scenario | law | agents | steps | wall [s] | overrides |",
               "|---|---|---|---|---|---|---|"]
     for r in runs:
