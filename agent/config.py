@@ -25,7 +25,7 @@ import msgspec
 from agent.control.decide import DecideConfig
 from agent.control.flocking import FlockingParams, gains_of
 from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
-from agent.core.radio import LinkLoss, MessageLoss, build_radio_model
+from agent.core.radio import LinkLoss, MessageLoss, build_radio_model, partition_problem
 from agent.core.rng import agent_rng
 from agent.learning.params import LearningParams
 
@@ -159,20 +159,9 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
             raise ConfigError("partition.method: sggp runs its rounds in lockstep only (clock = 'lockstep')")
         if self.listen_radius_m is not None and self.listen_radius_m < self.comm_m:
             raise ConfigError(f"listen_radius_m: must be >= the comm range ({self.comm_m:g} m)")
-        for idx, sp in enumerate(self.radio.partitions):
-            key = f"radio.partitions[{idx}]"
-            if sp.end_s <= sp.start_s:
-                raise ConfigError(f"{key}.end_s: must be after start_s")
-            if (sp.ids is None) == (sp.point_m is None):
-                raise ConfigError(f"{key}: give either ids or point_m + normal_m")
-            if sp.ids is not None and any(not 0 <= i < self.n_agents for i in sp.ids):
-                raise ConfigError(f"{key}.ids: ids must be in 0..{self.n_agents - 1}")
-            if sp.point_m is not None:
-                if sp.normal_m is None:
-                    raise ConfigError(f"{key}.normal_m: required with point_m")
-                for f in ("point_m", "normal_m"):
-                    if len(getattr(sp, f)) != self.dim:
-                        raise ConfigError(f"{key}.{f}: expected {self.dim} components")
+        problem = partition_problem(self.radio.partitions, self.n_agents, self.dim)
+        if problem is not None:
+            raise ConfigError(problem)
 
     @property
     def comm_m(self) -> float:

@@ -25,7 +25,7 @@ import msgspec
 from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict
 from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
-from agent.core.radio import LinkLoss, RadioPartition
+from agent.core.radio import LinkLoss, RadioPartition, partition_problem
 from agent.learning.params import LearningParams
 
 __all__ = [
@@ -347,19 +347,9 @@ def _validate_noisy(sc: Scenario) -> None:
     """Chapter 4 keys: radio partitions, no delay yet (the Shrink design range: LawConfig.check)."""
     if sc.radio.delay_ticks:
         raise ScenarioError("radio.delay_ticks: message delay is not modelled in any engine yet; use 0")
-    for idx, sp in enumerate(sc.radio.partitions):
-        if sp.end_s <= sp.start_s:
-            raise ScenarioError(f"radio.partitions[{idx}].end_s: must be after start_s")
-        if (sp.ids is None) == (sp.point_m is None):
-            raise ScenarioError(f"radio.partitions[{idx}]: give either ids or point_m + normal_m")
-        if sp.ids is not None and any(not 0 <= i < sc.swarm.n for i in sp.ids):
-            raise ScenarioError(f"radio.partitions[{idx}].ids: ids must be in 0..{sc.swarm.n - 1}")
-        if sp.point_m is not None:
-            if sp.normal_m is None:
-                raise ScenarioError(f"radio.partitions[{idx}].normal_m: required with point_m")
-            for f in ("point_m", "normal_m"):
-                if len(getattr(sp, f)) != sc.sim.dim:
-                    raise ScenarioError(f"radio.partitions[{idx}].{f}: expected {sc.sim.dim} components")
+    problem = partition_problem(sc.radio.partitions, sc.swarm.n, sc.sim.dim)
+    if problem is not None:
+        raise ScenarioError(problem)
 
 
 def apply_override(data: dict[str, Any], assignment: str) -> None:

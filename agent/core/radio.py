@@ -26,7 +26,8 @@ import numpy as np
 
 from agent.control.flocking import Edges
 
-__all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG", "RadioPartition", "LinkLoss", "build_radio_model"]
+__all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG", "RadioPartition", "LinkLoss", "build_radio_model",
+           "partition_problem"]
 
 LOSS_TAG = 0x4C055
 """World stream tag of the lockstep loss draws (seeded with (seed, LOSS_TAG, tick))."""
@@ -114,6 +115,26 @@ class RadioModel:
             u = np.random.default_rng([self.seed, LOSS_TAG, tick]).random(edges.i.size)
             keep &= u >= p
         return Edges(edges.i[keep], edges.j[keep])
+
+
+def partition_problem(partitions: list[RadioPartition], n_agents: int, dim: int) -> str | None:
+    """The first thing wrong with ``[[radio.partitions]]`` as a one-line message naming the key,
+    or None (one rule set for the scenario and the agent config)."""
+    for idx, sp in enumerate(partitions):
+        key = f"radio.partitions[{idx}]"
+        if sp.end_s <= sp.start_s:
+            return f"{key}.end_s: must be after start_s"
+        if (sp.ids is None) == (sp.point_m is None):
+            return f"{key}: give either ids or point_m + normal_m"
+        if sp.ids is not None and any(not 0 <= i < n_agents for i in sp.ids):
+            return f"{key}.ids: ids must be in 0..{n_agents - 1}"
+        if sp.point_m is not None:
+            if sp.normal_m is None:
+                return f"{key}.normal_m: required with point_m"
+            for f in ("point_m", "normal_m"):
+                if len(getattr(sp, f)) != dim:
+                    return f"{key}.{f}: expected {dim} components"
+    return None
 
 
 def build_radio_model(range_m: float, link: LinkLoss, seed: int) -> RadioModel:
