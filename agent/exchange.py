@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.control.decide import global_com
 from agent.control.flocking import Edges
 from agent.control.target_info import TargetBeliefs
 from agent.protocol import RoundMsg, Values
@@ -104,7 +105,7 @@ def answer_batch(ex: Exchange, edges: Edges) -> Any:
     """
     match ex:
         case States(q=q, p=p, sent=sent, everyone=everyone):
-            gcom = (q.mean(axis=0), p.mean(axis=0)) if everyone else None
+            gcom = global_com(q, p) if everyone else None
             return Neighbourhood(np.arange(len(q)), q, p, sent, edges, gcom)
         case DenseRound(values=values):
             return values

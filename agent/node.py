@@ -115,13 +115,10 @@ class Node:
 
     def _seed_q_table(self, table: np.ndarray) -> None:
         """Start the learning law from a trained table (its per-episode state starts afresh)."""
-        import msgspec
+        from agent.learning.predator import learned_memory
 
-        from agent.learning.predator import fresh_memory
-
-        lp = self.s.decide.learning
-        mem = fresh_memory(1, self.s.dim, lp, None, -1, lp.max_neighbours_for(self.s.n_agents))
-        self.rows.memory["predator_avoidance"] = msgspec.structs.replace(mem, q=table[None].copy())
+        self.rows.memory["predator_avoidance"] = learned_memory(table[None], self.s.dim, self.s.decide.learning,
+                                                                self.s.n_agents)
 
     # ------------------------------------------------------------------ wiring
     def start(self) -> None:
@@ -279,35 +276,30 @@ class Node:
                 t.cancel()
 
     # ------------------------------------------------------------------ answering the tick plan
+    def _seen(self, seen: list[proto.TargetSeen], count: int) -> Sensed:
+        """One row of a sensed table (targets or predators) from the obs list; indices outside
+        0..count-1 are ignored."""
+        mask = np.zeros((1, count), dtype=bool)
+        pos = np.zeros((1, count, self.s.dim))
+        vel = np.zeros((1, count, self.s.dim))
+        for one in seen:
+            if 0 <= one.target < count:
+                mask[0, one.target] = True
+                pos[0, one.target] = one.pos_m
+                vel[0, one.target] = one.vel_mps
+        return Sensed(mask, pos, vel)
+
     def _sensing(self, obs: proto.Obs) -> Sensing:
         s = self.s
-        m, dim = s.n_targets, s.dim
-        mask = np.zeros((1, m), dtype=bool)
-        pos = np.zeros((1, m, dim))
-        vel = np.zeros((1, m, dim))
-        for seen in obs.targets:
-            if 0 <= seen.target < m:
-                mask[0, seen.target] = True
-                pos[0, seen.target] = seen.pos_m
-                vel[0, seen.target] = seen.vel_mps
+        dim = s.dim
         if obs.obstacles:
             centers = np.array([o.center_m for o in obs.obstacles], dtype=float)
             radii = np.array([o.radius_m for o in obs.obstacles], dtype=float)
         else:
             centers, radii = np.zeros((0, dim)), np.zeros(0)
-        predators = None
-        if s.n_predators:
-            pm = np.zeros((1, s.n_predators), dtype=bool)
-            pp = np.zeros((1, s.n_predators, dim))
-            pv = np.zeros((1, s.n_predators, dim))
-            for seen in obs.predators:
-                if 0 <= seen.target < s.n_predators:
-                    pm[0, seen.target] = True
-                    pp[0, seen.target] = seen.pos_m
-                    pv[0, seen.target] = seen.vel_mps
-            predators = Sensed(pm, pp, pv)
+        predators = self._seen(obs.predators, s.n_predators) if s.n_predators else None
         return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
-                       Sensed(mask, pos, vel), centers, radii, predators, obs.episode)
+                       self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode)
 
     @staticmethod
     def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:

@@ -19,6 +19,7 @@ from typing import Callable
 import msgspec
 import numpy as np
 
+from agent.learning.predator import agreement, learned_memory
 from agent.learning.topology import topology_step
 from world.batch import RunResult, run_batch
 from world.scenario import Obstacle, Scenario
@@ -99,13 +100,12 @@ def _episode_row(e: int, res: RunResult, sc: Scenario, wall: float) -> EpisodeRo
     reward = float(sum(min(len(s), sc.learning.reward_cap) for s in final_sets))
     summary = res.recorder.summary()
     if mem is not None:
-        act = mem.action[mem.action >= 0]
-        agreement = float(np.bincount(act).max() / len(mem.action)) if act.size else 0.0
+        agree = agreement(mem.action)
         dq = float(mem.dq_sum.sum() / max(1, int(mem.updates.sum())))
         qmax, div, rounds = mem.q_abs_max, mem.diverged, mem.maf_rounds
     else:
-        agreement, dq, qmax, div, rounds = 0.0, 0.0, 0.0, False, 0
-    return EpisodeRow(e, agreement, float(summary["connectivity_final"]), float(summary["connectivity_min"]),
+        agree, dq, qmax, div, rounds = 0.0, 0.0, 0.0, False, 0
+    return EpisodeRow(e, agree, float(summary["connectivity_final"]), float(summary["connectivity_min"]),
                       int(total_t), reward, dq, float(qmax), bool(div), int(rounds), round(wall, 3))
 
 
@@ -115,15 +115,13 @@ def run_episodes(sc: Scenario, episodes: int, progress: Callable[[int, int], Non
     out = LearnResult(sc)
     rows = None
     if q0 is not None:
-        from agent.learning.predator import LearningMemory, fresh_memory
         from agent.tick import Rows
 
         rows = Rows.start(np.arange(sc.swarm.n), sc.sim.dim)
-        mem: LearningMemory = fresh_memory(sc.swarm.n, sc.sim.dim, sc.learning, None, -1,
-                                           sc.learning.max_neighbours_for(sc.swarm.n))
-        if mem.q.shape != q0.shape:
-            raise ValueError(f"--load-q: tables of shape {q0.shape}, this scenario needs {mem.q.shape}")
-        rows.memory["predator_avoidance"] = msgspec.structs.replace(mem, q=q0.copy())
+        try:
+            rows.memory["predator_avoidance"] = learned_memory(q0, sc.sim.dim, sc.learning, sc.swarm.n)
+        except ValueError as exc:
+            raise ValueError(f"--load-q: {exc}") from None
     for e in range(episodes):
         sc_e = episode_scenario(sc, e)
         t0 = time.perf_counter()

@@ -45,6 +45,7 @@ __all__ = [
     "beta_term",
     "tracking_term",
     "local_com",
+    "alpha_neighbours",
     "row_sum",
 ]
 
@@ -206,6 +207,12 @@ def _alpha_edges(q: np.ndarray, e: Edges, prm: FlockingParams) -> tuple[np.ndarr
     z = q[e.j] - q[e.i]
     dist = np.sqrt(np.einsum("ek,ek->e", z, z))
     return z, dist <= prm.r_m
+
+
+def alpha_neighbours(q: np.ndarray, e: Edges, prm: FlockingParams) -> Edges:
+    """The edges of ``e`` within the interaction range r: the alpha-neighbours N_i^alpha (2.23)."""
+    _, mask = _alpha_edges(q, e, prm)
+    return Edges(e.i[mask], e.j[mask])
 
 
 def alpha_term(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> np.ndarray:

@@ -41,7 +41,9 @@ import logging
 import msgspec
 import numpy as np
 
-from agent.control.flocking import Edges, LawInputs, alpha_term, beta_term, local_com, tracking_term
+from agent.control.flocking import (
+    Edges, LawInputs, alpha_neighbours, alpha_term, beta_term, local_com, tracking_term,
+)
 from agent.control.law import LawBase, Needs
 from agent.exchange import DenseRound, SparseRound
 from agent.learning.maf import maf_round
@@ -52,8 +54,8 @@ from agent.learning.qlearning import (
 from agent.learning.safe_places import safe_places
 from agent.protocol import RoundMsg, Values, register_round
 
-__all__ = ["AlertValues", "QValues", "MafMsg", "LearningMemory", "fresh_memory", "PREDATOR_LAWS", "ALERT", "Q",
-           "MAF"]
+__all__ = ["AlertValues", "QValues", "MafMsg", "LearningMemory", "fresh_memory", "learned_memory", "agreement",
+           "PREDATOR_LAWS", "ALERT", "Q", "MAF"]
 
 log = logging.getLogger("swarm.learning")
 
@@ -117,10 +119,19 @@ def fresh_memory(n: int, dim: int, lp, q: np.ndarray | None, episode: int, max_n
                           dq_sum=np.zeros(n), updates=np.zeros(n, dtype=np.int64))
 
 
-def _alpha_edges(x: LawInputs, r_m: float) -> Edges:
-    z = x.q[x.edges.j] - x.q[x.edges.i]
-    close = np.sqrt(np.einsum("ek,ek->e", z, z)) <= r_m
-    return Edges(x.edges.i[close], x.edges.j[close])
+def learned_memory(q: np.ndarray, dim: int, lp, n_agents: int) -> LearningMemory:
+    """Memory that starts from learned tables ``q`` (n, S, A); the per-episode state starts afresh
+    at the first tick (episode -1 never matches). ValueError if the tables do not fit ``lp``."""
+    mem = fresh_memory(len(q), dim, lp, None, -1, lp.max_neighbours_for(n_agents))
+    if mem.q.shape != q.shape:
+        raise ValueError(f"Q tables of shape {q.shape}; this configuration needs {mem.q.shape}")
+    return msgspec.structs.replace(mem, q=np.array(q, dtype=float))
+
+
+def agreement(action: np.ndarray) -> float:
+    """Largest share of the agents (all of them counted) that chose one safe place; 0 if none chose."""
+    chosen = action[action >= 0]
+    return float(np.bincount(chosen).max() / len(action)) if chosen.size else 0.0
 
 
 class _PredatorAvoidance(LawBase):
@@ -142,7 +153,7 @@ class _PredatorAvoidance(LawBase):
         mem = memory
         sensed = x.predators.mask if x.predators is not None else np.zeros((n, 0), dtype=bool)
         n_p = sensed.sum(axis=1)
-        ae = _alpha_edges(x, prm.r_m)
+        ae = alpha_neighbours(x.q, x.edges, prm)
         deg = np.bincount(ae.i, minlength=n)[:n]
 
         # 1. alert: generate where needed, then adopt the freshest set heard (one hop per tick)
@@ -297,9 +308,7 @@ class _PredatorAvoidance(LawBase):
     def columns(self, memory: LearningMemory | None) -> dict[str, float]:
         if memory is None:
             return {}
-        act = memory.action[memory.action >= 0]
-        agree = float(np.bincount(act).max() / len(memory.action)) if act.size else 0.0
-        return {"agreement": agree, "q_abs_max": memory.q_abs_max, "maf_rounds": float(memory.maf_rounds)}
+        return {"agreement": agreement(memory.action), "q_abs_max": memory.q_abs_max, "maf_rounds": float(memory.maf_rounds)}
 
     def belief(self, memory: LearningMemory | None) -> dict[str, float]:
         if memory is None:
