@@ -143,11 +143,14 @@ def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, 
     if cfg.belief_timeout_ticks is not None:
         beliefs.forget(beliefs.known & (k - beliefs.stamp > cfg.belief_timeout_ticks))
     t_q, t_p = beliefs.at(k, cfg.dt_s)
+    memory = rows.memory.get(name)
+    if memory is None:
+        memory = law.init_memory(n)
     x = LawInputs(q=nb.q, p=nb.p, edges=nb.edges, n_out=n, target_q=t_q, target_p=t_p,
                   target_known=beliefs.known, obstacle_centers=s.obstacle_centers,
                   obstacle_radii=s.obstacle_radii, global_com=nb.global_com, tick=k, ids=nb.ids,
                   predators=s.predators, episode=s.episode,
-                  memory=rows.memory.get(name, law.init_memory(n)),
+                  memory=memory,
                   rng=RowRng(cfg.seed, rows.ids, name) if law.needs.rng else None)
     memory = yield from law.exchange(x, cfg, x.memory, x.rng)
     if memory is not None:

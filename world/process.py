@@ -32,6 +32,12 @@ log = logging.getLogger("swarm.world")
 Progress = Callable[[int, int], None]
 
 
+def _seen(sensed, i: int) -> list[proto.TargetSeen]:
+    """Agent i's row of a sensed table (targets or predators) as obs entries."""
+    return [proto.TargetSeen(int(m), sensed.pos_m[i, m].tolist(), sensed.vel_mps[i, m].tolist())
+            for m in np.flatnonzero(sensed.mask[i])]
+
+
 class StartupError(RuntimeError):
     """Some agents never came up."""
 
@@ -146,26 +152,21 @@ class WorldServer:
         sensed = obs.sensed
         for i in live:
             links = [j for j in edges.j[bounds[i]:bounds[i + 1]].tolist() if j in live_set]
-            targets = [proto.TargetSeen(int(m), sensed.pos_m[i, m].tolist(), sensed.vel_mps[i, m].tolist())
-                       for m in np.flatnonzero(sensed.mask[i])]
+            targets = _seen(sensed, i)
             seen = []
             if len(radii):
                 clear = np.linalg.norm(centers - obs.q[i], axis=1) - radii
                 seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
-            predators = []
-            if obs.predators is not None:
-                pr = obs.predators
-                predators = [proto.TargetSeen(int(m), pr.pos_m[i, m].tolist(), pr.vel_mps[i, m].tolist())
-                             for m in np.flatnonzero(pr.mask[i])]
+            predators = _seen(obs.predators, i) if obs.predators is not None else []
             msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators)
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
-    def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, sensors=None) -> None:
+    def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
+        """``predators``: ``Sensors.predator_truth()`` (None: the scenario has none)."""
         truth = target_truth(paths, t_s)
         targets = [np.concatenate(tr).tolist() if tr is not None else [] for tr in truth]
-        predators = [np.concatenate(pr).tolist() if pr is not None else []
-                     for pr in (sensors.predator_truth() if sensors is not None else [])]
+        predators = [np.concatenate(pr).tolist() if pr is not None else [] for pr in predators or []]
         self.tr.put(proto.truth_key(self.run_id), proto.encode(
             proto.Truth(tick, t_s, list(range(self.n)), q.tolist(), p.tolist(), targets, predators)))
 
@@ -191,9 +192,9 @@ class WorldServer:
         for k in range(steps):
             t = k * dt
             if k % sc.sim.record_every == 0:
-                record(res, k, t, q, p, paths, groups=groups.copy(),
-                       predators=sensors.predator_truth() if sc.predators else None)
-                self._publish_truth(k, t, q, p, paths, sensors)
+                pred = sensors.predator_truth() if sc.predators else None
+                record(res, k, t, q, p, paths, groups=groups.copy(), predators=pred)
+                self._publish_truth(k, t, q, p, paths, pred)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
             self._publish_obs(k, t, obs, centers, radii, live)
@@ -214,9 +215,9 @@ class WorldServer:
             q, p = integrate(q, p, u, dt)
             if self.progress is not None:
                 self.progress(k + 1, steps)
-        record(res, steps, steps * dt, q, p, paths, groups=groups.copy(),
-               predators=sensors.predator_truth() if sc.predators else None)
-        self._publish_truth(steps, steps * dt, q, p, paths, sensors)
+        pred = sensors.predator_truth() if sc.predators else None
+        record(res, steps, steps * dt, q, p, paths, groups=groups.copy(), predators=pred)
+        self._publish_truth(steps, steps * dt, q, p, paths, pred)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
         res.extra["ticks_per_s"] = round(steps / res.wall_s, 2)
