@@ -22,6 +22,7 @@ import numpy as np
 from agent.learning.predator import agreement, learned_memory
 from agent.learning.topology import topology_step
 from world.batch import RunResult, run_batch
+from world.radio import link_edges, neighbour_lists
 from world.scenario import Obstacle, Scenario
 
 __all__ = ["EpisodeRow", "LearnResult", "episode_scenario", "run_episodes", "write_learning_outputs"]
@@ -77,13 +78,8 @@ class LearnResult:
 
 
 def _neighbour_sets(q: np.ndarray, r_m: float) -> list[set[int]]:
-    from scipy.spatial import cKDTree
-
-    out: list[set[int]] = [set() for _ in range(len(q))]
-    for i, j in cKDTree(q).query_pairs(r_m):
-        out[i].add(j)
-        out[j].add(i)
-    return out
+    """Each agent's alpha-neighbours (true positions, within r): the sets 5.5.3's T compares."""
+    return [set(js) for js in neighbour_lists(link_edges(q, r_m), len(q))]
 
 
 def _episode_row(e: int, res: RunResult, sc: Scenario, wall: float) -> EpisodeRow:
