@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 __all__ = [
     "AgentConfig", "AgentControl", "LawConfig", "SchedulePhase", "PartitionSpec", "ConfigError", "CELL_MARGIN",
     "node_settings", "decide_config", "message_loss", "load_agent_config", "parse_agent_config",
-    "dump_agent_config", "apply_override", "convert_strict",
+    "dump_agent_config", "apply_override", "convert_strict", "toml_with_overrides",
 ]
 
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
@@ -274,15 +274,20 @@ def convert_strict(data: dict[str, Any], typ: type) -> Any:
         raise ConfigError(_msgspec_key(msg)) from None
 
 
-def parse_agent_config(text: str, overrides: list[str] = (), source: str = "agent config") -> AgentConfig:
-    """An AgentConfig from TOML text, after ``--set`` style overrides."""
+def toml_with_overrides(text: str, overrides: list[str], source: str) -> dict[str, Any]:
+    """TOML text as a dict after ``--set`` style overrides; ConfigError naming ``source`` or the key."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: invalid TOML: {exc}") from None
     for assignment in overrides:
         apply_override(data, assignment)
-    return convert_strict(data, AgentConfig)
+    return data
+
+
+def parse_agent_config(text: str, overrides: list[str] = (), source: str = "agent config") -> AgentConfig:
+    """An AgentConfig from TOML text, after ``--set`` style overrides."""
+    return convert_strict(toml_with_overrides(text, list(overrides), source), AgentConfig)
 
 
 def load_agent_config(path: str | Path, overrides: list[str] = ()) -> AgentConfig:

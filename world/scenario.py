@@ -15,14 +15,13 @@ agent's config.
 from __future__ import annotations
 
 import math
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import msgspec
 
-from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict
+from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict, toml_with_overrides
 from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
 from agent.core.radio import LinkLoss, RadioPartition, partition_problem
@@ -380,11 +379,9 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
     """Load a named scenario (package data) or a TOML path, apply overrides, validate."""
     text, _ = _read(name_or_path)
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{name_or_path}: invalid TOML: {exc}") from None
-    for assignment in overrides:
-        apply_override(data, assignment)
+        data = toml_with_overrides(text, list(overrides), name_or_path)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     if "noise" in data:
         raise ScenarioError("noise: unknown key (noise.sigma and noise.bound are aliases of `swarm sweep --grid` "
                             "only; in a scenario set the sensing.noise_* keys)")

@@ -15,7 +15,7 @@ Obstacle terms are accumulated obstacle by obstacle for the same reason.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Annotated, Any, Callable
 
