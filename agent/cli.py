@@ -95,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--q-table", metavar="FILE", default=None,
                     help="learned Q table to start from (law predator_avoidance): an agent-<id>.npy from "
                          "`swarm learn`'s q/ folder, or that folder (each actor loads its own id)")
+    ap.add_argument("--save-q", metavar="DIR", default=None,
+                    help="when the run stops, write each actor's learned Q table as DIR/agent-<id>.npy "
+                         "(law predator_avoidance; what --q-table loads)")
     ap.add_argument("--log-level", default="WARNING")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -114,6 +117,10 @@ def main(argv: list[str] | None = None) -> int:
         settings = [node_settings(cfg, args.run, i) for i in ids]
         if args.q_table is not None:
             settings = [replace(s, q_table=load_q_table(args.q_table, s.id, cfg)) for s in settings]
+        if args.save_q is not None:
+            if cfg.control.law != "predator_avoidance":
+                raise ValueError(f"--save-q: the law is {cfg.control.law!r}; only predator_avoidance learns a Q table")
+            settings = [replace(s, save_q=args.save_q) for s in settings]
     except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids or --q-table
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ import asyncio
 import logging
 import threading
 import time
+from pathlib import Path
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from typing import Any, Callable, Literal
@@ -76,6 +77,8 @@ class NodeSettings:
     n_predators: int = 0
     """Predators in the scenario (Chapter 5): the size of the node's predator table."""
     q_table: object | None = None
+    save_q: str | None = None
+    """Directory where the node writes its learned table (``agent-<id>.npy``) when it stops."""
     """Chapter 5: a learned (S, A) Q table the node starts from (``swarm-agent --q-table``)."""
     message_loss: object | None = None
     """Realtime: an ``agent.core.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
@@ -95,6 +98,8 @@ class Node:
         self.dead_drops = 0
         self.tick = -2
         self._last_obs_tick = -2
+        self.episode = -1
+        """The learning episode of the last tick this node ran (-1: none yet)."""
         self.rows = Rows.start(np.array([s.id]), s.dim, s.partition)
         if s.q_table is not None:
             self._seed_q_table(np.asarray(s.q_table, dtype=float))
@@ -402,9 +407,13 @@ class Node:
         self._update_cells(obs.pos_m)
         if s.message_loss is not None:
             s.message_loss.own_pos = np.asarray(obs.pos_m, dtype=float)
-        if k < 0:  # start-up handshake: subscriptions are declared before this ack leaves
+        if k < 0 or obs.handshake:
+            # A run's or an episode's start-up handshake: the subscriptions are declared before
+            # this ack leaves; the stats before it report the episode that just ended.
+            self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats()))
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             return
+        self.episode = obs.episode
         gen = plan(s.decide, self.rows, self._sensing(obs))
         reply = None
         while True:
@@ -438,7 +447,8 @@ class Node:
             id=self.s.id, sent=dict(self.sent), received=dict(self.received),
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
-            partition=self._partition_counts(),
+            partition=self._partition_counts(), episode=self.episode,
+            law=get_law(self.s.decide.law).belief(self.rows.memory.get(self.s.decide.law)),
         )
 
     def _partition_counts(self) -> dict[str, int]:
@@ -459,6 +469,18 @@ class Node:
         while (obs := await self._obs.get()) is not None:
             await self.step(obs)
         self.tr.put(proto.stats_key(self.s.run, self.s.id), proto.encode(self.stats()))
+        if self.s.save_q is not None:
+            self.save_q_table(self.s.save_q)
+
+    def save_q_table(self, folder: str) -> None:
+        """Write the learned table as ``folder/agent-<id>.npy`` (``swarm-agent --q-table`` reads it)."""
+        mem = self.rows.memory.get("predator_avoidance")
+        if mem is None:
+            log.warning("--save-q: agent %d has no learned table (law %s)", self.s.id, self.s.decide.law)
+            return
+        path = Path(folder)
+        path.mkdir(parents=True, exist_ok=True)
+        np.save(path / f"agent-{self.s.id}.npy", mem.q[0])
 
 
 class Host:

@@ -110,6 +110,9 @@ class Obs(Msg):
     """Predators within the predator detection range R2 (Chapter 5; ``target`` = predator index)."""
     episode: int = 0
     """Learning episode this tick belongs to (Chapter 5; 0 outside episode runs)."""
+    handshake: bool = False
+    """An episode's start-up handshake: subscribe around ``pos_m``, report ``Stats``, ack with a
+    zero ``Cmd`` of this tick; no control. (Tick -1 of a run is always one.)"""
 
 
 class State(Msg):
@@ -534,7 +537,8 @@ def cells_covering(pos_m: Sequence[float], half_width_m: float, side_m: float) -
 # --------------------------------------------------------------------------- run statistics
 
 class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    """Agent -> world on ``agent/<id>/stats`` when the run stops: its message counters."""
+    """Agent -> world on ``agent/<id>/stats`` at every handshake and when the run stops: its
+    message counters so far and its law's report of the episode it last ran."""
 
     id: int
     sent: dict[str, int]
@@ -551,6 +555,11 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """Neighbours dropped from a round because their liveliness token vanished."""
     partition: dict[str, int] = {}
     """Partition protocol counters: events, rounds, messages, joined (0/1), seed (0/1)."""
+    episode: int = -1
+    """The learning episode ``law`` describes (-1: no learning law memory yet)."""
+    law: dict[str, float] = {}
+    """The law's per-agent report of that episode (``LawBase.belief``): sent with every
+    handshake (the episode just ended) and at the stop."""
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)
@@ -562,6 +571,10 @@ def stats_key(run: str, id: int) -> str:
 
 def stats_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/stats"
+
+
+def belief_sub(run: str) -> str:
+    return f"{_root(run)}/agent/*/belief"
 
 
 def cmd_sub(run: str) -> str:

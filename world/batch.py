@@ -45,6 +45,9 @@ class Frame:
     """(n,) target/group index per agent, when groups exist."""
     predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None
     """(q, p) per predator, None while absent (Chapter 5; None: the scenario has none)."""
+    law: list[dict[str, float]] | None = None
+    """Each agent's report of its law state (``LawBase.belief``: e.g. Chapter 5's chosen safe
+    place and the safe places it knows), when the engine has them (None: it has not)."""
 
 
 Observer = Callable[[Frame], None]
@@ -98,7 +101,9 @@ def make_recorder(sc: Scenario) -> Recorder:
 
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath],
            extra: dict[str, float] | None = None, groups: np.ndarray | None = None,
-           predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None) -> None:
+           predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
+           law: Callable[[], list[dict[str, float]] | None] | None = None) -> None:
+    """Record one step; ``law``: gives each agent's law report, asked only when observers listen."""
     truth = target_truth(paths, t_s)
     active = [tr for tr in truth if tr is not None]
     tq = active[0][0] if active else None  # CoM error against the lowest-index present target
@@ -119,9 +124,24 @@ def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, 
         res.predators.append([None if tr is None else tr[0].tolist() for tr in predators])
     if res.observers:
         frame = Frame(step, t_s, q.copy(), p.copy(), truth, row, None if groups is None else np.asarray(groups).copy(),
-                      predators)
+                      predators, law() if law is not None else None)
         for obs in res.observers:
             obs(frame)
+
+
+def law_reports(cfg: DecideConfig, rows: Rows, tick: int) -> Callable[[], list[dict[str, float]] | None]:
+    """Every row's report of the law that runs at ``tick`` (for observers: the dashboard)."""
+    from agent.control.registry import get_law
+
+    def reports() -> list[dict[str, float]] | None:
+        name = cfg.law_at(max(tick, 0))
+        memory = rows.memory.get(name)
+        if memory is None:
+            return None
+        law = get_law(name)
+        return [law.belief(memory, i) for i in range(len(rows.ids))]
+
+    return reports
 
 
 def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
@@ -141,15 +161,19 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
 
 def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool = True,
               q0: np.ndarray | None = None, p0: np.ndarray | None = None,
-              observers: list[Observer] = (), rows: Rows | None = None, episode: int = 0) -> RunResult:
+              observers: list[Observer] = (), rows: Rows | None = None, episode: int = 0,
+              tick0: int = 0, cfg: DecideConfig | None = None) -> RunResult:
     """Run ``sc.sim.steps`` lockstep ticks; record every ``sim.record_every`` and the last.
 
     ``rows``: the agents' state to start from (e.g. learned Q tables from a previous episode);
-    ``episode``: the learning episode (Chapter 5: the predators' spawn bearings, the law's reset).
+    ``episode``: the learning episode (Chapter 5: the predators' spawn bearings, the law's reset);
+    ``tick0``: the agents' tick number of step 0 (episodes continue the numbering, as on the
+    wire); ``cfg``: the agents' configuration when it is not ``sc``'s own (episodes: the agents
+    keep the run's configuration while the world draws each episode anew).
     The agents' final state is ``RunResult.rows``.
     """
     start = time.perf_counter()
-    cfg = decide_config(sc)
+    cfg = cfg or decide_config(sc)
     paths = target_paths(sc)
     sensors = Sensors(sc, paths, episode=episode)
     centers, radii = obstacle_arrays(sc)
@@ -165,16 +189,16 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
             record(res, k, t, q, p, paths, rows.columns() or None, rows.group,
-                   sensors.predator_truth() if sc.predators else None)
+                   sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + k))
         obs = sensors.observe(q, p, t)
-        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
+        sensing = Sensing(tick0 + k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
         decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
         q, p = integrate(q, p, decision.u, dt)
         if progress is not None:
             progress(k + 1, steps)
     if record_steps:
         record(res, steps, steps * dt, q, p, paths, rows.columns() or None, rows.group,
-               sensors.predator_truth() if sc.predators else None)
+               sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + steps))
     if rows.partitioners:
         res.extra["partition"] = partition_stats(rows.partitioners)
         if rows.partition_events:

@@ -192,10 +192,10 @@ def _agent_config(args: argparse.Namespace) -> int:
 
 
 def _learn(args: argparse.Namespace) -> int:
-    """``swarm learn``: Chapter 5's learning episodes (batch engine)."""
+    """``swarm learn``: Chapter 5's learning episodes (batch or processes engine)."""
     import numpy as np
 
-    from world.learn import run_episodes, write_learning_outputs
+    from world.learn import run_episodes, run_episodes_processes, write_learning_outputs
 
     overrides = list(args.overrides)
     if args.method is not None:
@@ -225,7 +225,18 @@ def _learn(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
     try:
-        res = run_episodes(sc, episodes, progress=progress, q0=q0)
+        if args.engine == "processes":
+            if q0 is not None:
+                from agent.learning.predator import learned_memory
+
+                try:  # the batch engine's check, before any process starts
+                    learned_memory(q0, sc.sim.dim, sc.learning, sc.swarm.n)
+                except ValueError as exc:
+                    raise ValueError(f"--load-q: {exc}") from None
+            res = run_episodes_processes(sc, episodes, progress=progress, q0_dir=args.load_q,
+                                         log=lambda m: print(m, file=sys.stderr))
+        else:
+            res = run_episodes(sc, episodes, progress=progress, q0=q0)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     finally:
@@ -328,11 +339,14 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     sw.add_argument("--out", type=Path, default=None, help="folder (default runs/sweep-<name>-<time>)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
-    learn = sub.add_parser("learn", help="Chapter 5 learning episodes (batch engine): episodes.csv, metrics.json, q/")
+    learn = sub.add_parser("learn", help="Chapter 5 learning episodes: episodes.csv, metrics.json, q/")
     learn.add_argument("scenario", help="a scenario whose law is predator_avoidance, e.g. ch5_predator")
     learn.add_argument("--episodes", type=int, default=None, help="episodes to run (default: [episodes] count)")
     learn.add_argument("--method", default=None, choices=["independent", "independent_maf", "cooperative_literal",
                                                           "cooperative_sum", "cooperative_average"])
+    learn.add_argument("--engine", choices=["batch", "processes"], default="batch",
+                       help="batch: every agent in this process; processes: one Zenoh node per agent through "
+                            "all episodes (the same numbers, slower)")
     learn.add_argument("--out", type=Path, default=None)
     learn.add_argument("--seed", type=int, default=None)
     learn.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")

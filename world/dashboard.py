@@ -16,6 +16,9 @@ Entity layout (one batch per kind renders fast in the 2-D view, even for hundred
 ``swarm/targets/<k>``              target k; ``swarm/targets/<k>/trail`` its path so far
 ``swarm/obstacles``                Ellipses2D / Ellipsoids3D (static)
 ``swarm/predators/<k>``            predator k (Chapter 5), while present
+``swarm/safe_places``              the safe places most agents know (Chapter 5), labelled
+                                   by action; the agents are then coloured by the safe
+                                   place they chose (grey: none yet)
 ``swarm/agent/<id>/belief``        (live source) agent id's local CoM estimate, with
                                    n_neighbors, dropped, target estimate and its free-form
                                    scalars as extra fields: the per-agent belief table
@@ -58,6 +61,7 @@ LINK_RGB = (150, 150, 150, 140)
 OBSTACLE_RGB = (90, 90, 90)
 COM_RGB = (20, 20, 20)
 BELIEF_RGB = (0, 150, 255, 90)
+NO_ACTION_RGB = (120, 120, 120)
 MAIN_SERIES = ("com_error", "connectivity", "velocity_mismatch")
 _SKIP_COLUMNS = ("step", "t")
 TRAIL_MAX = 4000
@@ -96,6 +100,8 @@ class DashboardLogger:
         self._pts = rr.Points3D if self.dim == 3 else rr.Points2D
         self._strips = rr.LineStrips3D if self.dim == 3 else rr.LineStrips2D
         self.frames = 0
+        self._law: dict[int, dict[str, float]] = {}
+        """Live source: each agent's newest law report (``Belief.extra``)."""
 
     def log_static(self) -> None:
         centers, radii = obstacle_arrays(self.sc)
@@ -126,6 +132,9 @@ class DashboardLogger:
         if frame.groups is not None:
             g = np.asarray(frame.groups, np.intp) % len(GROUP_RGB)
             colors = np.asarray(GROUP_RGB, np.uint8)[g]
+        law = frame.law if frame.law is not None else [self._law.get(i, {}) for i in range(n)] if self._law else None
+        if law is not None and any("action" in r for r in law):
+            colors = self._learning(law, n)
         radii = np.full(n, _radius(self.sc))
         informed = getattr(frame, "informed", None)
         if informed is not None:
@@ -161,6 +170,26 @@ class DashboardLogger:
             self.rec.log(f"metrics/{key}", rr.Scalars(float(v)))
         self.frames += 1
 
+    def _learning(self, law: list[dict[str, float]], n: int) -> np.ndarray:
+        """Chapter 5: log the safe places most agents know; the agents' colours by chosen place."""
+        from agent.learning.predator import reported_places
+
+        known = [r for r in law if reported_places(r) is not None]
+        if known:
+            src = np.bincount([int(r["places_source"]) for r in known]).argmax()
+            places = reported_places(next(r for r in known if int(r["places_source"]) == src))
+            self.rec.log("swarm/safe_places", self._pts(places[:, : self.dim], colors=np.asarray(GROUP_RGB[: len(places)], np.uint8),
+                                                        radii=rr.Radius.ui_points(8.0),
+                                                        labels=[f"safe place {a}" for a in range(len(places))]))
+        else:
+            self.rec.log("swarm/safe_places", rr.Clear(recursive=False))
+        colors = np.tile(np.array(NO_ACTION_RGB, np.uint8), (n, 1))
+        for i, r in enumerate(law[:n]):
+            a = int(r.get("action", -1))
+            if a >= 0:
+                colors[i] = GROUP_RGB[a % len(GROUP_RGB)]
+        return colors
+
     def log_belief(self, msg) -> None:
         """An ``agent.protocol.Belief``: agent msg.id's own view (local CoM, neighbours, target)."""
         self.rec.set_time("step", sequence=int(msg.tick))
@@ -172,6 +201,8 @@ class DashboardLogger:
             fields["target_source"] = int(msg.target.source)
         for k, v in (msg.extra or {}).items():
             fields[str(k)] = float(v)
+        if msg.extra and 0 <= int(msg.id) < 100_000:
+            self._law[int(msg.id)] = dict(msg.extra)
         self.rec.log(f"swarm/agent/{int(msg.id)}/belief",
                      self._pts([list(msg.com_m)[: self.dim]], colors=BELIEF_RGB, radii=rr.Radius.ui_points(2.0)),
                      rr.AnyValues(**fields))
@@ -296,7 +327,7 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
 
     async with Transport(make_config("client", connect)) as tr:
         tr.subscribe(proto.truth_key(run), on_truth)
-        tr.subscribe(f"swarm/{run}/agent/*/belief", on_belief)
+        tr.subscribe(proto.belief_sub(run), on_belief)
         tr.subscribe(proto.ctl_key(run), on_ctl)
         say(f"swarm dashboard: watching run {run!r} on {connect}")
         try:

@@ -22,12 +22,12 @@ from typing import Callable
 import msgspec
 
 from world.batch import RunResult
-from world.process import StartupError, serve_world
+from world.process import StartupError, serve
 from world.router import Router
 from world.scenario import Scenario
 from world.to_agent import agent_config
 
-__all__ = ["run_processes", "LaunchError", "free_port"]
+__all__ = ["run_processes", "launch", "LaunchError", "free_port"]
 
 STAGGER_S = 0.02
 """Pause between starting two agent processes."""
@@ -59,6 +59,19 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
                   extra_agent_args: list[str] | None = None, observers: list | None = None) -> RunResult:
     """Run ``sc`` with one world and ``sc.swarm.n`` agent nodes over Zenoh on loopback."""
+
+    async def one_run(world):
+        return await world.run()
+
+    return launch(sc, one_run, progress, log, agents_per_process, extra_agent_args, observers)
+
+
+def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = None,
+           log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
+           extra_agent_args: list[str] | None = None, observers: list | None = None):
+    """Start a router and the agent processes of ``sc`` on loopback, run ``await body(world)``
+    with the world's ``WorldServer`` once every agent is up, stop and reap everything.
+    A RunResult returned by the body gets the start-up figures in ``extra``."""
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
     port = free_port()
@@ -90,10 +103,11 @@ def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = No
                         raise LaunchError(f"agent process for ids {ids[0]}-{ids[-1]} exited with status {code} "
                                           f"during start-up:\n{tail}")
 
-            res = asyncio.run(serve_world([endpoint], sc, run, progress, check=check, observers=observers))
-            res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
-            res.extra["agents_per_process"] = per
-            res.extra["processes"] = len(groups)
+            res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers))
+            if isinstance(res, RunResult):
+                res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
+                res.extra["agents_per_process"] = per
+                res.extra["processes"] = len(groups)
             return res
         except StartupError as exc:
             raise LaunchError(str(exc)) from None

@@ -13,6 +13,8 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from agent.learning.predator import reported_places  # noqa: E402
+
 __all__ = ["plot_learning"]
 
 _ACTION_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
@@ -43,9 +45,9 @@ def _episodes_figure(rows, path: Path, method: str) -> None:
     plt.close(fig)
 
 
-def _escape_figure(res, sc, path: Path, episode: int) -> None:
-    """The last episode: prey paths, the predator's path, the safe places, each agent's action."""
-    mem = res.rows.memory.get("predator_avoidance") if res.rows is not None else None
+def _escape_figure(res, sc, path: Path, episode: int, reports: list[dict[str, float]]) -> None:
+    """The last episode: prey paths, the predator's path, the safe places, each agent's action
+    (``reports``: every agent's ``belief`` report at the end, from either engine)."""
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     traj = np.array(res.positions)
     for i in range(traj.shape[1]):
@@ -58,15 +60,15 @@ def _escape_figure(res, sc, path: Path, episode: int) -> None:
             ax.add_patch(Circle(last[-1], 3.0, fill=False, color="red", lw=1.5, zorder=3))
     for o in sc.obstacles:
         ax.add_patch(Circle(o.center_m[:2], o.radius_m, color="0.4", alpha=0.6, zorder=2))
-    if mem is not None:
-        known = mem.stamp >= 0
-        if known.any():
-            src = np.bincount(mem.source[known]).argmax()
-            places = mem.places[np.flatnonzero(known & (mem.source == src))[0]]
+    if reports:
+        known = [r for r in reports if reported_places(r) is not None]
+        if known:  # the places most agents hold (the same source's)
+            src = np.bincount([int(r["places_source"]) for r in known]).argmax()
+            places = reported_places(next(r for r in known if int(r["places_source"]) == src))
             for a, pl in enumerate(places):
                 ax.scatter(*pl[:2], marker="*", s=180, color=_ACTION_COLOURS[a % 4], edgecolor="k", zorder=4)
                 ax.annotate(f"safe place {a}", pl[:2], textcoords="offset points", xytext=(6, 6), fontsize=8)
-        colours = ["0.2" if a < 0 else _ACTION_COLOURS[a % 4] for a in mem.action]
+        colours = ["0.2" if r["action"] < 0 else _ACTION_COLOURS[int(r["action"]) % 4] for r in reports]
         ax.scatter(res.final_q[:, 0], res.final_q[:, 1], c=colours, s=28, edgecolor="k", zorder=5,
                    label="prey at the end (colour: chosen safe place)")
     ax.set_aspect("equal")
@@ -86,5 +88,5 @@ def plot_learning(result, out: Path, method: str) -> list[Path]:
     _episodes_figure(result.rows, paths[0], method)
     if result.last is not None:
         paths.append(plots / "escape_last_episode.png")
-        _escape_figure(result.last, result.last.scenario, paths[1], result.rows[-1].episode)
+        _escape_figure(result.last, result.last.scenario, paths[1], result.rows[-1].episode, result.last_reports)
     return paths

@@ -6,7 +6,9 @@ measures
 
 * its own position  ``q_hat_i = q_i + eps_q^i`` and velocity ``p_hat_i = p_i + eps_p^i``;
 * each target it senses: ``q_hat_t = q_t + eps_tq^i``, ``p_hat_t = p_t + eps_tp^i`` (its own
-  sensor, so a different error per agent).
+  sensor, so a different error per agent);
+* each predator it senses (Chapter 5), with the target scales, from streams of its own (a
+  scenario without predators draws exactly what it drew before).
 
 A neighbour's state reaches the others as that neighbour's own broadcast estimate, so
 ``q_hat_i - q_hat_j = q_i - q_j + eps_i - eps_j`` holds by construction.
@@ -36,7 +38,7 @@ __all__ = ["NoiseSpec", "SensorNoise", "BLOCK", "noise_spec"]
 BLOCK = 512
 """Ticks drawn per (agent, stream) generator: one generator per block keeps draws cheap."""
 
-STREAMS = ("n_pos", "n_vel", "n_tpos", "n_tvel")
+STREAMS = ("n_pos", "n_vel", "n_tpos", "n_tvel", "n_ppos", "n_pvel")
 """Stream names (<= 8 bytes: agent_rng keys on the first 8)."""
 
 
@@ -86,6 +88,7 @@ class SensorNoise:
     n: int
     dim: int
     n_targets: int = 0
+    n_predators: int = 0
     _cache: dict[str, tuple[int, np.ndarray]] = field(default_factory=dict)
 
     def _block(self, stream: str, block: int, shape: tuple[int, ...]) -> np.ndarray:
@@ -120,3 +123,11 @@ class SensorNoise:
         shape = (self.n_targets, self.dim)
         return (self._draw("n_tpos", tick, self.spec.target_pos_m, shape),
                 self._draw("n_tvel", tick, self.spec.target_vel_mps, shape))
+
+    def predator(self, tick: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(eps_pq, eps_pp), each (n, n_predators, dim) or None: each agent's error on each predator."""
+        if self.n_predators == 0:
+            return None, None
+        shape = (self.n_predators, self.dim)
+        return (self._draw("n_ppos", tick, self.spec.target_pos_m, shape),
+                self._draw("n_pvel", tick, self.spec.target_vel_mps, shape))

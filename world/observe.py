@@ -65,7 +65,8 @@ class Sensors:
                                                 self.episode)
         spec = noise_spec(self.sc.sensing)
         if spec.active and self.noise is None:
-            self.noise = SensorNoise(spec, self.sc.seed, self.sc.swarm.n, self.sc.sim.dim, len(self.paths))
+            self.noise = SensorNoise(spec, self.sc.seed, self.sc.swarm.n, self.sc.sim.dim, len(self.paths),
+                                     len(self.sc.predators))
         if self.radio is None:
             self.radio = radio_model(self.sc)
 
@@ -108,11 +109,11 @@ class Sensors:
             tq = np.where(mask[:, :, None], tq + et_q, tq) if et_q is not None else tq
             tp = np.where(mask[:, :, None], tp + et_p, tp) if et_p is not None else tp
         return Observation(q=q_hat, p=p_hat, edges=edges, sensed=Sensed(mask, tq, tp),
-                           predators=self._sense_predators(q, t_s))
+                           predators=self._sense_predators(q, t_s, tick))
 
-    def _sense_predators(self, q: np.ndarray, t_s: float) -> Sensed | None:
-        """Advance the predators to t (they chase the true centroid) and sense them within R2.
-        Predator observations are exact (sensor noise is not applied to them)."""
+    def _sense_predators(self, q: np.ndarray, t_s: float, tick: int) -> Sensed | None:
+        """Advance the predators to t (they chase the true centroid) and sense them within R2 (true
+        distance), each agent with its own sensor error (the target noise scales)."""
         field_ = self.predator_field
         if field_ is None:
             return None
@@ -121,8 +122,14 @@ class Sensors:
         n_p = len(field_.specs)
         dist = np.linalg.norm(q[:, None, :] - field_.pos_m[None, :, :], axis=2)
         mask = field_.present[None, :] & (dist <= self.sc.sensing.predator_range_m)
-        pos = np.where(mask[:, :, None], field_.pos_m[None, :, :], 0.0)
-        vel = np.where(mask[:, :, None], field_.vel_mps[None, :, :], 0.0)
+        pos = np.broadcast_to(field_.pos_m[None, :, :], (n, n_p, dim))
+        vel = np.broadcast_to(field_.vel_mps[None, :, :], (n, n_p, dim))
+        if self.noise is not None:
+            e_q, e_p = self.noise.predator(tick)
+            pos = pos + e_q if e_q is not None else pos
+            vel = vel + e_p if e_p is not None else vel
+        pos = np.where(mask[:, :, None], pos, 0.0)
+        vel = np.where(mask[:, :, None], vel, 0.0)
         return Sensed(mask.reshape(n, n_p), pos.reshape(n, n_p, dim), vel.reshape(n, n_p, dim))
 
     def predator_truth(self) -> list[tuple[np.ndarray, np.ndarray] | None]:

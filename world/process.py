@@ -14,7 +14,7 @@ import asyncio
 import logging
 import sys
 import time
-from typing import Callable
+from typing import Any, Awaitable, Callable
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from world.observe import Sensors, target_truth
 from world.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 
-__all__ = ["WorldServer", "main"]
+__all__ = ["WorldServer", "serve", "serve_world", "main"]
 
 log = logging.getLogger("swarm.world")
 
@@ -53,10 +53,16 @@ class WorldServer:
         self.stats: dict[int, proto.Stats] = {}
         self.cmd_recovered = 0
         self.cmd_missing = 0
+        self._stats_seen: dict[int, int] = {}
+        """Stats messages received per agent (one per handshake, one at the stop)."""
+        self.reports: dict[int, dict[int, dict[str, float]]] = {}
+        """Episode -> agent id -> that agent's law report of the episode (``Stats.law``)."""
         self._cmds: dict[int, dict[int, proto.Cmd]] = {}
         self._latest_cmd: dict[int, proto.Cmd] = {}
         self._wake = asyncio.Event()
         self._known = range(self.n)
+        self._law: dict[int, dict[str, float]] = {}
+        """Observers only: each agent's newest law report (``Belief.extra``)."""
 
     # ------------------------------------------------------------------ inbound
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -85,9 +91,22 @@ class WorldServer:
             self.drops.add("stats", "undecodable")
             return
         self.stats[msg.id] = msg
+        self._stats_seen[msg.id] = self._stats_seen.get(msg.id, 0) + 1
+        if msg.episode >= 0 and msg.law:
+            self.reports.setdefault(msg.episode, {})[msg.id] = dict(msg.law)
         self._wake.set()
 
+    def _on_belief(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("belief", payload, self.drops, known_ids=self._known)
+        if msg is not None:
+            self._law[msg.id] = dict(msg.extra)
+
+    def _law_reports(self) -> list[dict[str, float]] | None:
+        return [self._law.get(i, {}) for i in range(self.n)] if self._law else None
+
     def start(self) -> None:
+        if self.observers:  # the dashboard draws what the agents report of their law (their beliefs)
+            self.tr.subscribe(proto.belief_sub(self.run_id), self._on_belief)
         self.tr.watch_alive(proto.alive_sub(self.run_id), self._on_alive)
         self.tr.subscribe(proto.cmd_sub(self.run_id), self._on_cmd)
         self.tr.subscribe(proto.stats_sub(self.run_id), self._on_stats)
@@ -144,7 +163,7 @@ class WorldServer:
                              if elapsed >= s.recovery_after_s else s.recovery_after_s - elapsed)
 
     def _publish_obs(self, tick: int, t_s: float, obs, centers: np.ndarray, radii: np.ndarray,
-                     live: list[int]) -> None:
+                     live: list[int], episode: int = 0, handshake: bool = False) -> None:
         n, edges = self.n, obs.edges
         bounds = np.searchsorted(edges.i, np.arange(n + 1))
         live_set = set(live)
@@ -159,7 +178,8 @@ class WorldServer:
                 seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
             predators = _seen(obs.predators, i) if obs.predators is not None else []
-            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators)
+            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
+                            episode, handshake)
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
@@ -170,53 +190,62 @@ class WorldServer:
         self.tr.put(proto.truth_key(self.run_id), proto.encode(
             proto.Truth(tick, t_s, list(range(self.n)), q.tolist(), p.tolist(), targets, predators)))
 
-    async def run(self) -> RunResult:
-        sc = self.sc
+    async def run(self, sc: Scenario | None = None, episode: int = 0, tick0: int = 0) -> RunResult:
+        """One run of ``sc`` (default: the server's scenario); learning episodes call it once per
+        episode with that episode's scenario (world/learn.py), ticks numbered from ``tick0``."""
+        sc = sc or self.sc
         start = time.perf_counter()
         paths = target_paths(sc)
         centers, radii = obstacle_arrays(sc)
         q, p = initial_state(sc)
         n, dim = q.shape
         dt, steps = sc.sim.dt_s, sc.sim.steps
-        sensors = Sensors(sc, paths)
+        sensors = Sensors(sc, paths, episode=episode)
         groups = np.zeros(n, dtype=np.int64)
         res = RunResult(scenario=sc, engine="processes", wall_s=0.0, recorder=make_recorder(sc),
                         observers=self.observers)
         period = 1.0 / sc.sim.realtime_hz
-        # Handshake tick -1: every agent subscribes to the cells around its start position and
-        # acks; Zenoh keeps a session's declarations and puts in order, so after the acks the
-        # router knows every subscription and tick 0 loses nothing.
-        self._publish_obs(-1, 0.0, Sensors(sc, paths).observe(q, p, 0.0), centers, radii, sorted(self.alive))
-        await self._collect_cmds(-1, sorted(self.alive))
+        # Handshake tick tick0 - 1: every agent subscribes to the cells around its start position,
+        # reports its stats (with the episode just ended) and acks; Zenoh keeps a session's
+        # declarations and puts in order, so after the acks the router knows every subscription
+        # and the first tick loses nothing.
+        live = sorted(self.alive)
+        self._publish_obs(tick0 - 1, 0.0, Sensors(sc, paths, episode=episode).observe(q, p, 0.0), centers, radii,
+                          live, episode, handshake=True)
+        await self._collect_cmds(tick0 - 1, live)
+        self._cmds.pop(tick0 - 1, None)
+        if episode > 0:
+            await self._wait(lambda: all(i in self.reports.get(episode - 1, {}) or i not in self.alive for i in live),
+                             self.sc.process.round_deadline_s)
         next_tick = self.clock()
         for k in range(steps):
             t = k * dt
             if k % sc.sim.record_every == 0:
                 pred = sensors.predator_truth() if sc.predators else None
-                record(res, k, t, q, p, paths, groups=groups.copy(), predators=pred)
+                record(res, k, t, q, p, paths, groups=groups.copy(), predators=pred, law=self._law_reports)
                 self._publish_truth(k, t, q, p, paths, pred)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
-            self._publish_obs(k, t, obs, centers, radii, live)
+            self._publish_obs(tick0 + k, t, obs, centers, radii, live, episode)
             u = np.zeros((n, dim))
             if sc.sim.clock == "lockstep":
-                cmds = await self._collect_cmds(k, live)
+                cmds = await self._collect_cmds(tick0 + k, live)
                 for i, c in cmds.items():
                     u[i] = c.accel_mps2
                     groups[i] = c.group
-                self._cmds.pop(k, None)
+                self._cmds.pop(tick0 + k, None)
             else:
                 next_tick += period
                 await asyncio.sleep(max(0.0, next_tick - self.clock()))
                 for i, c in self._latest_cmd.items():
-                    if c.tick >= k - 5:
+                    if c.tick >= tick0 + k - 5:
                         u[i] = c.accel_mps2
                         groups[i] = c.group
             q, p = integrate(q, p, u, dt)
             if self.progress is not None:
                 self.progress(k + 1, steps)
         pred = sensors.predator_truth() if sc.predators else None
-        record(res, steps, steps * dt, q, p, paths, groups=groups.copy(), predators=pred)
+        record(res, steps, steps * dt, q, p, paths, groups=groups.copy(), predators=pred, law=self._law_reports)
         self._publish_truth(steps, steps * dt, q, p, paths, pred)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
@@ -226,11 +255,13 @@ class WorldServer:
 
     async def stop_agents(self, timeout_s: float = 10.0) -> None:
         """Broadcast stop and wait for every agent's final stats (or the timeout)."""
+        seen = dict(self._stats_seen)  # the handshakes' stats came before: wait for the final ones
         self.tr.put(proto.ctl_key(self.run_id), proto.encode(proto.Control("stop", -1)))
         expected = set(self.alive)
         # Every agent alive at the stop either reports or disappears (a crash); counting only
         # len(stats) >= len(alive) would stop early when a faster process has already exited.
-        await self._wait(lambda: all(j in self.stats or j not in self.alive for j in expected), timeout_s)
+        await self._wait(lambda: all(self._stats_seen.get(j, 0) > seen.get(j, 0) or j not in self.alive
+                                     for j in expected), timeout_s)
 
     def message_counts(self) -> dict[str, object]:
         sent: dict[str, int] = {}
@@ -269,15 +300,27 @@ class WorldServer:
 async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,
                       startup_timeout_s: float | None = None, check: Callable[[], None] | None = None,
                       observers: list | None = None) -> RunResult:
+    async def one_run(world: WorldServer) -> RunResult:
+        return await world.run()
+
+    return await serve(connect, sc, run, one_run, progress, startup_timeout_s, check, observers)
+
+
+async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[WorldServer], Awaitable[Any]],
+                progress: Progress | None = None, startup_timeout_s: float | None = None,
+                check: Callable[[], None] | None = None, observers: list | None = None) -> Any:
+    """Open a session, wait for the agents, run ``body(world)``, stop the agents; a RunResult
+    returned by the body gets the run's message counts in ``extra``."""
     async with Transport(make_config("client", connect)) as tr:
         world = WorldServer(tr, sc, run, progress, observers=observers)
         world.start()
         try:
             await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
-            res = await world.run()
+            res = await body(world)
         finally:
             await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
-        res.extra.update(world.message_counts())
+        if isinstance(res, RunResult):
+            res.extra.update(world.message_counts())
         return res
 
 

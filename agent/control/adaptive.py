@@ -120,10 +120,10 @@ class _Adaptive(LawBase):
             return {}
         return {"d_alpha_mean": float(memory.d_alpha.mean()), "d_alpha_min": float(memory.d_alpha.min())}
 
-    def belief(self, memory: AdaptiveMemory | None) -> dict[str, float]:
+    def belief(self, memory: AdaptiveMemory | None, row: int = 0) -> dict[str, float]:
         if memory is None:
             return {}
-        return {"d_alpha_i": float(memory.d_alpha[0]), "r_i": float(memory.r_active[0])}
+        return {"d_alpha_i": float(memory.d_alpha[row]), "r_i": float(memory.r_active[row])}
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
         prm = prm.resolved

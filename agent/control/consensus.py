@@ -84,10 +84,10 @@ class _ConsensusRendezvous(LawBase):
         spread = np.linalg.norm(memory.estimate - memory.estimate.mean(axis=0), axis=1)
         return {"consensus_spread": float(spread.max())}
 
-    def belief(self, memory: ConsensusMemory | None) -> dict[str, float]:
+    def belief(self, memory: ConsensusMemory | None, row: int = 0) -> dict[str, float]:
         if memory is None:
             return {}
-        return {f"consensus_x{k}": float(v) for k, v in enumerate(memory.estimate[0])}
+        return {f"consensus_x{k}": float(v) for k, v in enumerate(memory.estimate[row])}
 
 
 CONSENSUS_LAWS = {"consensus_rendezvous": _ConsensusRendezvous()}

@@ -102,5 +102,7 @@ class LawBase:
     def columns(self, memory: Any) -> dict[str, float]:
         return {}
 
-    def belief(self, memory: Any) -> dict[str, float]:
+    def belief(self, memory: Any, row: int = 0) -> dict[str, float]:
+        """What controlled row ``row`` reports of its law state (a node's ``Belief.extra`` and
+        ``Stats.law``; the batch engine asks for every row)."""
         return {}

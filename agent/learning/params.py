@@ -79,6 +79,10 @@ class LearningParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     learn_every_s: Pos = 0.05
     """A learning step (state, Q update, action choice, MAF) every this many seconds of
     simulated time (rounded to whole ticks); the alert floods every tick."""
+    speed_max_mps: Pos | None = None
+    """The prey's top speed [m/s]: the command is cut so that the velocity it gives after one step
+    stays within this (``speed_cap``); the check in docs/claims.md used 25 m/s against a
+    40 m/s predator. None: no cap (the dissertation gives none)."""
     reach_m: Pos = 5.0
     """An agent within this distance of its chosen safe place has reached it: if it still senses
     the predator it generates new safe places (the predator keeps attacking, Section 5.3.1)."""

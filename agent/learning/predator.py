@@ -55,7 +55,7 @@ from agent.learning.safe_places import safe_places
 from agent.protocol import RoundMsg, Values, register_round
 
 __all__ = ["AlertValues", "QValues", "MafMsg", "LearningMemory", "fresh_memory", "learned_memory", "agreement",
-           "PREDATOR_LAWS", "ALERT", "Q", "MAF"]
+           "episode_summary", "reported_places", "speed_cap", "PREDATOR_LAWS", "ALERT", "Q", "MAF"]
 
 log = logging.getLogger("swarm.learning")
 
@@ -132,6 +132,43 @@ def agreement(action: np.ndarray) -> float:
     """Largest share of the agents (all of them counted) that chose one safe place; 0 if none chose."""
     chosen = action[action >= 0]
     return float(np.bincount(chosen).max() / len(action)) if chosen.size else 0.0
+
+
+def speed_cap(u: np.ndarray, p: np.ndarray, v_max: float, dt_s: float) -> np.ndarray:
+    """The command closest to ``u`` along the same new velocity direction whose velocity after one
+    step (p + u dt) has norm <= ``v_max``: rows already within the cap are returned unchanged."""
+    v = p + u * dt_s
+    speed = np.linalg.norm(v, axis=1, keepdims=True)
+    over = speed[:, 0] > v_max
+    if not over.any():
+        return u
+    out = u.copy()
+    out[over] = (v[over] * (v_max / speed[over]) - p[over]) / dt_s
+    return out
+
+
+def reported_places(report: dict[str, float]) -> np.ndarray | None:
+    """(A, dim) the safe places in a ``belief`` report, None when the agent knows none."""
+    if report.get("places_stamp", -1) < 0:
+        return None
+    rows = []
+    while f"place{len(rows)}_x" in report:
+        a = len(rows)
+        rows.append([report[f"place{a}_{c}"] for c in "xyz" if f"place{a}_{c}" in report])
+    return np.array(rows, dtype=float)
+
+
+def episode_summary(reports: list[dict[str, float]]) -> dict[str, float | bool | int]:
+    """One episode of the swarm from every agent's ``belief`` report (either engine):
+    agreement, mean |Delta Q| per update, max |Q|, whether Q diverged, the most MAF rounds."""
+    if not reports or any("action" not in r for r in reports):
+        return {"agreement": 0.0, "dq_mean": 0.0, "q_abs_max": 0.0, "diverged": False, "maf_rounds": 0}
+    updates = sum(r["updates"] for r in reports)
+    return {"agreement": agreement(np.array([int(r["action"]) for r in reports], dtype=np.int64)),
+            "dq_mean": float(sum(r["dq_sum"] for r in reports) / max(1.0, updates)),
+            "q_abs_max": float(max(r["q_abs_max"] for r in reports)),
+            "diverged": any(r["diverged"] > 0 for r in reports),
+            "maf_rounds": int(max(r["maf_rounds"] for r in reports))}
 
 
 class _PredatorAvoidance(LawBase):
@@ -303,17 +340,29 @@ class _PredatorAvoidance(LawBase):
             goal[fleeing] = mem.places[np.flatnonzero(fleeing), mem.action[fleeing]]
             goal_p[fleeing] = 0.0
             known = known | fleeing
-        return u + tracking_term(qo, po, goal, goal_p, known, prm.c1_mt, prm.c2_mt)
+        u = u + tracking_term(qo, po, goal, goal_p, known, prm.c1_mt, prm.c2_mt)
+        lp = cfg.learning
+        return u if lp is None or lp.speed_max_mps is None else speed_cap(u, po, lp.speed_max_mps, cfg.dt_s)
 
     def columns(self, memory: LearningMemory | None) -> dict[str, float]:
         if memory is None:
             return {}
         return {"agreement": agreement(memory.action), "q_abs_max": memory.q_abs_max, "maf_rounds": float(memory.maf_rounds)}
 
-    def belief(self, memory: LearningMemory | None) -> dict[str, float]:
+    def belief(self, memory: LearningMemory | None, row: int = 0) -> dict[str, float]:
+        """Row ``row``'s episode so far (``episode_summary`` combines the rows of a swarm)."""
         if memory is None:
             return {}
-        return {"action": float(memory.action[0]), "q_abs_max": memory.q_abs_max}
+        q_abs_max, _ = divergence(memory.q[row], np.inf)
+        out = {"action": float(memory.action[row]), "q_abs_max": q_abs_max,
+               "dq_sum": float(memory.dq_sum[row]), "updates": float(memory.updates[row]),
+               "maf_rounds": float(memory.maf_rounds), "diverged": float(memory.diverged),
+               "episode": float(memory.episode), "places_stamp": float(memory.stamp[row]),
+               "places_source": float(memory.source[row])}
+        if memory.stamp[row] >= 0:
+            for a, place in enumerate(memory.places[row]):
+                out.update({f"place{a}_{'xyz'[k]}": float(v) for k, v in enumerate(place)})
+        return out
 
 
 PREDATOR_LAWS = {"predator_avoidance": _PredatorAvoidance()}

@@ -43,6 +43,31 @@ def test_every_learning_method_is_identical_on_both_engines(method):
     assert (mem.action >= 0).all() and mem.updates.sum() > 0
 
 
+@pytest.mark.parametrize("method", ["cooperative_sum", "independent_maf"])
+def test_episodes_are_identical_on_both_engines(tmp_path, method):
+    """`swarm learn --engine processes`: the agent processes live through all episodes (Q tables
+    carried over in their own memory, reported at each episode's handshake, written by
+    --save-q at the stop); every episode row and every table equals the batch engine's."""
+    over = ["swarm.n=8", "sim.steps=300", "sim.record_every=50", "predators.0.appear_s=0.1",
+            "predators.0.spawn_distance_m=70.0"]
+    sc = load_scenario("ch5_predator", [*over, f"learning.method={method!r}"])
+    batch = run_episodes(sc, 3)
+    out = tmp_path / "proc"
+    assert swarm_main(["learn", "ch5_predator", "--engine", "processes", "--episodes", "3", "--quiet", "--no-plots",
+                       "--method", method, "--out", str(out), *sum((["--set", o] for o in over), [])]) == 0
+    with open(out / "episodes.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 3
+    for b, r in zip(batch.rows, rows):
+        for key in ("agreement", "connectivity_final", "connectivity_min", "topology_T", "reward_final", "dq_mean",
+                    "q_abs_max", "maf_rounds"):
+            assert float(r[key]) == float(getattr(b, key)), (key, b.episode)
+    assert np.array_equal(np.stack([np.load(out / "q" / f"agent-{i}.npy") for i in range(8)]), batch.q)
+    meta = json.loads((out / "metrics.json").read_text())
+    assert meta["engine"] == "processes" and meta["deadline_drops"] == 0
+    assert len({r["topology_T"] for r in rows} | {r["dq_mean"] for r in rows}) > 2   # the episodes differ
+
+
 def test_literal_write_back_grows_and_is_flagged_not_fatal():
     """(5.4) written back into Q_i is not a contraction: over 3 episodes its max |Q| outgrows the
     (5.3)-bounded variants' (measured on ch5_predator, 8 episodes: 12.6, 27.7, 30.6, 120, 477,

@@ -95,3 +95,22 @@ def _pgid(pid: int) -> int | None:
         return os.getpgid(pid)
     except OSError:
         return None
+
+
+def test_learning_runs_show_the_safe_places_and_colour_agents_by_their_choice(tmp_path):
+    """Chapter 5: the frames carry each agent's law report; the logger draws the safe places most
+    agents know and colours every agent by the safe place it chose."""
+    from agent.control import registry
+
+    name, over = registry.get_law("predator_avoidance").example
+    sc = load_scenario(name, list(over))
+    rrd = tmp_path / "recording.rrd"
+    dash = open_dashboard(sc, rrd)
+    seen = []
+    res = run_batch(sc, observers=[dash, seen.append])
+    dash.close()
+    last = seen[-1].law
+    assert last is not None and len(last) == sc.swarm.n
+    actions = res.rows.memory["predator_avoidance"].action
+    assert [int(r["action"]) for r in last] == actions.tolist()
+    assert "swarm/safe_places" in _rrd_entities(rrd)

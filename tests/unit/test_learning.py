@@ -309,3 +309,17 @@ def test_topology_by_hand():
     assert T0 == 0 and T0_i.shape == (15,) and not T0_i.any()
     with pytest.raises(ValueError):
         topology_step([{1}], [{1}, {0}])
+
+
+def test_speed_cap_cuts_only_the_rows_that_would_exceed_it():
+    from agent.learning.predator import speed_cap
+
+    p = np.array([[10.0, 0.0], [0.0, 0.0], [20.0, 0.0]])
+    u = np.array([[100.0, 0.0], [0.0, 3000.0], [0.0, 0.0]])
+    out = speed_cap(u, p, 25.0, 0.01)
+    assert out[0].tolist() == [100.0, 0.0]                      # 11 m/s after the step: untouched
+    assert np.allclose(out[1], [0.0, 2500.0])                   # 30 -> 25 m/s
+    assert out[2].tolist() == [0.0, 0.0]
+    v = p + out * 0.01
+    assert np.linalg.norm(v, axis=1).max() <= 25.0 + 1e-12
+    assert speed_cap(u[:1], p[:1], 25.0, 0.01) is u[:1] or np.array_equal(speed_cap(u[:1], p[:1], 25.0, 0.01), u[:1])

@@ -159,3 +159,26 @@ def test_noise_aliases_are_sweep_only():
     sc = load_scenario("ch4_sine", runs[0]["overrides"])
     assert sc.sensing.noise_model == "bounded" and sc.sensing.noise_bound_m == 0.5  # the later alias wins
     assert sc.sensing.noise_pos_sigma_m == 2.0 and sc.sensing.noise_target_vel_sigma_mps == 2.0
+
+
+def test_predators_are_sensed_with_the_target_noise_and_without_shifting_other_draws():
+    """Chapter 5: a predator's sensed position carries each agent's own error (the target scales,
+    streams of its own), only where the agent senses it; the targets' and own draws are the same
+    with and without predators."""
+    over = ["swarm.n=6", "sensing.noise_target_sigma_m=2.0", "sensing.noise_pos_sigma_m=0.5",
+            "sensing.predator_range_m=200.0", "predators.0.appear_s=0.0", "predators.0.spawn_distance_m=100.0"]
+    sc = load_scenario("ch5_predator", over)
+    sensors = Sensors(sc, target_paths(sc))
+    rng = np.random.default_rng(1)
+    q, p = rng.uniform(-25, 25, (6, 2)), np.zeros((6, 2))
+    obs = sensors.observe(q, p, 0.0)
+    truth = sensors.predator_truth()[0][0]
+    seen = obs.predators.pos_m[:, 0]
+    assert obs.predators.mask[:, 0].all()
+    err = np.linalg.norm(seen - truth, axis=1)
+    assert (err > 0).all() and err.max() < 2.0 * 8 and len(set(np.round(err, 9))) == 6  # an error per agent
+    quiet = Sensors(load_scenario("ch5_predator", [*over[:3], "sensing.predator_range_m=200.0"]), target_paths(sc))
+    assert np.array_equal(quiet.observe(q, p, 0.0).q, obs.q)  # own noise unchanged by the predator streams
+    far = Sensors(load_scenario("ch5_predator", [*over[:3], "sensing.predator_range_m=20.0",
+                                                 "predators.0.appear_s=0.0"]), target_paths(sc)).observe(q, p, 0.0)
+    assert not far.predators.mask.any() and (far.predators.pos_m == 0.0).all()
