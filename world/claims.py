@@ -437,20 +437,23 @@ register(Claim("C4.1", "Under N(0,1) noise No-CoM loses connectivity; Multi-CoM-
 # --------------------------------------------------------------------------- Chapter 5
 
 _C5_METHODS = ("independent", "independent_maf", "cooperative_sum", "cooperative_literal")
+_C5_SOFT_METHODS = ("independent", "independent_maf", "cooperative_sum")
+"""Methods run on ch5_predator_soft, where disagreement can break the network (C5.1's connectivity)."""
 _C5_EPISODES, _C5_SEEDS = 10, (1, 2, 3, 4, 5)
 
 
-def _c5_runs() -> tuple[RunSpec, ...]:
-    return tuple(RunSpec("ch5_predator", "predator_avoidance", overrides=(f"learning.method={m!r}",), tag=m,
+def _c5_runs(scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS) -> tuple[RunSpec, ...]:
+    return tuple(RunSpec(scenario, "predator_avoidance", overrides=(f"learning.method={m!r}",), tag=m,
                          episodes=_C5_EPISODES, seeds=_C5_SEEDS, quick_episodes=3, quick_seeds=(1, 2),
                          quick_overrides=("sim.steps=3000",))
-                 for m in _C5_METHODS)
+                 for m in methods)
 
 
-def _learning(runs: list[Run]) -> dict[str, dict]:
+def _learning(runs: list[Run], scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS
+              ) -> dict[str, dict]:
     out = {}
-    for m in _C5_METHODS:
-        r = find(runs, "ch5_predator", "predator_avoidance", tag=m)
+    for m in methods:
+        r = find(runs, scenario, "predator_avoidance", tag=m)
         if r is not None and r.doc.get("learning"):
             out[m] = r.doc["learning"]
     return out
@@ -497,6 +500,8 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
         return None
     agree = {m: _late(s, "agreement") for m, s in got.items()}
     conn = {m: _late(s, "connectivity_final") for m, s in got.items()}
+    group = {m: _late(s, "largest_group_final") for m, s in got.items() if all("largest_group_final" in x
+                                                                               for x in s.values())}
     n = len(agree["cooperative_sum"])
     coop_ok = sum(a >= 0.9 for a in agree["cooperative_sum"])
     ind_ok = sum(a < 0.6 for a in agree["independent"])
@@ -504,11 +509,27 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
              + "; ".join(f"{m} {', '.join(f'{a:.2f}' for a in v)} ({np.mean(v):.2f})" for m, v in agree.items()),
              "final connectivity (mean over seeds): "
              + ", ".join(f"{m} {np.mean(v):.2f}" for m, v in conn.items()),
+             "largest group at the end, share of the swarm (mean over seeds): "
+             + ", ".join(f"{m} {np.mean(v):.2f}" for m, v in group.items()),
              f"cooperative_sum agrees (>= 0.9) in {coop_ok} of {n} seeds; independent stays below 0.6 in "
              f"{ind_ok} of {len(agree['independent'])}"]
     note = ("All gains, alpha, gamma, R2, speeds and the safe-place distance are ours (ch5_predator.toml). "
             "c1_alpha = 100: the network stays mostly connected even when agents disagree, so connectivity "
-            "separates the methods less than agreement does.")
+            "separates the methods less than agreement does; the connectivity part is judged on "
+            "ch5_predator_soft (c1_alpha = 30, c1_mt = 5, prey capped at 25 m/s), where it can break.")
+    soft = _learning(runs, "ch5_predator_soft", _C5_SOFT_METHODS)
+    conn_ok = None
+    if "independent" in soft and "cooperative_sum" in soft:
+        s_conn = {m: _late(s, "connectivity_final") for m, s in soft.items()}
+        s_group = {m: _late(s, "largest_group_final") for m, s in soft.items()}
+        s_agree = {m: _late(s, "agreement") for m, s in soft.items()}
+        better = sum(c > i for c, i in zip(s_group["cooperative_sum"], s_group["independent"]))
+        conn_ok = np.mean(s_conn["cooperative_sum"]) > np.mean(s_conn["independent"])
+        parts.append("ch5_predator_soft, second half of the episodes (mean over seeds): "
+                     + "; ".join(f"{m} agreement {np.mean(s_agree[m]):.2f}, final C {np.mean(s_conn[m]):.2f}, "
+                                 f"largest group {np.mean(s_group[m]):.2f}" for m in soft)
+                     + f"; cooperative_sum keeps a larger group than independent in {better} of "
+                       f"{len(s_group['cooperative_sum'])} seeds")
     if "independent_maf" in got:
         d = np.mean(agree["cooperative_sum"]) - np.mean(agree["independent_maf"])
         winner = "Q sharing (cooperative_sum)" if d > 0.05 else ("MAF alone (independent_maf)" if d < -0.05 else
@@ -520,7 +541,10 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
     figs = [_plot_learning(got, "agreement", figdir / "c5_1_agreement.png", "C5.1: agreement per episode"),
             _plot_learning(got, "connectivity_final", figdir / "c5_1_connectivity.png",
                            "C5.1: final connectivity per episode")]
-    holds = coop_ok == n and ind_ok == len(agree["independent"])
+    if soft:
+        figs.append(_plot_learning(soft, "largest_group_final", figdir / "c5_1_soft_largest_group.png",
+                                   "C5.1, ch5_predator_soft: largest group at the end (share of the swarm)"))
+    holds = coop_ok == n and ind_ok == len(agree["independent"]) and conn_ok is not False
     return Verdict("; ".join(parts), bool(holds), figs, note)
 
 
@@ -550,6 +574,6 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
 
 register(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following agrees on one safe place by episode "
                "~3 and keeps connectivity and topology afterwards; independent Q-learning (5.3) does not agree even "
-               "after 100 episodes.", _c5_runs(), _c51))
+               "after 100 episodes.", _c5_runs() + _c5_runs("ch5_predator_soft", _C5_SOFT_METHODS), _c51))
 register(Claim("C5.2", "Mean Delta-Q goes to zero for cooperative learning, not for independent; the global reward reaches "
                "a stable maximum for cooperative only.", _c5_runs(), _c52))

@@ -111,7 +111,8 @@ def _reproduce_learning(spec: RunSpec, sc, folder: Path, quick: bool, progress, 
         write_learning_outputs(res, folder / f"seed-{seed}", sc.learning.method, plots=k == 0)
         s = summary(res.rows)
         s.update({key: [getattr(r, key) for r in res.rows]
-                  for key in ("agreement", "connectivity_final", "topology_T", "reward_final", "dq_mean", "q_abs_max")})
+                  for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
+                             "dq_mean", "q_abs_max")})
         per_seed[str(seed)] = s
     doc = {"scenario": sc.name, "law": sc.control.law, "method": sc.learning.method, "agents": sc.swarm.n,
            "steps": sc.sim.steps, "episodes": episodes, "seeds": list(seeds),

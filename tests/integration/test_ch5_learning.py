@@ -68,10 +68,26 @@ def test_episodes_are_identical_on_both_engines(tmp_path, method):
     assert len({r["topology_T"] for r in rows} | {r["dq_mean"] for r in rows}) > 2   # the episodes differ
 
 
+def test_two_predators_enter_the_state_on_both_engines():
+    """n_p of (5.2) counts the predators an agent senses: with two predators coming from
+    opposite sides, agents reach states with n_p = 2, identically on both engines."""
+    sc = _example("learning.max_predators=2", "sensing.predator_range_m=80.0",
+                  "predators=[{speed_mps = 40.0, appear_s = 0.02, spawn_distance_m = 55.0, bearing_deg = 0.0}, "
+                  "{speed_mps = 40.0, appear_s = 0.02, spawn_distance_m = 55.0, bearing_deg = 180.0}]")
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=5)
+    assert np.abs(batch.final_q - proc.final_q).max() == 0.0
+    mem = batch.rows.memory["predator_avoidance"]
+    width = sc.learning.max_neighbours_for(sc.swarm.n) + 1
+    assert mem.q.shape[1] == 3 * width
+    visited = np.flatnonzero(np.abs(mem.q).sum(axis=(0, 2)) > 0)  # states some agent updated from
+    assert (visited // width == 2).any() and (mem.state // width == 2).any()
+
+
 def test_literal_write_back_grows_and_is_flagged_not_fatal():
     """(5.4) written back into Q_i is not a contraction: over 3 episodes its max |Q| outgrows the
-    (5.3)-bounded variants' (measured on ch5_predator, 8 episodes: 12.6, 27.7, 30.6, 120, 477,
-    848, 848, 1273 against <= 4.9 for cooperative_sum and <= 2.6 for cooperative_average), and the
+    (5.3)-bounded variants' (measured on ch5_predator, 8 episodes: 8.0, 46.8, 207, 1089, 2478,
+    23304, 59518, 119982 against <= 5.4 for cooperative_sum and <= 2.6 for cooperative_average), and the
     divergence detector flags it (threshold lowered to 25 so 3 episodes reach it)."""
     over = ["learning.divergence_threshold=25.0"]
     lit = run_episodes(load_scenario("ch5_predator", [*over, "learning.method='cooperative_literal'"]), 3)

@@ -29,6 +29,7 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
         assert (tmp_path / p).stat().st_size > 5000, p
     assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes])
     assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == 4 * 2  # methods x seeds
+    assert len(list((tmp_path / "runs").glob("ch5_predator_soft-*/seed-*/episodes.csv"))) == 3 * 2
 
 
 def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
