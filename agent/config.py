@@ -25,7 +25,7 @@ import msgspec
 from agent.control.decide import DecideConfig
 from agent.control.flocking import FlockingParams, gains_of
 from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
-from agent.core.radio import LinkLoss, MessageLoss, build_radio_model, partition_problem
+from agent.core.radio import LinkLoss, MessageLoss, build_radio_model, delay_problem, partition_problem
 from agent.core.rng import agent_rng
 from agent.learning.params import LearningParams
 
@@ -68,6 +68,10 @@ class LawConfig(FlockingParams, frozen=True, kw_only=True, forbid_unknown_fields
     """Speed cap ||p_mt^max|| of (2.9), single-sensor law only (None: no cap)."""
     schedule: list[SchedulePhase] = msgspec.field(default_factory=list)
     """Laws that run before ``law``, e.g. a rendezvous with no_com (Algorithm 3, option 2)."""
+    extrapolate_states: bool = False
+    """Advance each neighbour's heard position by its velocity over the state's age
+    (q_j + p_j age dt) before the law runs: the latency compensation of a delayed radio
+    (``radio.delay_ticks``) or a realtime network. False: use states as heard."""
 
     @cached_property
     def params(self) -> FlockingParams:
@@ -148,8 +152,9 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     stale_ticks: Annotated[int, msgspec.Meta(ge=0)] = 5
     """Realtime: neighbour states older than this many ticks are ignored."""
     radio: LinkLoss = msgspec.field(default_factory=LinkLoss)
-    """Realtime only: the loss and partitions the node applies to inbound neighbour messages
-    (p(d) uses comm_range_m as the range). In lockstep the world applies them to the link set."""
+    """Realtime: the loss and partitions the node applies to inbound neighbour messages (p(d)
+    uses comm_range_m as the range); in lockstep the world applies them to the link set.
+    Lockstep: the delay the node applies to neighbour states (``delay_ticks``, ``delay_jitter_ticks``)."""
 
     def __post_init__(self) -> None:
         self.control.check()
@@ -159,7 +164,8 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
             raise ConfigError("partition.method: sggp runs its rounds in lockstep only (clock = 'lockstep')")
         if self.listen_radius_m is not None and self.listen_radius_m < self.comm_m:
             raise ConfigError(f"listen_radius_m: must be >= the comm range ({self.comm_m:g} m)")
-        problem = partition_problem(self.radio.partitions, self.n_agents, self.dim)
+        problem = (partition_problem(self.radio.partitions, self.n_agents, self.dim)
+                   or delay_problem(self.radio, self.clock))
         if problem is not None:
             raise ConfigError(problem)
 
@@ -178,7 +184,8 @@ def decide_config(cfg: AgentConfig) -> DecideConfig:
                         p_max_mps=c.p_max_mps, literal_target_speed_mps=c.literal_target_speed_mps,
                         schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
                         relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks, seed=cfg.seed,
-                        n_agents=cfg.n_agents, learning=cfg.learning)
+                        n_agents=cfg.n_agents, learning=cfg.learning, extrapolate_states=c.extrapolate_states,
+                        delay_ticks=cfg.radio.delay_ticks, delay_jitter_ticks=cfg.radio.delay_jitter_ticks)
 
 
 def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:

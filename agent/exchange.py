@@ -25,17 +25,19 @@ Everything here is pure data: no transport, no clock.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from agent.control.decide import global_com
+from agent.core.delay import MAX_DELAY_TICKS, delays, source_ticks
 from agent.control.flocking import Edges
 from agent.control.target_info import TargetBeliefs
 from agent.protocol import RoundMsg, Values
 
-__all__ = ["States", "Neighbourhood", "DenseRound", "SparseRound", "Exchange", "answer_batch"]
+__all__ = ["States", "Neighbourhood", "DenseRound", "SparseRound", "Exchange", "answer_batch", "DelayedStates",
+           "extrapolated"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,8 @@ class Neighbourhood:
     """Directed edges: controlled row i heard view row j this tick, sorted by (i, j)."""
     global_com: tuple[np.ndarray, np.ndarray] | None = None
     """(q_bar, p_bar) over every agent's state (when ``everyone`` was asked)."""
+    age_ticks: np.ndarray | None = None
+    """(n_rows,) how many ticks old each view row's state is (None: all of this tick)."""
 
 
 @dataclass(frozen=True)
@@ -112,3 +116,70 @@ def answer_batch(ex: Exchange, edges: Edges) -> Any:
         case SparseRound(out=out, expect=expect):
             return [{} if want is None else {j: out[j] for j in want if out[j] is not None} for want in expect]
     raise TypeError(f"not an exchange: {ex!r}")
+
+
+class DelayedStates:
+    """The batch engine's ``States`` answer under a lockstep radio delay (agent/core/delay.py).
+
+    It keeps the broadcasts of the last ``delay + jitter`` ticks and builds the view from what
+    every edge delivers: the controlled rows' own states of this tick first, then one row per
+    (sender, source tick) that some edge delivers, ordered by sender id then age, so that each
+    row's edges stay in sender-id order (the order a node sums its neighbours in). A dense
+    round's reply has the view's rows: each sender's values of this round (rounds are not
+    delayed); sparse rounds are keyed by sender id as without delay.
+    """
+
+    def __init__(self, seed: int, delay_ticks: int, jitter_ticks: int, first_tick: int = 0) -> None:
+        self.seed, self.base, self.jitter = int(seed), int(delay_ticks), int(jitter_ticks)
+        self.first = int(first_tick)
+        self.past: dict[int, States] = {}
+        self.ids: np.ndarray | None = None
+        """The agent id of every row of the tick's view."""
+
+    def answer(self, ex: Exchange, edges: Edges, tick: int) -> Any:
+        if isinstance(ex, States):
+            nb = self._view(ex, edges, tick)
+            self.ids = nb.ids
+            return nb
+        if isinstance(ex, DenseRound):
+            return ex.values[self.ids]
+        return answer_batch(ex, edges)
+
+    def _view(self, ex: States, edges: Edges, tick: int) -> Neighbourhood:
+        self.past[tick] = ex
+        for t in [t for t in self.past if t < tick - self.base - self.jitter]:
+            del self.past[t]
+        n = len(ex.q)
+        src = source_ticks(tick, delays(self.seed, edges.i, edges.j, tick, self.base, self.jitter), self.first)
+        age = tick - src
+        uniq, inv = np.unique(edges.j.astype(np.int64) * (MAX_DELAY_TICKS + 1) + age, return_inverse=True)
+        sender, row_age = uniq // (MAX_DELAY_TICKS + 1), uniq % (MAX_DELAY_TICKS + 1)
+        m, dim = len(uniq), ex.q.shape[1]
+        q, p = np.zeros((m, dim)), np.zeros((m, dim))
+        sent = TargetBeliefs.empty(m, dim)
+        for a in np.unique(row_age):
+            rows = np.flatnonzero(row_age == a)
+            old = self.past[tick - int(a)]
+            who = sender[rows]
+            q[rows], p[rows] = old.q[who], old.p[who]
+            part = old.sent.take(who)
+            sent.pos_m[rows], sent.vel_mps[rows] = part.pos_m, part.vel_mps
+            sent.stamp[rows], sent.source[rows], sent.target[rows] = part.stamp, part.source, part.target
+        own = ex.sent
+        view = TargetBeliefs(np.concatenate([own.pos_m, sent.pos_m]), np.concatenate([own.vel_mps, sent.vel_mps]),
+                             np.concatenate([own.stamp, sent.stamp]), np.concatenate([own.source, sent.source]),
+                             np.concatenate([own.target, sent.target]))
+        return Neighbourhood(np.concatenate([np.arange(n), sender]), np.concatenate([ex.q, q]),
+                             np.concatenate([ex.p, p]), view, Edges(edges.i, n + inv.reshape(-1)),
+                             global_com(ex.q, ex.p) if ex.everyone else None,
+                             np.concatenate([np.zeros(n, dtype=np.int64), row_age]))
+
+
+def extrapolated(nb: Neighbourhood, dt_s: float) -> Neighbourhood:
+    """``nb`` with every older view row's position advanced by its velocity over its age."""
+    if nb.age_ticks is None or not (nb.age_ticks > 0).any():
+        return nb
+    old = np.flatnonzero(nb.age_ticks > 0)
+    q = nb.q.copy()
+    q[old] = q[old] + nb.p[old] * (nb.age_ticks[old, None] * dt_s)
+    return replace(nb, q=q)

@@ -36,6 +36,7 @@ from agent.control.decide import DecideConfig, Sensed, global_com
 from agent.control.flocking import Edges, local_com
 from agent.control.registry import get_law
 from agent.control.target_info import TargetBeliefs
+from agent.core.delay import delays, source_ticks
 from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, States
 from agent.partition.runtime import PartitionConfig
 from agent.tick import Decision, Rows, Sensing, plan
@@ -100,6 +101,10 @@ class Node:
         self._last_obs_tick = -2
         self.episode = -1
         """The learning episode of the last tick this node ran (-1: none yet)."""
+        self._delayed = s.decide.delay_ticks + s.decide.delay_jitter_ticks
+        """Lockstep radio delay: neighbour states of up to this many ticks ago are kept and used."""
+        self._first_tick = 0
+        """The run's (or learning episode's) first tick: a delayed state is never older."""
         self.rows = Rows.start(np.array([s.id]), s.dim, s.partition)
         if s.q_table is not None:
             self._seed_q_table(np.asarray(s.q_table, dtype=float))
@@ -148,7 +153,7 @@ class Node:
     def _file(self, channel: str, msg: proto.Msg) -> None:
         if msg.id == self.s.id:
             return
-        if msg.tick < self.tick - 1:
+        if msg.tick < self.tick - 1 - (self._delayed if channel == "state" else 0):
             self.drops.add(channel, "late")
             return
         if self._radio_lost(channel, msg):
@@ -330,7 +335,21 @@ class Node:
             self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
             self.sent["all"] += 1
         gcom = None
-        if s.clock == "lockstep":
+        age = None
+        if s.clock == "lockstep" and self._delayed:
+            links = sorted(obs.links)
+            d = s.decide
+            src = source_ticks(k, delays(d.seed, [s.id] * len(links), links, k, d.delay_ticks, d.delay_jitter_ticks),
+                               self._first_tick)
+            got = {}
+            for t in np.unique(src).tolist():
+                got.update(await self.gather("state", t, [j for j, st in zip(links, src.tolist()) if st == t]))
+            nbrs = [got[j] for j in sorted(got)]
+            age = np.array([0] + [k - m.tick for m in nbrs], dtype=np.int64)
+            if ex.everyone:
+                others = sorted(j for j in self.host.alive if j != s.id)
+                gcom = self._com_with_self(obs, await self.gather("all", k, others))
+        elif s.clock == "lockstep":
             got = await self.gather("state", k, sorted(obs.links))
             nbrs = [got[j] for j in sorted(got)]
             if ex.everyone:
@@ -343,6 +362,7 @@ class Node:
             if ex.everyone:
                 gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
                                                  if m.tick >= k - s.stale_ticks})
+            age = np.array([0] + [max(0, k - m.tick) for m in nbrs], dtype=np.int64)
         self._nbr_ids = [m.id for m in nbrs]
         n, dim = 1 + len(nbrs), s.dim
         rows = TargetBeliefs.empty(n, dim)
@@ -357,7 +377,7 @@ class Node:
             ids=np.array([s.id] + self._nbr_ids, dtype=np.int64),
             q=np.array([obs.pos_m] + [m.pos_m for m in nbrs], dtype=float),
             p=np.array([obs.vel_mps] + [m.vel_mps for m in nbrs], dtype=float),
-            sent=rows, edges=Edges.star(len(nbrs)), global_com=gcom)
+            sent=rows, edges=Edges.star(len(nbrs)), global_com=gcom, age_ticks=age)
 
     async def _dense(self, ex: DenseRound, obs: proto.Obs) -> np.ndarray:
         k, own = obs.tick, ex.values[0]
@@ -412,6 +432,7 @@ class Node:
             # this ack leaves; the stats before it report the episode that just ended.
             self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats()))
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
+            self._first_tick = k + 1
             return
         self.episode = obs.episode
         gen = plan(s.decide, self.rows, self._sensing(obs))
@@ -430,7 +451,7 @@ class Node:
         self.sent["cmd"] += 1
         if k % s.belief_every == 0:
             self._publish_belief(k, decision)
-        for key in [key for key in self._inbox if key[1] < k - 1]:
+        for key in [key for key in self._inbox if key[1] < k - 1 - (self._delayed if key[0] == "state" else 0)]:
             del self._inbox[key]
 
     def _publish_belief(self, k: int, decision: Decision) -> None:

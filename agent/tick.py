@@ -30,7 +30,7 @@ from agent.control.flocking import LawInputs
 from agent.control.law import RowRng
 from agent.control.registry import get_law
 from agent.control.target_info import TargetBeliefs, relay_update
-from agent.exchange import Exchange, Neighbourhood, SparseRound, States
+from agent.exchange import Exchange, Neighbourhood, SparseRound, States, extrapolated
 from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL
 from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
 
@@ -137,6 +137,8 @@ def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, 
     name = cfg.law_at(k)
     law = get_law(name)
     nb: Neighbourhood = yield States(s.q, s.p, sent, everyone=law.needs.global_com)
+    if cfg.extrapolate_states:
+        nb = extrapolated(nb, cfg.dt_s)
     if rows.partitioners:
         yield from _partition_round(k, rows, s, nb, cfg.params.r_m)
     beliefs = relay_update(nb.sent, nb.edges, n, want=rows.group, relay=cfg.relay)

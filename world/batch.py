@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from agent.control.decide import DecideConfig
-from agent.exchange import answer_batch
+from agent.exchange import DelayedStates, answer_batch
 from agent.partition.runtime import PartitionConfig, Partitioner
 from agent.tick import Rows, Sensing, plan, run_sync
 from world.metrics import Recorder
@@ -185,6 +185,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     if rows is None:
         rows = Rows.start(np.arange(n), dim, PartitionConfig(sc.partition.method, n, sc.partition.rs_seed))
     res = RunResult(scenario=sc, engine="batch", wall_s=0.0, recorder=make_recorder(sc), observers=list(observers))
+    delayed = DelayedStates(cfg.seed, cfg.delay_ticks, cfg.delay_jitter_ticks, tick0) \
+        if cfg.delay_ticks + cfg.delay_jitter_ticks else None
     for k in range(steps):
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
@@ -192,7 +194,10 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
                    sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + k))
         obs = sensors.observe(q, p, t)
         sensing = Sensing(tick0 + k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
-        decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
+        if delayed is None:
+            decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
+        else:
+            decision = run_sync(plan(cfg, rows, sensing), lambda ex: delayed.answer(ex, obs.edges, tick0 + k))
         q, p = integrate(q, p, decision.u, dt)
         if progress is not None:
             progress(k + 1, steps)

@@ -14,7 +14,8 @@ Lockstep (both engines): the world applies loss and partitions by removing direc
 from the tick's link set (``Sensors.observe``); the loss draws are a pure function of
 (seed, tick), so both engines get the same link set. Realtime: the node applies the same
 settings to inbound neighbour messages (``MessageLoss``), against its own positions, so they
-work on a real network too. Delay is not modelled (``radio.delay_ticks`` > 0 is rejected).
+work on a real network too. Delay (``radio.delay_ticks``, ``radio.delay_jitter_ticks``, lockstep
+only) is applied by the receiving agents to neighbour states (agent/core/delay.py).
 """
 
 from __future__ import annotations

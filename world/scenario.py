@@ -24,7 +24,7 @@ import msgspec
 from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict, toml_with_overrides
 from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
-from agent.core.radio import LinkLoss, RadioPartition, partition_problem
+from agent.core.radio import LinkLoss, RadioPartition, delay_problem, partition_problem
 from agent.learning.params import LearningParams
 
 __all__ = [
@@ -133,14 +133,12 @@ class Obstacle(_S):
 
 
 class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """The ``[radio]`` table: range and delay here; loss, loss_exponent and ``[[radio.partitions]]``
-    (start_s, end_s, ids or point_m + normal_m) are declared in agent/core/radio.py ``LinkLoss``,
-    which an agent config's ``[radio]`` uses too."""
+    """The ``[radio]`` table: the range here; loss, loss_exponent, ``[[radio.partitions]]``
+    (start_s, end_s, ids or point_m + normal_m), delay_ticks and delay_jitter_ticks are declared
+    in agent/core/radio.py ``LinkLoss``, which an agent config's ``[radio]`` uses too."""
 
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
-    delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
-    """Not modelled yet: any value > 0 is rejected (world/radio.py)."""
 
 
 class Sensing(_S):
@@ -343,10 +341,8 @@ def _validate_predators(sc: Scenario) -> None:
 
 
 def _validate_noisy(sc: Scenario) -> None:
-    """Chapter 4 keys: radio partitions, no delay yet (the Shrink design range: LawConfig.check)."""
-    if sc.radio.delay_ticks:
-        raise ScenarioError("radio.delay_ticks: message delay is not modelled in any engine yet; use 0")
-    problem = partition_problem(sc.radio.partitions, sc.swarm.n, sc.sim.dim)
+    """Chapter 4 keys: radio partitions and delay (the Shrink design range: LawConfig.check)."""
+    problem = partition_problem(sc.radio.partitions, sc.swarm.n, sc.sim.dim) or delay_problem(sc.radio, sc.sim.clock)
     if problem is not None:
         raise ScenarioError(problem)
 

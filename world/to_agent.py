@@ -39,7 +39,8 @@ def agent_config(sc: Scenario) -> AgentConfig:
         clock=sc.sim.clock, comm_range_m=sc.radio.range_m,  # None: r = k d, as in the scenario
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,
-        radio=LinkLoss(loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent, partitions=list(sc.radio.partitions)),
+        radio=LinkLoss(loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent, partitions=list(sc.radio.partitions),
+                       delay_ticks=sc.radio.delay_ticks, delay_jitter_ticks=sc.radio.delay_jitter_ticks),
     )
 
 

@@ -38,6 +38,12 @@ class DecideConfig:
     """Swarm size (ids 0 .. n_agents-1)."""
     learning: Any = None
     """Chapter 5: the ``[learning]`` table (``agent.learning.params.LearningParams``)."""
+    extrapolate_states: bool = False
+    """Advance heard neighbour positions by velocity x age before the law (``Neighbourhood.age_ticks``)."""
+    delay_ticks: int = 0
+    """Lockstep radio delay of neighbour states [ticks] (agent/core/delay.py), applied by the engine."""
+    delay_jitter_ticks: int = 0
+    """Plus a delay uniform in 0..this per (receiver, sender, tick)."""
 
     def law_at(self, tick: int) -> str:
         t = tick * self.dt_s

@@ -54,6 +54,10 @@ class LinkLoss(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     loss_exponent: Annotated[float, msgspec.Meta(ge=0)] = 0.0
     """0: constant loss; k > 0: loss grows with distance, reaching ``loss`` at the range."""
     partitions: list[RadioPartition] = msgspec.field(default_factory=list)
+    delay_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """Lockstep: a neighbour's state arrives this many ticks late (agent/core/delay.py)."""
+    delay_jitter_ticks: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """Lockstep: plus a delay uniform in 0..this, per (receiver, sender, tick)."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,19 @@ def partition_problem(partitions: list[RadioPartition], n_agents: int, dim: int)
             for f in ("point_m", "normal_m"):
                 if len(getattr(sp, f)) != dim:
                     return f"{key}.{f}: expected {dim} components"
+    return None
+
+
+def delay_problem(link: LinkLoss, clock: str) -> str | None:
+    """What is wrong with the radio delay keys, as a one-line message, or None."""
+    from agent.core.delay import MAX_DELAY_TICKS
+
+    total = link.delay_ticks + link.delay_jitter_ticks
+    if total and clock != "lockstep":
+        return ("radio.delay_ticks: the modelled delay is lockstep only (a realtime network brings its own; "
+                "set sim.clock = 'lockstep' or the delay to 0)")
+    if total > MAX_DELAY_TICKS:
+        return f"radio.delay_ticks: delay_ticks + delay_jitter_ticks must be <= {MAX_DELAY_TICKS}, got {total}"
     return None
 
 

@@ -118,3 +118,18 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+
+
+@pytest.mark.parametrize("law", ["no_com", "single_com", "adaptive", "consensus_rendezvous", "predator_avoidance"])
+def test_radio_delay_with_jitter_is_identical_on_both_engines(law):
+    """radio.delay_ticks: each neighbour state is delivered 3-5 ticks late (jitter drawn per
+    receiver, sender and tick); the batch view and each node's gathers of older ticks deliver
+    the same states, also with the extrapolation on: bit-identical, and not the undelayed run."""
+    name, overrides = registry.get_law(law).example
+    base = [*overrides, f"control.law={law!r}"]
+    sc = load_scenario(name, [*base, "radio.delay_ticks=3", "radio.delay_jitter_ticks=2", "control.extrapolate_states=true"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
+    assert np.abs(batch.final_q - proc.final_q).max() == 0.0
+    assert proc.extra["deadline_drops"] == 0
+    assert np.abs(batch.final_q - run_batch(load_scenario(name, base)).final_q).max() > 1e-3

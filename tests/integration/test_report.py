@@ -2,6 +2,8 @@
 
 import re
 
+import pytest
+
 from world.claims import run_specs
 from world.cli import main
 
@@ -13,6 +15,7 @@ EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "
 REPORTED = ("C5.1",)  # its verdict depends on the seeds; the quick variant runs 2 seeds x 3 episodes
 
 
+@pytest.mark.timeout(900)  # ~4 min alone; the suite's 300 s hang guard is too tight on a busy 2-core machine
 def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert main(["report", "--reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     report = (tmp_path / "report.md").read_text()

@@ -99,9 +99,11 @@ def test_partition_cuts_exactly_the_crossing_links_in_its_window():
     assert cut.i.size == full.i.size - crossing.sum()
 
 
-def test_delay_and_bad_shrink_bounds_are_rejected():
-    with pytest.raises(ScenarioError, match="radio.delay_ticks"):
-        load_scenario("ch4_sine", ["radio.delay_ticks=2"])
+def test_bad_delay_and_shrink_bounds_are_rejected():
+    with pytest.raises(ScenarioError, match="radio.delay_ticks: the modelled delay is lockstep only"):
+        load_scenario("ch4_sine", ["radio.delay_ticks=2", "sim.clock='realtime'"])
+    with pytest.raises(ScenarioError, match="must be <= 30"):
+        load_scenario("ch4_sine", ["radio.delay_ticks=20", "radio.delay_jitter_ticks=11"])
     with pytest.raises(ScenarioError, match="control.r_w_m"):
         load_scenario("ch4_sine", ["control.law='multi_com_shrink'", "control.r_w_m=5.0"])
     with pytest.raises(ScenarioError, match="partitions"):
@@ -182,3 +184,29 @@ def test_predators_are_sensed_with_the_target_noise_and_without_shifting_other_d
     far = Sensors(load_scenario("ch5_predator", [*over[:3], "sensing.predator_range_m=20.0",
                                                  "predators.0.appear_s=0.0"]), target_paths(sc)).observe(q, p, 0.0)
     assert not far.predators.mask.any() and (far.predators.pos_m == 0.0).all()
+
+
+def test_delays_are_pure_uniform_and_clamped_to_the_first_tick():
+    from agent.core.delay import delays, source_ticks
+
+    i, j = np.zeros(20000, int), np.arange(20000)
+    d = delays(7, i, j, 40, 3, 2)
+    assert set(np.unique(d)) == {3, 4, 5}
+    assert np.abs(np.bincount(d)[3:] / len(d) - 1 / 3).max() < 0.02
+    assert (delays(7, i[:5], j[:5], 40, 3, 2) == d[:5]).all()           # a node's few edges draw the same
+    assert (delays(7, i, j, 41, 3, 2) != d).any() and (delays(8, i, j, 40, 3, 2) != d).any()
+    assert (delays(7, i, j, 40, 3, 0) == 3).all()
+    assert source_ticks(4, np.array([3, 5, 9]), first=2).tolist() == [2, 2, 2]
+    assert source_ticks(40, np.array([3, 5])).tolist() == [37, 35]
+
+
+def test_extrapolation_advances_only_old_rows():
+    from agent.control.flocking import Edges
+    from agent.control.target_info import TargetBeliefs
+    from agent.exchange import Neighbourhood, extrapolated
+
+    nb = Neighbourhood(np.arange(3), np.zeros((3, 2)), np.array([[1.0, 0.0], [2.0, 1.0], [0.0, -4.0]]),
+                       TargetBeliefs.empty(3, 2), Edges.star(2), None, np.array([0, 3, 0]))
+    out = extrapolated(nb, 0.1)
+    assert out.q.tolist() == [[0.0, 0.0], [0.6000000000000001, 0.30000000000000004], [0.0, 0.0]]
+    assert extrapolated(Neighbourhood(nb.ids, nb.q, nb.p, nb.sent, nb.edges), 0.1).q is nb.q
