@@ -57,10 +57,33 @@ class SchedulePhase(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     law: str
 
 
+GAIN_PRESETS: dict[str, dict[str, float]] = {
+    "dissertation": {},
+    "robot": {"c1_alpha": 20.0, "c1_beta": 200.0, "c1_mt": 1.0, "c1_sc": 1.0, "c1_mc": 1.0},
+}
+"""``control.gains``: a named set of gains; keys given in ``[control]`` win over the preset.
+``robot``: stable at 10-50 Hz with 50-100 ms of latency (the sweep in docs/protocol.md,
+"Gains for real robots"); ``dissertation``: the FlockingParams defaults (Chapter 2)."""
+
+
+def apply_gain_preset(data: dict[str, Any]) -> None:
+    """Fill ``data['control']`` from its ``gains`` preset (in place; explicit keys are kept)."""
+    ctl = data.get("control") if isinstance(data, dict) else None
+    if not isinstance(ctl, dict) or "gains" not in ctl:
+        return
+    preset = GAIN_PRESETS.get(ctl["gains"]) if isinstance(ctl["gains"], str) else None
+    if preset is None:
+        raise ConfigError(f"control.gains: unknown preset {ctl['gains']!r}; known: {', '.join(GAIN_PRESETS)}")
+    for key, value in preset.items():
+        ctl.setdefault(key, value)
+
+
 class LawConfig(FlockingParams, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """The law an agent runs, when, and with which gains (the FlockingParams fields)."""
 
     law: str = "multi_com"
+    gains: Literal["dissertation", "robot"] = "dissertation"
+    """A named set of gains filled in before decoding (``GAIN_PRESETS``); keys given win."""
     """One of agent.control registry names (no_com, single_com, multi_com, potential_field, ...)."""
     lambda1: Pos = 9.0
     """Potential-field gain (2.6), single-sensor law only."""
@@ -289,6 +312,7 @@ def toml_with_overrides(text: str, overrides: list[str], source: str) -> dict[st
         raise ConfigError(f"{source}: invalid TOML: {exc}") from None
     for assignment in overrides:
         apply_override(data, assignment)
+    apply_gain_preset(data)
     return data
 
 
@@ -311,6 +335,7 @@ def load_agent_config(path: str | Path, overrides: list[str] = ()) -> AgentConfi
             raise ConfigError(f"{path}: not an agent config: {exc}") from None
         for assignment in overrides:
             apply_override(data, assignment)
+        apply_gain_preset(data)
         return convert_strict(data, AgentConfig)
     return parse_agent_config(raw.decode(), overrides, str(path))
 

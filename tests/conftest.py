@@ -21,3 +21,29 @@ def router():
 
     with Router(f"tcp/127.0.0.1:{free_port()}") as r:
         yield r.endpoint
+
+
+def _spin(stop) -> None:
+    while not stop.is_set():
+        sum(i * i for i in range(20000))
+
+
+@pytest.fixture
+def busy_cores():
+    """Both cores busy for the test's duration (two spinning processes at normal priority): CI is
+    a shared 2-core machine, and a wall-clock test must pass there."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    hogs = [ctx.Process(target=_spin, args=(stop,), daemon=True) for _ in range(2)]
+    for h in hogs:
+        h.start()
+    try:
+        yield len(hogs)
+    finally:
+        stop.set()
+        for h in hogs:
+            h.join(timeout=5)
+            if h.is_alive():
+                h.kill()

@@ -321,6 +321,11 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
             await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
         if isinstance(res, RunResult):
             res.extra.update(world.message_counts())
+            skipped = res.extra["dropped"].get("obs:overflow", 0)
+            if sc.sim.clock == "realtime" and skipped > 0.05 * sc.swarm.n * sc.sim.steps:
+                log.warning("realtime: the agents skipped %d of %d observations: the %g Hz clock outruns them "
+                            "(lower sim.realtime_hz, or give them more CPU)", skipped, sc.swarm.n * sc.sim.steps,
+                            sc.sim.realtime_hz)
         return res
 
 
