@@ -57,13 +57,15 @@ class SchedulePhase(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     law: str
 
 
-GAIN_PRESETS: dict[str, dict[str, float]] = {
+GAIN_PRESETS: dict[str, dict[str, float | bool]] = {
     "dissertation": {},
-    "robot": {"c1_alpha": 20.0, "c1_beta": 200.0, "c1_mt": 1.0, "c1_sc": 1.0, "c1_mc": 1.0},
+    "robot": {"c1_alpha": 5.0, "c1_beta": 50.0, "c1_mt": 0.5, "c1_sc": 0.5, "c1_mc": 0.5, "extrapolate_states": True},
 }
 """``control.gains``: a named set of gains; keys given in ``[control]`` win over the preset.
-``robot``: stable at 10-50 Hz with 50-100 ms of latency (the sweep in docs/protocol.md,
-"Gains for real robots"); ``dissertation``: the FlockingParams defaults (Chapter 2)."""
+``robot``: no collision at 10, 20 and 50 Hz with 0, 50 and 100 ms of latency in robots_lab (4
+seeds each), with the latency compensation on (the sweep in docs/protocol.md, "Gains for real
+robots"); ``dissertation``: the FlockingParams defaults (Chapter 2), which collide at robot
+scale at every rate tried."""
 
 
 def apply_gain_preset(data: dict[str, Any]) -> None:
