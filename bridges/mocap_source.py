@@ -1,0 +1,166 @@
+"""The mocap reader: libmotioncapture in a child process, frames to the bridge over a pipe.
+
+Why a process: ``motioncapture.connect`` holds the GIL while it connects, and some backends
+never return (optitrack waits for the server's answer with no timeout), so neither a thread
+nor asyncio can put a deadline on it. The child connects and streams; the bridge (the parent,
+`MocapSource`) keeps its deadlines, and kills the child when the server does not answer in
+time, stops streaming, or the bridge stops.
+
+Wire format child -> parent on the child's stdout: frames of a little-endian ``uint32`` length
+then a msgpack array: ``["connected"]``, ``["error", message]`` or ``["frame", t_s, bodies]``
+with ``t_s`` the wall time [Unix s] at which ``waitForNextFrame`` returned and ``bodies`` a list
+of ``[name, x, y, z, qw, qx, qy, qz]``. The backends' own console output (libmotioncapture
+prints to stdout) is sent to /dev/null so it cannot corrupt that stream.
+
+Run as ``python -m bridges.mocap_source TYPE OPTIONS_JSON``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import struct
+import sys
+import time
+
+import msgspec
+
+__all__ = ["MocapSource", "SourceError", "main"]
+
+_HEAD = struct.Struct("<I")
+_MAX_MESSAGE = 16 * 1024 * 1024
+
+
+class SourceError(RuntimeError):
+    """The mocap system cannot be used (unreachable, refused, stopped streaming); one line."""
+
+
+# --------------------------------------------------------------------------- child side
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this child when the bridge dies, even by kill -9 (best effort elsewhere)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    out = os.fdopen(os.dup(1), "wb", buffering=0)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)  # libmotioncapture's std::cout
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C reaches the bridge, which stops us
+    _die_with_parent()
+    enc = msgspec.msgpack.Encoder()
+
+    def send(msg: list) -> None:
+        data = enc.encode(msg)
+        out.write(_HEAD.pack(len(data)) + data)
+
+    kind, options = argv[0], json.loads(argv[1])
+    try:
+        import motioncapture
+    except ImportError:
+        send(["error", "the motioncapture package is not installed (pip install 'swarmsense[mocap]')"])
+        return 2
+    try:
+        mc = motioncapture.connect(kind, options)
+    except Exception as exc:  # the backends raise RuntimeError (and others) with their own text
+        send(["error", f"{type(exc).__name__}: {exc}"])
+        return 1
+    if mc is None:
+        send(["error", f"motioncapture has no backend {kind!r} in this build"])
+        return 2
+    send(["connected"])
+    try:
+        while True:
+            mc.waitForNextFrame()
+            t = time.time()
+            bodies = []
+            for name, rb in mc.rigidBodies.items():
+                p, r = rb.position, rb.rotation
+                bodies.append([name, float(p[0]), float(p[1]), float(p[2]), r.w, r.x, r.y, r.z])
+            send(["frame", t, bodies])
+    except (BrokenPipeError, OSError):
+        return 0  # the bridge went away
+
+
+# --------------------------------------------------------------------------- parent side
+
+class MocapSource:
+    """The bridge's end: starts the child, enforces the deadlines, yields frames."""
+
+    def __init__(self, kind: str, options: dict[str, str], *, what: str) -> None:
+        self.kind, self.options, self.what = kind, dict(options), what
+        self.proc: asyncio.subprocess.Process | None = None
+        self.undecodable = 0
+        self._dec = msgspec.msgpack.Decoder()
+
+    async def _message(self) -> list:
+        assert self.proc is not None and self.proc.stdout is not None
+        try:
+            head = await self.proc.stdout.readexactly(_HEAD.size)
+            (n,) = _HEAD.unpack(head)
+            if n > _MAX_MESSAGE:
+                raise SourceError(f"mocap reader sent a {n}-byte message; giving up")
+            return self._dec.decode(await self.proc.stdout.readexactly(n))
+        except asyncio.IncompleteReadError:
+            code = await self.proc.wait()
+            raise SourceError(f"mocap reader for {self.what} ended (exit code {code})") from None
+        except msgspec.DecodeError:
+            self.undecodable += 1
+            return []
+
+    async def start(self, timeout_s: float) -> None:
+        """Start the child and wait until it has connected; SourceError naming the cause."""
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "bridges.mocap_source", self.kind, json.dumps(self.options),
+            stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE, env=env)
+        try:
+            msg = await asyncio.wait_for(self._message(), timeout_s)
+        except TimeoutError:
+            await self.close()
+            raise SourceError(f"cannot reach the {self.what}: no answer within {timeout_s:g} s") from None
+        except SourceError:
+            await self.close()
+            raise
+        if msg and msg[0] == "error":
+            await self.close()
+            raise SourceError(f"cannot connect to the {self.what}: {msg[1]}")
+        if msg != ["connected"]:
+            await self.close()
+            raise SourceError(f"mocap reader for {self.what} said {msg!r} instead of connecting")
+
+    async def next_frame(self, timeout_s: float) -> tuple[float, list]:
+        """The next ``(t_s, bodies)``; SourceError when none comes within ``timeout_s``."""
+        while True:
+            try:
+                msg = await asyncio.wait_for(self._message(), timeout_s)
+            except TimeoutError:
+                raise SourceError(f"the {self.what} sent no frame for {timeout_s:g} s") from None
+            if len(msg) == 3 and msg[0] == "frame" and isinstance(msg[2], list):
+                try:
+                    return float(msg[1]), msg[2]
+                except (TypeError, ValueError):
+                    pass
+            self.undecodable += 1
+
+    async def close(self) -> None:
+        proc, self.proc = self.proc, None
+        if proc is None or proc.returncode is not None:
+            return
+        proc.kill()  # it may sit in a blocking C++ call: no polite way out
+        try:
+            await asyncio.wait_for(proc.wait(), 5.0)
+        except TimeoutError:
+            pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())
