@@ -201,7 +201,6 @@ def test_mocap_realtime_agents_flock_to_a_tracked_target():
     assert fleet.cmds_applied > 0
     d0, d_end = fleet.track[0][1], fleet.track[-1][1]
     assert d_end < 0.3 * d0, (d0, d_end)
-    print("mocap realtime:", d0, d_end, fleet.min_distance_m)
     assert fleet.min_distance_m > 0.2
 
 
