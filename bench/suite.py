@@ -3,7 +3,9 @@
 * processes engine, lockstep ticks/s at N = 20, 50, 120 for the Multi-CoM law and for the
   ``idle`` law (full message exchange, u = 0): the ratio is the law's share of the cost;
 * processes engine at N = 20 with one OS process per node vs node actors packed per process;
-* batch engine agent-steps/s at N = 120 and 10,000, and the batch/processes speed ratio.
+* batch engine agent-steps/s at N = 120 and 10,000, and the batch/processes speed ratio;
+* `swarm-bridge mocap`: frame rate, dropout and obs latency from an emulated OptiTrack server
+  (bench/mocap.py).
 
 Machines here are noisy: compare ratios taken in the same run, not absolute numbers across runs.
 """
@@ -93,6 +95,13 @@ def run_suite(quick: bool = False, log=print) -> dict:
     rows.append(learn)
     log(f"  swarm learn, 15 agents: {learn['cpu_s_per_sim_s']} CPU s per simulated s, "
         f"{learn['wall_s_per_episode']} s per episode (100 episodes: ~{learn['projected_100_episodes_min']} min)")
+    from bench.mocap import measure as mocap_measure
+
+    mocap = mocap_measure(seconds=2.0 if quick else 5.0)
+    rows.append(mocap)
+    log(f"  swarm-bridge mocap, {mocap['bodies']} bodies at {mocap['server_rate_hz']:g} Hz: {mocap['rate_hz']} Hz seen, "
+        f"~{mocap['frames_missed_est']} frames missed, obs latency p50 {mocap['obs_latency_p50_ms']} ms "
+        f"p99 {mocap['obs_latency_p99_ms']} ms")
     return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "python": sys.version.split()[0], "machine": platform.machine(), "rows": rows, "ratios": ratios}
 
