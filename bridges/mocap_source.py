@@ -7,7 +7,7 @@ nor asyncio can put a deadline on it. The child connects and streams; the bridge
 time, stops streaming, or the bridge stops.
 
 Wire format child -> parent on the child's stdout: frames of a little-endian ``uint32`` length
-then a msgpack array: ``["connected"]``, ``["error", message]`` or ``["frame", t_s, bodies]``
+then a msgpack array: ``["ready"]`` (started, about to connect), ``["connected"]``, ``["error", message]`` or ``["frame", t_s, bodies]``
 with ``t_s`` the wall time [Unix s] at which ``waitForNextFrame`` returned and ``bodies`` a list
 of ``[name, x, y, z, qw, qx, qy, qz]``. The backends' own console output (libmotioncapture
 prints to stdout) is sent to /dev/null so it cannot corrupt that stream.
@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         send(["error", "the motioncapture package is not installed (pip install 'swarmsense[mocap]')"])
         return 2
+    send(["ready"])  # the parent's connect deadline starts now, not with Python's start-up
     try:
         mc = motioncapture.connect(kind, options)
     except Exception as exc:  # the backends raise RuntimeError (and others) with their own text
@@ -116,26 +117,32 @@ class MocapSource:
             self.undecodable += 1
             return []
 
-    async def start(self, timeout_s: float) -> None:
-        """Start the child and wait until it has connected; SourceError naming the cause."""
+    async def start(self, timeout_s: float, startup_s: float = 60.0) -> None:
+        """Start the child and wait until it has connected; SourceError naming the cause.
+
+        ``timeout_s`` runs from the moment the child is about to connect; starting Python and
+        importing the library has its own, generous ``startup_s`` (a busy machine is slow)."""
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "bridges.mocap_source", self.kind, json.dumps(self.options),
             stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE, env=env)
         try:
-            msg = await asyncio.wait_for(self._message(), timeout_s)
-        except TimeoutError:
-            await self.close()
-            raise SourceError(f"cannot reach the {self.what}: no answer within {timeout_s:g} s") from None
+            try:
+                msg = await asyncio.wait_for(self._message(), startup_s)
+            except TimeoutError:
+                raise SourceError(f"the mocap reader did not start within {startup_s:g} s") from None
+            if msg == ["ready"]:
+                try:
+                    msg = await asyncio.wait_for(self._message(), timeout_s)
+                except TimeoutError:
+                    raise SourceError(f"cannot reach the {self.what}: no answer within {timeout_s:g} s") from None
+            if msg and msg[0] == "error":
+                raise SourceError(f"cannot connect to the {self.what}: {msg[1]}")
+            if msg != ["connected"]:
+                raise SourceError(f"mocap reader for {self.what} said {msg!r} instead of connecting")
         except SourceError:
             await self.close()
             raise
-        if msg and msg[0] == "error":
-            await self.close()
-            raise SourceError(f"cannot connect to the {self.what}: {msg[1]}")
-        if msg != ["connected"]:
-            await self.close()
-            raise SourceError(f"mocap reader for {self.what} said {msg!r} instead of connecting")
 
     async def next_frame(self, timeout_s: float) -> tuple[float, list]:
         """The next ``(t_s, bodies)``; SourceError when none comes within ``timeout_s``."""

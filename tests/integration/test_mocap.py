@@ -37,6 +37,15 @@ def _bridge(args: list[str], **kw) -> subprocess.Popen:
     return subprocess.Popen(BRIDGE + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), **kw)
 
 
+def _reap(proc: subprocess.Popen) -> None:
+    """Wait for a terminated process; kill it if a starved machine keeps it from exiting."""
+    try:
+        proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+
+
 @pytest.mark.parametrize("kind, extra", [("optitrack", ["--set", 'options.port_command="{port}"']),
                                          ("qualisys", ["--set", 'options.port="{port}"'])])
 def test_mocap_unreachable_server_is_a_clear_error_and_exit(kind, extra):
@@ -193,7 +202,7 @@ def test_mocap_realtime_agents_flock_to_a_tracked_target():
                         for proc in (agents, bridge):
                             proc.terminate()
                         for proc in (agents, bridge):
-                            proc.communicate(timeout=30)
+                            _reap(proc)
                     return fleet
 
         fleet = asyncio.run(main())
@@ -219,3 +228,15 @@ c1_mt = 0.5
 c1_mc = 1.0
 c1_sc = 1.0
 """
+
+
+def test_mocap_server_streaming_no_mapped_body_is_an_error_naming_what_it_streams():
+    """Like VRPN with no server (connect returns at once, frames stay empty) or a misspelt
+    --map: the bridge says which bodies the system does stream, exit 1."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Router([ep]):
+        p = _bridge(["--type", "mock", "--map", "rovio1=0", "--connect", ep, "--set", "connect_timeout_s=2.0",
+                     "--set", 'options.rigid_bodies="Rovio1(0,0,0,1,0,0,0)"'])
+        out, err = p.communicate(timeout=60)
+    assert p.returncode == 1 and "Traceback" not in err, err
+    assert "no mapped body (rovio1) seen from the mock mocap backend within 2 s; it streams Rovio1" in err
