@@ -102,10 +102,11 @@ def test_mocap_mock_backend_many_bodies_one_tick_numbering(tmp_path):
     bodies = "cf1(1,2,0.5,1,0,0,0);cf2(3,-1,0.5,1,0,0,0);wand(0,0,1,1,0,0,0);other(9,9,9,1,0,0,0)"
     with Router([ep]):
         p = _bridge(["--type", "mock", "--map", "cf1=0", "--map", "cf2=3", "--target", "wand",
-                     "--connect", ep, "--run", "m", "--duration-s", "6", "--stats-out", str(stats),
+                     "--connect", ep, "--run", "m", "--stats-out", str(stats),
                      "--set", f'options.rigid_bodies="{bodies}"', "--set", 'options.frequency="100"',
                      "--set", "frame.yaw_deg=90.0", "--set", "frame.origin_m=[1.0, 0.0, 0.0]"])
         got = asyncio.run(_collect_obs(ep, "m", [0, 3], lambda g: min(len(v) for v in g.values()) >= 40))
+        p.terminate()  # a stop (SIGTERM) is a normal end: exit 0, statistics written
         out, err = p.communicate(timeout=60)
     assert p.returncode == 0, err
     a, b = got[0], got[3]
