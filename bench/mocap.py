@@ -53,10 +53,7 @@ def measure(rate_hz: float = 240.0, bodies: int = 10, seconds: float = 5.0, dt_s
         async def main() -> None:
             async with Transport(make_config("client", [ep])) as tr:
                 tr.subscribe("swarm/bench/agent/*/obs", on_obs)
-                try:
-                    await asyncio.wait_for(bridge.serve([ep]), seconds)
-                except TimeoutError:
-                    pass
+                await bridge.serve([ep], seconds)
 
         asyncio.run(main())
         sent = srv.frames_sent

@@ -52,6 +52,9 @@ class MocapBridge:
         self.what = f"{cfg.type} server at {cfg.host}" if cfg.type != "mock" else "mock mocap backend"
         self.source = MocapSource(cfg.type, cfg.connect_options(), what=self.what)
         self.started_s: float | None = None
+        self.stopping = False
+        """Set by a stop (signal, duration): the loop returns at the next frame."""
+        self._end_s: float | None = None
 
     def summary(self) -> dict:
         out = {"type": self.cfg.type, "host": self.cfg.host, "run": self.run, "dt_s": self.cfg.dt_s,
@@ -61,8 +64,10 @@ class MocapBridge:
     def _mapped_seen(self) -> bool:
         return any(self.core.tracks[b].accepted for b in self.cfg.map)
 
-    async def serve(self, connect: list[str]) -> None:
-        """Connect (deadline ``connect_timeout_s``), then publish until cancelled."""
+    async def serve(self, connect: list[str], duration_s: float | None = None) -> None:
+        """Connect (deadline ``connect_timeout_s``), then publish until `stopping` is set,
+        ``duration_s`` has passed since the start, or the task is cancelled."""
+        self._end_s = None if duration_s is None else self.clock() + duration_s
         cfg = self.cfg
         await self.source.start(cfg.connect_timeout_s)
         try:
@@ -84,13 +89,19 @@ class MocapBridge:
         self.started_s = self.clock()
         first_deadline = self.started_s + cfg.connect_timeout_s
         next_stats = self.started_s + cfg.stats_every_s if cfg.stats_every_s > 0 else float("inf")
-        while True:
+        while not self.stopping:
+            if self._end_s is not None and self.clock() >= self._end_s:
+                return
             timeout = cfg.stall_timeout_s
+            if self._end_s is not None:
+                timeout = max(0.05, min(timeout, self._end_s - self.clock() + 0.05))
             if not self._mapped_seen():
                 timeout = max(0.05, min(timeout, first_deadline - self.clock()))
             try:
                 t_s, bodies = await self.source.next_frame(timeout)
             except SourceError:
+                if self._end_s is not None and self.clock() >= self._end_s:
+                    return
                 if not self._mapped_seen() and self.clock() >= first_deadline:
                     raise BridgeError(self._none_seen()) from None
                 raise
@@ -189,11 +200,16 @@ def main_mocap(args: argparse.Namespace) -> int:
     async def main_async() -> int:
         loop = asyncio.get_running_loop()
         task = asyncio.current_task()
+
+        def stop() -> None:
+            bridge.stopping = True  # seen at the next frame, even if a cancellation got lost
+            task.cancel()
+
         for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)
+            loop.add_signal_handler(sig, stop)
         try:
-            await asyncio.wait_for(bridge.serve(connect), args.duration_s)
-        except (asyncio.CancelledError, TimeoutError):
+            await bridge.serve(connect, args.duration_s)
+        except asyncio.CancelledError:
             return 0
         except (BridgeError, SourceError) as exc:
             print(f"swarm-bridge mocap: error: {exc}", file=sys.stderr)

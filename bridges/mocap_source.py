@@ -128,12 +128,14 @@ class MocapSource:
             stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE, env=env)
         try:
             try:
-                msg = await asyncio.wait_for(self._message(), startup_s)
+                async with asyncio.timeout(startup_s):
+                    msg = await self._message()
             except TimeoutError:
                 raise SourceError(f"the mocap reader did not start within {startup_s:g} s") from None
             if msg == ["ready"]:
                 try:
-                    msg = await asyncio.wait_for(self._message(), timeout_s)
+                    async with asyncio.timeout(timeout_s):
+                        msg = await self._message()
                 except TimeoutError:
                     raise SourceError(f"cannot reach the {self.what}: no answer within {timeout_s:g} s") from None
             if msg and msg[0] == "error":
@@ -148,7 +150,10 @@ class MocapSource:
         """The next ``(t_s, bodies)``; SourceError when none comes within ``timeout_s``."""
         while True:
             try:
-                msg = await asyncio.wait_for(self._message(), timeout_s)
+                # asyncio.timeout, not wait_for: Python 3.11's wait_for can swallow a
+                # cancellation that arrives as the frame does, and the bridge would not stop.
+                async with asyncio.timeout(timeout_s):
+                    msg = await self._message()
             except TimeoutError:
                 raise SourceError(f"the {self.what} sent no frame for {timeout_s:g} s") from None
             if len(msg) == 3 and msg[0] == "frame" and isinstance(msg[2], list):
@@ -164,7 +169,8 @@ class MocapSource:
             return
         proc.kill()  # it may sit in a blocking C++ call: no polite way out
         try:
-            await asyncio.wait_for(proc.wait(), 5.0)
+            async with asyncio.timeout(5.0):
+                await proc.wait()
         except TimeoutError:
             pass
 
