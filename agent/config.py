@@ -25,9 +25,11 @@ import msgspec
 from agent.control.decide import DecideConfig
 from agent.control.flocking import FlockingParams, gains_of
 from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
+from agent.mapping.law import MAPPING_LAWS
 from agent.core.radio import LinkLoss, MessageLoss, build_radio_model, partition_problem
 from agent.core.rng import agent_rng
 from agent.learning.params import LearningParams
+from agent.mapping.params import Grid, MappingParams
 
 if TYPE_CHECKING:
     from agent.node import NodeSettings
@@ -131,6 +133,10 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     partition: PartitionSpec = msgspec.field(default_factory=PartitionSpec)
     learning: LearningParams = msgspec.field(default_factory=LearningParams)
     """Chapter 5: what a learning agent (law predator_avoidance) learns with."""
+    sensing: MappingParams = msgspec.field(default_factory=MappingParams)
+    """Chapter 6: measurement model, consensus filters, fusion, active-sensing bounds."""
+    grid: Grid | None = None
+    """Chapter 6: the map's grid (None: the law maps nothing)."""
     clock: Literal["lockstep", "realtime"] = "lockstep"
     comm_range_m: Pos | None = None
     """Communication range [m]; None: r = control.k * control.d_m."""
@@ -162,6 +168,11 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         problem = partition_problem(self.radio.partitions, self.n_agents, self.dim)
         if problem is not None:
             raise ConfigError(problem)
+        if self.grid is not None and (problem := self.grid.problem()) is not None:
+            raise ConfigError(f"grid.{problem}")
+        laws = {self.control.law, *(ph.law for ph in self.control.schedule)}
+        if laws & MAPPING_LAWS.keys() and self.grid is None:
+            raise ConfigError(f"grid: law {self.control.law!r} builds a map and needs the map's grid")
 
     @property
     def comm_m(self) -> float:
@@ -178,7 +189,7 @@ def decide_config(cfg: AgentConfig) -> DecideConfig:
                         p_max_mps=c.p_max_mps, literal_target_speed_mps=c.literal_target_speed_mps,
                         schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
                         relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks, seed=cfg.seed,
-                        n_agents=cfg.n_agents, learning=cfg.learning)
+                        n_agents=cfg.n_agents, learning=cfg.learning, mapping=cfg.sensing, grid=cfg.grid)
 
 
 def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:

@@ -298,8 +298,12 @@ class Node:
         else:
             centers, radii = np.zeros((0, dim)), np.zeros(0)
         predators = self._seen(obs.predators, s.n_predators) if s.n_predators else None
+        cells = None
+        if s.decide.grid is not None:  # Chapter 6: this agent's cell measurements
+            from agent.mapping.params import CellObs
+            cells = CellObs.from_wire(obs.cells, s.decide.grid.n_cells)
         return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
-                       self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode)
+                       self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode, cells)
 
     @staticmethod
     def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:

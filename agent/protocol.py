@@ -33,7 +33,7 @@ from typing import Any, Generic, TypeVar
 import msgspec
 
 __all__ = [
-    "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate",
+    "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate", "CellMeasurement",
     "Obs", "State", "RoundMsg", "Values", "Cmd", "Belief", "Truth", "Control",
     "ObsMsg", "CmdMsg", "BeliefMsg", "TruthMsg", "CtlMsg",
     "Channel", "CHANNELS", "register_round", "round_channel", "DropCounter", "DROP_REASONS", "encode", "decode",
@@ -91,6 +91,17 @@ class TargetEstimate(_Part):
     """Id of the agent that sensed it first-hand."""
 
 
+class CellMeasurement(_Part):
+    """One cell measurement (6.3): cell index k, value m_i^k and its variance V_i^k (6.5)."""
+
+    cell: int
+    """Cell index k = ix + nx iy of the map grid."""
+    value: float
+    """m_i^k = F^k + n_i^k."""
+    var: float
+    """V_i^k = (||q_i - q_c^k||^2 + c_v) / (r^s)^2."""
+
+
 class Obs(Msg):
     """World (or bridge) -> agent: what agent `id` senses at `tick`."""
 
@@ -110,6 +121,8 @@ class Obs(Msg):
     """Predators within the predator detection range R2 (Chapter 5; ``target`` = predator index)."""
     episode: int = 0
     """Learning episode this tick belongs to (Chapter 5; 0 outside episode runs)."""
+    cells: list[CellMeasurement] = []
+    """Cells measured this tick, increasing cell index (Chapter 6; empty otherwise)."""
 
 
 class State(Msg):

@@ -91,6 +91,8 @@ class Sensing:
     """Predators each row senses within R2 (Chapter 5), else None."""
     episode: int = 0
     """Learning episode (Chapter 5 runs; 0 otherwise)."""
+    cells: Any = None
+    """Cell measurements of the rows this tick (Chapter 6, ``agent.mapping.params.CellObs``), else None."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,7 @@ def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, 
     x = LawInputs(q=nb.q, p=nb.p, edges=nb.edges, n_out=n, target_q=t_q, target_p=t_p,
                   target_known=beliefs.known, obstacle_centers=s.obstacle_centers,
                   obstacle_radii=s.obstacle_radii, global_com=nb.global_com, tick=k, ids=nb.ids,
-                  predators=s.predators, episode=s.episode,
+                  predators=s.predators, episode=s.episode, cells=s.cells,
                   memory=memory,
                   rng=RowRng(cfg.seed, rows.ids, name) if law.needs.rng else None)
     memory = yield from law.exchange(x, cfg, x.memory, x.rng)

@@ -16,6 +16,7 @@ import numpy as np
 from agent.control.decide import DecideConfig
 from agent.exchange import answer_batch
 from agent.partition.runtime import PartitionConfig, Partitioner
+from agent.mapping.params import CellObs
 from agent.tick import Rows, Sensing, plan, run_sync
 from world.metrics import Recorder
 from world.observe import Sensors, target_truth
@@ -83,7 +84,10 @@ def decide_config(sc: Scenario) -> DecideConfig:
 
 
 def target_paths(sc: Scenario) -> list[TargetPath]:
-    return [TargetPath(t, sc.sim.dim, sc.sim.dt_s) for t in sc.targets]
+    from world.field import resolve_boustrophedon
+
+    return [TargetPath(resolve_boustrophedon(sc, t) if t.kind == "boustrophedon" else t, sc.sim.dim, sc.sim.dt_s)
+            for t in sc.targets]
 
 
 def make_recorder(sc: Scenario) -> Recorder:
@@ -167,7 +171,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
             record(res, k, t, q, p, paths, rows.columns() or None, rows.group,
                    sensors.predator_truth() if sc.predators else None)
         obs = sensors.observe(q, p, t)
-        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode)
+        sensing = Sensing(k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode,
+                          obs.cells if obs.cells is not None or cfg.grid is None else CellObs.empty())
         decision = run_sync(plan(cfg, rows, sensing), lambda ex: answer_batch(ex, obs.edges))
         q, p = integrate(q, p, decision.u, dt)
         if progress is not None:
@@ -182,5 +187,24 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     res.final_q, res.final_p = q, p
     res.rows = rows
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
+    if sensors.field_model is not None:
+        _map_outputs(res, sc, sensors, rows)
     res.wall_s = time.perf_counter() - start
     return res
+
+
+def _map_outputs(res: RunResult, sc: Scenario, sensors: Sensors, rows: Rows) -> None:
+    """Chapter 6: the map metrics over the agents' final maps, and the arrays the plots draw."""
+    from agent.mapping.law import MapMemory, built_map
+    from world.field import map_summary
+
+    mem = next((m for m in rows.memory.values() if isinstance(m, MapMemory)), None)
+    if mem is None:
+        return
+    res.extra["map_summary"] = map_summary(sensors.field_model, mem, sensors.central, sc.sensing, sc.sim.steps,
+                                           sc.swarm.n)
+    est, conf, avg, seen = built_map(mem)
+    res.extra["map_arrays"] = {"truth": sensors.field_model.truth, "estimate": est, "confidence": conf,
+                               "normal_average": avg, "observed": seen, "central": sensors.central.estimate(),
+                               "measurements": mem.count.sum(axis=0), "cells": tuple(sc.field.cells),
+                               "min_m": tuple(sc.field.min_m), "max_m": tuple(sc.field.max_m)}

@@ -14,6 +14,8 @@ import numpy as np
 
 from agent.control.decide import Sensed
 from agent.control.flocking import Edges
+from agent.mapping.params import CellObs
+from world.field import CentralFusion, FieldModel, measure
 from world.physics import TargetPath
 from world.predators import PredatorField
 from world.noise import SensorNoise, noise_spec
@@ -36,6 +38,9 @@ class Observation:
     predators: Sensed | None = None
     """Per agent and predator: within R2 (``sensing.predator_range_m``) or not, and where it is
     (None: the scenario has no predators)."""
+    cells: CellObs | None = None
+    """Chapter 6: every agent's cell measurements this tick (None: no [field], or not a
+    measurement tick of ``sensing.measure_every``)."""
 
 
 def target_truth(paths: list[TargetPath], t_s: float) -> list[tuple[np.ndarray, np.ndarray] | None]:
@@ -58,8 +63,15 @@ class Sensors:
     radio: RadioModel | None = None
     predator_field: PredatorField | None = None
     episode: int = 0
+    field_model: FieldModel | None = None
+    """Chapter 6: the scalar field (from [field])."""
+    central: CentralFusion | None = None
+    """Chapter 6: the centralized fusion of every measurement so far (a reference for metrics)."""
 
     def __post_init__(self) -> None:
+        if self.sc.field is not None and self.field_model is None:
+            self.field_model = FieldModel(self.sc.field)
+            self.central = CentralFusion(self.field_model.grid.n_cells)
         if self.predator_field is None and self.sc.predators:
             self.predator_field = PredatorField(self.sc.predators, self.sc.sim.dim, self.sc.sim.dt_s, self.sc.seed,
                                                 self.episode)
@@ -107,8 +119,12 @@ class Sensors:
             p_hat = p_hat + ep if ep is not None else p_hat
             tq = np.where(mask[:, :, None], tq + et_q, tq) if et_q is not None else tq
             tp = np.where(mask[:, :, None], tp + et_p, tp) if et_p is not None else tp
+        cells = None
+        if self.field_model is not None and tick >= 0 and tick % self.sc.sensing.measure_every == 0:
+            cells = measure(self.field_model, self.sc.sensing, q, tick, self.sc.seed)
+            self.central.add(cells)
         return Observation(q=q_hat, p=p_hat, edges=edges, sensed=Sensed(mask, tq, tp),
-                           predators=self._sense_predators(q, t_s))
+                           predators=self._sense_predators(q, t_s), cells=cells)
 
     def _sense_predators(self, q: np.ndarray, t_s: float) -> Sensed | None:
         """Advance the predators to t (they chase the true centroid) and sense them within R2.

@@ -59,7 +59,9 @@ def initial_state(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng([sc.seed, 0x5EED])
     n, dim = sc.swarm.n, sc.sim.dim
     lo, hi = np.asarray(sc.swarm.box_min_m, float), np.asarray(sc.swarm.box_max_m, float)
-    if sc.swarm.init == "uniform_box":
+    if sc.swarm.init == "positions":
+        q = np.array(sc.swarm.positions_m, dtype=float).reshape(n, dim)
+    elif sc.swarm.init == "uniform_box":
         q = lo + rng.random((n, dim)) * (hi - lo)
     else:
         side = math.ceil(n ** (1.0 / dim))

@@ -38,6 +38,15 @@ def _seen(sensed, i: int) -> list[proto.TargetSeen]:
             for m in np.flatnonzero(sensed.mask[i])]
 
 
+def _cells(cells, i: int) -> list[proto.CellMeasurement]:
+    """Agent i's cell measurements (Chapter 6) as obs entries ([] when none this tick)."""
+    if cells is None:
+        return []
+    a, b = np.searchsorted(cells.row, [i, i + 1])
+    return [proto.CellMeasurement(int(k), float(v), float(w))
+            for k, v, w in zip(cells.cell[a:b].tolist(), cells.value[a:b].tolist(), cells.var[a:b].tolist())]
+
+
 class StartupError(RuntimeError):
     """Some agents never came up."""
 
@@ -159,7 +168,8 @@ class WorldServer:
                 seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
             predators = _seen(obs.predators, i) if obs.predators is not None else []
-            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators)
+            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
+                            cells=_cells(obs.cells, i))
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:

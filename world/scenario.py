@@ -26,6 +26,7 @@ from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
 from agent.core.radio import LinkLoss, RadioPartition, partition_problem
 from agent.learning.params import LearningParams
+from agent.mapping.params import Grid, MappingParams
 
 __all__ = [
     "Scenario",
@@ -40,6 +41,7 @@ __all__ = [
     "Partition",
     "Radio",
     "RadioPartition",
+    "Field",
 ]
 
 
@@ -70,7 +72,9 @@ class Sim(_S):
 
 class Swarm(_S):
     n: Annotated[int, msgspec.Meta(ge=1, le=100000)] = 20
-    init: Literal["uniform_box", "grid"] = "uniform_box"
+    init: Literal["uniform_box", "grid", "positions"] = "uniform_box"
+    positions_m: list[Vec] = msgspec.field(default_factory=list)
+    """init = 'positions': one start position per agent (e.g. the CF test's graph)."""
     box_min_m: Vec = msgspec.field(default_factory=lambda: [0.0, 0.0])
     box_max_m: Vec = msgspec.field(default_factory=lambda: [90.0, 90.0])
     init_speed_mps: NonNeg = 0.0
@@ -90,7 +94,7 @@ class Control(LawConfig, frozen=True, kw_only=True, forbid_unknown_fields=True):
 
 
 class Target(_S):
-    kind: Literal["sine", "circle", "line", "static", "path"]
+    kind: Literal["sine", "circle", "line", "static", "path", "boustrophedon"]
     sensed_by: Literal["all", "informed"] = "all"
     """'informed': only the agents chosen by [informed] (at the target's appearance) sense it."""
     offset_m: Vec | None = None
@@ -110,8 +114,31 @@ class Target(_S):
     waypoints_m: list[Vec] | None = None
     """path: piecewise-linear through waypoints at times_s (held at both ends)."""
     times_s: list[float] | None = None
+    speed_mps: Pos = 1.0
+    """boustrophedon: the virtual leader's speed along its lawn-mower path over [field] (Section 6.4)."""
+    overlap: Annotated[float, msgspec.Meta(ge=0, lt=1)] = 0.25
+    """boustrophedon: lanes are (1 - overlap) 2 (R + r^s) apart (agent/mapping/path.py)."""
     appear_s: NonNeg = 0.0
     disappear_s: float = math.inf
+
+
+class Field(Grid, forbid_unknown_fields=True, kw_only=True):
+    """The ``[field]`` table (Chapter 6): F = constant + sum_j theta_j phi_j (6.1)-(6.2) over the
+    grid (min_m, max_m, cells: declared with the agent, agent/mapping/params.py ``Grid``).
+    phi_j is the bivariate normal density with mean means_m[j] and covariance
+    [[sx^2, c sx sy], [c sx sy, sy^2]] (sigmas_m[j] = [sx, sy], correlation[j] = c): the
+    exponent is -1/2 (z - mu)^T C^-1 (z - mu) (the printed one is garbled)."""
+
+    theta: list[float] = msgspec.field(default_factory=list)
+    """Theta of (6.1): the weight of each density."""
+    means_m: list[Vec] = msgspec.field(default_factory=list)
+    """[mu_x, mu_y] of each density [m]."""
+    sigmas_m: list[Vec] = msgspec.field(default_factory=list)
+    """[sigma_x, sigma_y] of each density [m]."""
+    correlation: list[float] = msgspec.field(default_factory=list)
+    """c_j^0 of each covariance (|c| < 1)."""
+    constant: float = 0.0
+    """A constant added everywhere (ours: the CF test's single cell of truth 50)."""
 
 
 class Informed(_S):
@@ -143,7 +170,11 @@ class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Not modelled yet: any value > 0 is rejected (world/radio.py)."""
 
 
-class Sensing(_S):
+class Sensing(MappingParams, forbid_unknown_fields=True, kw_only=True):
+    """The ``[sensing]`` table. The Chapter 6 keys (cell_range_m, c_v, filter, fusion, cf_rounds,
+    measure_every, c1_w, c2_w, confidence_low/high, c_att, c_rep, c_dist, h_active) are declared
+    with the agent (agent/mapping/params.py ``MappingParams``)."""
+
     target_range_m: float = math.inf
     """An agent senses a target within this distance; others learn of it by relaying."""
     obstacle_range_m: float = math.inf
@@ -242,6 +273,8 @@ class Scenario(_S):
     learning: LearningParams = msgspec.field(default_factory=LearningParams)
     episodes: Episodes = msgspec.field(default_factory=Episodes)
     informed: Informed = msgspec.field(default_factory=Informed)
+    field: Field | None = None
+    """Chapter 6: the scalar field to map (None: no measurements)."""
     partition: Partition = msgspec.field(default_factory=Partition)
     radio: Radio = msgspec.field(default_factory=Radio)
     sensing: Sensing = msgspec.field(default_factory=Sensing)
@@ -263,6 +296,7 @@ _REQUIRED = {
     "line": ("start_m", "velocity_mps"),
     "static": ("pos_m",),
     "path": ("waypoints_m", "times_s"),
+    "boustrophedon": (),
 }
 
 
@@ -322,6 +356,46 @@ def _validate(sc: Scenario) -> None:
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
     _validate_predators(sc)
+    _validate_field(sc)
+
+
+def _validate_field(sc: Scenario) -> None:
+    """Chapter 6: the field, its grid, the mapping laws, the boustrophedon leader, start positions."""
+    from agent.mapping.law import MAPPING_LAWS
+
+    if sc.swarm.init == "positions":
+        if len(sc.swarm.positions_m) != sc.swarm.n:
+            raise ScenarioError(f"swarm.positions_m: need one position per agent ({sc.swarm.n}), got "
+                                f"{len(sc.swarm.positions_m)}")
+        for i, pos in enumerate(sc.swarm.positions_m):
+            if len(pos) != sc.sim.dim:
+                raise ScenarioError(f"swarm.positions_m[{i}]: expected {sc.sim.dim} components")
+    laws = {sc.control.law, *(ph.law for ph in sc.control.schedule)}
+    f = sc.field
+    if f is None:
+        if laws & MAPPING_LAWS.keys():
+            raise ScenarioError(f"field: law {sc.control.law!r} maps a scalar field; add a [field] table")
+        if any(t.kind == "boustrophedon" for t in sc.targets):
+            raise ScenarioError("targets: kind 'boustrophedon' covers the [field]; add a [field] table")
+        return
+    if sc.sim.dim != 2:
+        raise ScenarioError("field: the scalar field is planar; use sim.dim = 2")
+    problem = f.problem()
+    if problem is not None:
+        raise ScenarioError(f"field.{problem}")
+    k = len(f.theta)
+    for key in ("means_m", "sigmas_m", "correlation"):
+        if len(getattr(f, key)) != k:
+            raise ScenarioError(f"field.{key}: need one entry per theta ({k}), got {len(getattr(f, key))}")
+    for j in range(k):
+        if len(f.means_m[j]) != 2:
+            raise ScenarioError(f"field.means_m[{j}]: expected [mu_x, mu_y]")
+        if len(f.sigmas_m[j]) != 2 or min(f.sigmas_m[j]) <= 0:
+            raise ScenarioError(f"field.sigmas_m[{j}]: expected [sigma_x, sigma_y] > 0")
+        if not -1.0 < f.correlation[j] < 1.0:
+            raise ScenarioError(f"field.correlation[{j}]: must be in (-1, 1) (C_j positive definite)")
+    if sc.sensing.confidence_high < sc.sensing.confidence_low:
+        raise ScenarioError("sensing.confidence_high: must be >= sensing.confidence_low (W_d^H >= W_d^L)")
 
 
 def _validate_predators(sc: Scenario) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 
 from agent.config import AgentConfig, AgentControl, LawConfig, PartitionSpec
 from agent.core.radio import LinkLoss
+from agent.mapping.params import Grid, MappingParams
 from world.scenario import Scenario, load_any_scenario
 
 __all__ = ["agent_config", "agent_config_from_spec"]
@@ -36,6 +37,9 @@ def agent_config(sc: Scenario) -> AgentConfig:
                              belief_timeout_ticks=timeout),
         partition=PartitionSpec(method=sc.partition.method, rs_seed=sc.partition.rs_seed),
         learning=sc.learning,
+        sensing=MappingParams(**{k: getattr(sc.sensing, k) for k in MappingParams.__struct_fields__}),
+        grid=None if sc.field is None else Grid(min_m=tuple(sc.field.min_m), max_m=tuple(sc.field.max_m),
+                                                cells=tuple(sc.field.cells)),
         clock=sc.sim.clock, comm_range_m=sc.radio.range_m,  # None: r = k d, as in the scenario
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,

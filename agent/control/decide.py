@@ -38,6 +38,10 @@ class DecideConfig:
     """Swarm size (ids 0 .. n_agents-1)."""
     learning: Any = None
     """Chapter 5: the ``[learning]`` table (``agent.learning.params.LearningParams``)."""
+    mapping: Any = None
+    """Chapter 6: the mapping's ``[sensing]`` keys (``agent.mapping.params.MappingParams``)."""
+    grid: Any = None
+    """Chapter 6: the map's grid (``agent.mapping.params.Grid``)."""
 
     def law_at(self, tick: int) -> str:
         t = tick * self.dt_s

@@ -301,6 +301,8 @@ class LawInputs:
     vel_mps), or None when the scenario has none (Chapter 5)."""
     episode: int = 0
     """Learning episode (Chapter 5 runs)."""
+    cells: Any = None
+    """Cell measurements of the controlled rows (Chapter 6, ``agent.mapping.params.CellObs``), or None."""
 
 
 Law = LawBase

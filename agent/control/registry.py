@@ -17,6 +17,7 @@ from agent.control.informed import INFORMED_LAWS
 from agent.control.law import LawBase, Needs
 from agent.control.noisy import NOISY_LAWS
 from agent.control.potential_field import POTENTIAL_FIELD_LAWS
+from agent.mapping.law import MAPPING_LAWS
 
 
 class _Idle(LawBase):
@@ -32,7 +33,7 @@ class _Idle(LawBase):
 
 LAWS: dict[str, LawBase] = {
     **FLOCKING_LAWS, **INFORMED_LAWS, **ADAPTIVE_LAWS, **NOISY_LAWS, **POTENTIAL_FIELD_LAWS,
-    **CONSENSUS_LAWS, **PREDATOR_LAWS, "idle": _Idle(),
+    **CONSENSUS_LAWS, **PREDATOR_LAWS, **MAPPING_LAWS, "idle": _Idle(),
 }
 """Every valid ``control.law`` -> its law object."""
 
