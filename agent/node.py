@@ -443,6 +443,7 @@ class Node:
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
             partition=self._partition_counts(),
+            law={k: v for name, mem in self.rows.memory.items() for k, v in get_law(name).belief(mem).items()},
         )
 
     def _partition_counts(self) -> dict[str, int]:

@@ -564,6 +564,8 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """Neighbours dropped from a round because their liveliness token vanished."""
     partition: dict[str, int] = {}
     """Partition protocol counters: events, rounds, messages, joined (0/1), seed (0/1)."""
+    law: dict[str, float] = {}
+    """The law's final named scalars (``LawBase.belief`` of its memory, e.g. a map's digest)."""
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)

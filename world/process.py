@@ -259,6 +259,7 @@ class WorldServer:
             "recovered": sum(st.recovered for st in self.stats.values()) + self.cmd_recovered,
             "deadline_drops": sum(st.deadline_drops for st in self.stats.values()) + self.cmd_missing,
             "stats_from_agents": len(self.stats),
+            "law_final": {j: dict(st.law) for j, st in sorted(self.stats.items()) if st.law},
             **self._partition_counts(),
         }
 

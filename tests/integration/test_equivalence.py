@@ -118,3 +118,27 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+
+
+@pytest.mark.parametrize("law", ["mapping_multi_com", "mapping_mia"])
+@pytest.mark.parametrize("filt", ["wd2", "ratio"])
+def test_every_agents_map_is_bit_identical_across_engines(law, filt):
+    """Chapter 6: the maps do not steer mapping_multi_com / mapping_mia, so equal trajectories
+    prove nothing about them; each node's final map and confidence map (CRC32 of the float64
+    bytes, sent with its stats) equal the batch engine's rows exactly."""
+    from agent.mapping.law import map_digest
+
+    name, overrides = registry.get_law(law).example
+    sc = load_scenario(name, [*overrides, f"control.law={law!r}", f"sensing.filter={filt!r}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
+    _assert_same(batch, proc)
+    mem = batch.rows.memory[law]
+    got = proc.extra["law_final"]
+    assert sorted(got) == list(range(sc.swarm.n))
+    assert min(map_digest(mem, i)["cells_seen"] for i in range(sc.swarm.n)) > 0
+    for i in range(sc.swarm.n):
+        assert got[i] == map_digest(mem, i), i
+    rounds = sc.sensing.cf_rounds + 1
+    steps = -(-sc.sim.steps // sc.sensing.measure_every)
+    assert proc.extra["messages"]["sent"]["cf"] == sc.swarm.n * steps * rounds
