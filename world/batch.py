@@ -189,6 +189,13 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
     if sensors.field_model is not None:
         _map_outputs(res, sc, sensors, rows)
+        if sc.metrics.cf_test_iterations:
+            from world.cf_test import cf_test
+
+            summary, arrays = cf_test(sc, initial_state(sc)[0] if q0 is None else q0)
+            res.extra.setdefault("map_summary", {})["filters"] = summary.pop("filters")
+            res.extra["map_summary"]["cf_test"] = summary
+            res.extra["cf_test_arrays"] = arrays
     res.wall_s = time.perf_counter() - start
     return res
 

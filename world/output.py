@@ -39,7 +39,7 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
         "summary": res.recorder.summary(),
         "groups": [],
     }
-    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final")})
+    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final", "cf_test_arrays")})
     doc["summary"].update(res.extra.get("map_summary", {}))  # Chapter 6 keys (docs/metrics.md)
     informed = res.extra.get("informed")
     if informed:

@@ -256,6 +256,10 @@ def make_plots(result: "RunResult", plots_dir: Path) -> list[Path]:
         out.append(_snapshots(result, plots_dir / "snapshots.png"))
     out.append(_com_error(result, plots_dir / "com_error.png", single=False))
     out.append(_connectivity(result, plots_dir / "connectivity.png"))
+    if "map_arrays" in result.extra or "cf_test_arrays" in result.extra:
+        from world.map_plots import map_plots
+
+        out.extend(map_plots(result, plots_dir))
     return out
 
 

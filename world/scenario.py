@@ -248,6 +248,9 @@ class Metrics(_S):
     formation_threshold_m2: Pos = 1.0
     """Theta_F: a group is formed once the variance of its neighbour distances <= this (t_F)."""
     gate: Gate | None = None
+    cf_test_iterations: Annotated[int, msgspec.Meta(ge=0, le=100000)] = 0
+    """> 0: the consensus-filter test of 6.6.1 on the initial deployment (world/cf_test.py),
+    this many iterations per filter (summary key ``filters``)."""
 
 
 class Process(_S):
