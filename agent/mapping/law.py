@@ -34,7 +34,7 @@ from agent.control.flocking import LAWS as FLOCKING_LAWS
 from agent.control.flocking import FlockingParams, LawInputs, local_com, row_sum, tracking_term
 from agent.control.informed import INFORMED_LAWS, NavMemory, nav_memory
 from agent.control.law import LawBase, Needs
-from agent.control.primitives import bump, phi_alpha, sigma_grad, sigma_norm, sigma_norm_scalar
+from agent.control.primitives import bump, phi_alpha, sigma_grad, sigma_norm
 from agent.exchange import SparseRound
 from agent.mapping.active import attraction, distance_factor, repulsion
 from agent.mapping.filters import cf_step, initial
@@ -277,7 +277,8 @@ class _MappingMia(_Mapping):
     name = "mapping_mia"
     equation = "Algorithm 6 + Algorithm 3"
     example = ("ch6_mapping_mia", ("swarm.n=6", "sim.steps=40", "sim.record_every=20", "sensing.cf_rounds=3",
-                                   "sensing.measure_every=10"))
+                                   "sensing.measure_every=10", "control.schedule=[{until_s = 0.05, law = 'no_com'}]",
+                                   "targets.0.disappear_s=0.05", "targets.1.appear_s=0.05"))
 
     def before(self, x: LawInputs, cfg, mem: MapMemory) -> None:
         mem.nav = nav_memory(x, mem.nav)
