@@ -64,6 +64,29 @@ def _learn(episodes: int) -> dict:
             "projected_100_episodes_min": round(100 * wall / episodes / 60.0, 1)}
 
 
+def _mapping(n: int, steps: int, rounds: int, engine: str) -> dict:
+    """Chapter 6: cf messages and bytes per agent per step of a 625-cell mapping run (ch6_mapping)."""
+    from world.batch import run_batch
+    from world.launch import run_processes
+
+    sc = load_scenario("ch6_mapping", [f"swarm.n={n}", f"sim.steps={steps}", f"sensing.cf_rounds={rounds}",
+                                       "sensing.measure_every=1", "sim.record_every=1000000",
+                                       "swarm.box_min_m=[-6.0, -6.0]", "swarm.box_max_m=[-1.0, -1.0]"])
+    t0 = time.perf_counter()
+    res = run_batch(sc) if engine == "batch" else run_processes(sc, agents_per_process=max(1, n // 2))
+    wall = time.perf_counter() - t0
+    row = {"engine": engine, "what": "ch6_mapping (625 cells)", "n": n, "steps": steps, "cf_rounds": rounds,
+           "ticks_per_s": round(steps / wall, 2)}
+    if engine == "batch":
+        s = res.extra["map_summary"]
+        row.update({"cf_messages_per_agent_step": round(s["cf_messages_per_agent_step"], 2),
+                    "cf_bytes_per_agent_step": round(s["cf_bytes_per_agent_step"], 1),
+                    "cells_per_message": round(s["cf_cells"] / max(1, s["messages"]), 1)})
+    else:
+        row["cf_messages_per_agent_step"] = round(res.extra["messages"]["sent"].get("cf", 0) / (n * steps), 2)
+    return row
+
+
 def run_suite(quick: bool = False, log=print) -> dict:
     sizes = [20] if quick else [20, 50, 120]
     steps = {20: 100 if quick else 300, 50: 200, 120: 150}
@@ -93,6 +116,14 @@ def run_suite(quick: bool = False, log=print) -> dict:
     rows.append(learn)
     log(f"  swarm learn, 15 agents: {learn['cpu_s_per_sim_s']} CPU s per simulated s, "
         f"{learn['wall_s_per_episode']} s per episode (100 episodes: ~{learn['projected_100_episodes_min']} min)")
+    for n in ([20] if quick else [20, 50]):
+        m = _mapping(n, 20 if quick else 50, 5, "batch")
+        rows.append(m)
+        log(f"  mapping 625 cells, N={n}, l_c=5: batch {m['ticks_per_s']} ticks/s, "
+            f"{m['cf_messages_per_agent_step']} cf messages and {m['cf_bytes_per_agent_step']} bytes per agent per step")
+    mp = _mapping(20, 10 if quick else 30, 5, "processes")
+    rows.append(mp)
+    log(f"  mapping 625 cells, N=20, l_c=5: processes {mp['ticks_per_s']} ticks/s")
     return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "python": sys.version.split()[0], "machine": platform.machine(), "rows": rows, "ratios": ratios}
 

@@ -38,6 +38,8 @@ class RunSpec:
     quick_episodes: int = 0
     quick_seeds: tuple[int, ...] = ()
     """``--quick`` replacements (0 / empty: the same as the full run)."""
+    full_only: bool = False
+    """Skipped by ``--quick`` (e.g. the extra seeds of a claim checked over many seeds)."""
 
     @property
     def folder(self) -> str:
@@ -553,3 +555,7 @@ register(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following
                "after 100 episodes.", _c5_runs(), _c51))
 register(Claim("C5.2", "Mean Delta-Q goes to zero for cooperative learning, not for independent; the global reward reaches "
                "a stable maximum for cooperative only.", _c5_runs(), _c52))
+
+
+# Chapter 6 (world/claims_ch6.py registers C6.1-C6.4)
+from world import claims_ch6  # noqa: E402,F401

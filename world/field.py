@@ -91,6 +91,15 @@ def resolve_boustrophedon(sc, t):
     return msgspec.structs.replace(t, kind="path", waypoints_m=wps.tolist(), times_s=times.tolist())
 
 
+def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Rank correlation of confidence and |error| over the observed cells (< 0: more confident, smaller error)."""
+    from scipy.stats import spearmanr
+
+    if a.size < 3 or np.all(a == a[0]) or np.all(b == b[0]):
+        return None
+    return float(spearmanr(a, b).statistic)
+
+
 def _rmse(err: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(err ** 2))) if err.size else None
 
@@ -133,8 +142,10 @@ def map_summary(model: FieldModel, mem, central: CentralFusion, mp: MappingParam
         "measurement_steps": int(mem.steps),
         "messages": msgs,
         "cf_bytes": int(mem.sent_bytes.sum()),
+        "cf_cells": int(mem.sent_cells.sum()),
         "cf_messages_per_agent_step": msgs / max(1, n_agents * steps),
         "cf_bytes_per_agent_step": float(mem.sent_bytes.sum()) / max(1, n_agents * steps),
+        "confidence_error_spearman": _spearman(conf_seen, np.abs(err)),
         "filter": mp.filter,
         "fusion": mp.fusion,
     }

@@ -46,6 +46,7 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     from world.scenario import load_scenario
 
     specs = specs if specs is not None else run_specs()
+    specs = [s for s in specs if not (quick and s.full_only)]
     scenarios = [load_scenario(s.scenario, [f"control.law={s.law!r}", *s.overrides,
                                             *(s.quick_overrides if quick else ())]) for s in specs]
     total = sum(sc.sim.steps * max(1, len(_seeds(s, quick)) * _episodes(s, quick)) for s, sc in zip(specs, scenarios))

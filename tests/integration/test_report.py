@@ -27,7 +27,7 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert len(pngs) >= 6
     for p in pngs:
         assert (tmp_path / p).stat().st_size > 5000, p
-    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes])
+    assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes and not s.full_only])
     assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == 4 * 2  # methods x seeds
 
 
