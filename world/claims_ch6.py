@@ -17,15 +17,16 @@ from world.claims import Claim, Run, RunSpec, Verdict, register
 __all__: list[str] = []
 
 SEEDS = (1, 2, 3, 4, 5)
-QUICK_SEEDS = (1, 2)
+QUICK_SEEDS = (1,)
+"""``--quick`` runs seed 1 only (C6.1: seeds 1 and 2, it is cheap): the suite stays fast."""
 FILTERS = ("wd1", "wd2", "metropolis", "ratio")
 ACTIVE = ("mapping_multi_com", "active_distance", "active_attract", "active_attract_repulse")
 
 
-def _specs(scenario: str, law: str, tag: str, overrides: tuple[str, ...] = (), quick: tuple[str, ...] = ()
-           ) -> tuple[RunSpec, ...]:
+def _specs(scenario: str, law: str, tag: str, overrides: tuple[str, ...] = (), quick: tuple[str, ...] = (),
+           quick_seeds: tuple[int, ...] = QUICK_SEEDS) -> tuple[RunSpec, ...]:
     return tuple(RunSpec(scenario, law, overrides=(*overrides, f"seed={s}"), quick_overrides=quick,
-                         tag=f"{tag}s{s}", full_only=s not in QUICK_SEEDS) for s in SEEDS)
+                         tag=f"{tag}s{s}", full_only=s not in quick_seeds) for s in SEEDS)
 
 
 def _get(runs: list[Run], scenario: str, law: str, tag: str) -> dict[int, Run]:
@@ -92,12 +93,13 @@ def _c61(runs: list[Run], figdir: Path) -> Verdict | None:
 register(Claim("C6.1", "Consensus filter 1 on a 10-node graph, one cell (truth 50): every node converges to the weighted "
                "average (6.7); WD2 in ~5 iterations, WD1 in ~300; the node with fewest neighbours is the slowest; "
                "consensus filter 2 (Metropolis) reaches the plain average in ~40 iterations.",
-               _specs("ch6_cf_test", "mapping_multi_com", "cf", quick=("metrics.cf_test_iterations=6000",)), _c61))
+               _specs("ch6_cf_test", "mapping_multi_com", "cf", quick=("metrics.cf_test_iterations=6000",),
+                      quick_seeds=(1, 2)), _c61))
 
 
 # --------------------------------------------------------------------------- C6.2
 
-_C62_QUICK = ("sim.steps=3000", "sim.record_every=500")
+_C62_QUICK = ("sim.steps=2000", "sim.record_every=500")
 
 
 def _c62_runs() -> tuple[RunSpec, ...]:
@@ -164,12 +166,12 @@ def _c63(runs: list[Run], figdir: Path) -> Verdict | None:
 
 register(Claim("C6.3", "Mapping with a minority of informed agents (Algorithm 3 + Algorithm 6), 483 cells: the network "
                "follows two informed agents, stays connected and builds the map.",
-               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=5000", "sim.record_every=500")), _c63))
+               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=4000", "sim.record_every=500")), _c63))
 
 
 # --------------------------------------------------------------------------- C6.4
 
-_C64_QUICK = ("sim.steps=3000", "sim.record_every=500")
+_C64_QUICK = ("sim.steps=2000", "sim.record_every=500")
 
 
 def _c64_runs() -> tuple[RunSpec, ...]:
