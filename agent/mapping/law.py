@@ -277,8 +277,8 @@ class _MappingMia(_Mapping):
     name = "mapping_mia"
     equation = "Algorithm 6 + Algorithm 3"
     example = ("ch6_mapping_mia", ("swarm.n=6", "sim.steps=40", "sim.record_every=20", "sensing.cf_rounds=3",
-                                   "sensing.measure_every=10", "control.schedule=[{until_s = 0.05, law = 'no_com'}]",
-                                   "targets.0.disappear_s=0.05", "targets.1.appear_s=0.05"))
+                                   "sensing.measure_every=10", "control.schedule=[]", "targets.0.disappear_s=0.001",
+                                   "targets.1.appear_s=0.001"))
 
     def before(self, x: LawInputs, cfg, mem: MapMemory) -> None:
         mem.nav = nav_memory(x, mem.nav)
