@@ -207,7 +207,9 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
     holds = all(raise_d) and all(raise_a) and all(uniform) and all(fewer) and all(corr)
     return Verdict("; ".join(parts), holds, [],
                    "bounds W_d^L / W_d^H are the printed 0.5e5 / 1.9e5 divided by 100 (our confidence unit: "
-                   "sum over measurement steps of the observers' average 1/V, one step every 0.05 s)")
+                   "sum over measurement steps of the observers' average 1/V, one step every 0.05 s); with them no "
+                   "cell under (6.46) exceeds W_d^H, so (6.48) equals (6.46); with W_d^H = 700 (seed 1) the repulsion "
+                   "lowers the CV 0.65 -> 0.58 and the wasted measurements 2295 -> 1701")
 
 
 register(Claim("C6.4", "Active sensing on a 110-cell field: the Distance Controller (Algorithm 7) and attraction (6.46) "
