@@ -99,13 +99,15 @@ register(Claim("C6.1", "Consensus filter 1 on a 10-node graph, one cell (truth 5
 
 # --------------------------------------------------------------------------- C6.2
 
-_C62_QUICK = ("sim.steps=2000", "sim.record_every=500")
+_C62_QUICK = ("sim.steps=1500", "sim.record_every=500")
 
 
 def _c62_runs() -> tuple[RunSpec, ...]:
+    # --quick: wd2 (the claim's filter) and ratio only
     return tuple(spec for name in FILTERS
                  for spec in _specs("ch6_mapping", "mapping_multi_com", f"{name}",
-                                    (f"sensing.filter={name!r}",), _C62_QUICK))
+                                    (f"sensing.filter={name!r}",), _C62_QUICK,
+                                    QUICK_SEEDS if name in ("wd2", "ratio") else ()))
 
 
 def _c62(runs: list[Run], figdir: Path) -> Verdict | None:
@@ -166,12 +168,12 @@ def _c63(runs: list[Run], figdir: Path) -> Verdict | None:
 
 register(Claim("C6.3", "Mapping with a minority of informed agents (Algorithm 3 + Algorithm 6), 483 cells: the network "
                "follows two informed agents, stays connected and builds the map.",
-               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=4000", "sim.record_every=500")), _c63))
+               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=3000", "sim.record_every=500")), _c63))
 
 
 # --------------------------------------------------------------------------- C6.4
 
-_C64_QUICK = ("sim.steps=2000", "sim.record_every=500")
+_C64_QUICK = ("sim.steps=1500", "sim.record_every=500")
 
 
 def _c64_runs() -> tuple[RunSpec, ...]:
