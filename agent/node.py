@@ -308,8 +308,12 @@ class Node:
         else:
             centers, radii = np.zeros((0, dim)), np.zeros(0)
         predators = self._seen(obs.predators, s.n_predators) if s.n_predators else None
+        cells = None
+        if s.decide.grid is not None:  # Chapter 6: this agent's cell measurements
+            from agent.mapping.params import CellObs
+            cells = CellObs.from_wire(obs.cells, s.decide.grid.n_cells)
         return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
-                       self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode)
+                       self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode, cells)
 
     @staticmethod
     def _estimate(b: TargetBeliefs, row: int = 0) -> proto.TargetEstimate | None:
@@ -469,7 +473,7 @@ class Node:
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
             partition=self._partition_counts(), episode=self.episode,
-            law=get_law(self.s.decide.law).belief(self.rows.memory.get(self.s.decide.law)),
+            law={k: v for name, mem in self.rows.memory.items() for k, v in get_law(name).belief(mem).items()},
         )
 
     def _partition_counts(self) -> dict[str, int]:

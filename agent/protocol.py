@@ -33,7 +33,7 @@ from typing import Any, Generic, TypeVar
 import msgspec
 
 __all__ = [
-    "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate",
+    "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate", "CellMeasurement",
     "Obs", "State", "RoundMsg", "Values", "Cmd", "Belief", "Truth", "Control",
     "ObsMsg", "CmdMsg", "BeliefMsg", "TruthMsg", "CtlMsg",
     "Channel", "CHANNELS", "register_round", "round_channel", "DropCounter", "DROP_REASONS", "encode", "decode",
@@ -91,6 +91,17 @@ class TargetEstimate(_Part):
     """Id of the agent that sensed it first-hand."""
 
 
+class CellMeasurement(_Part):
+    """One cell measurement (6.3): cell index k, value m_i^k and its variance V_i^k (6.5)."""
+
+    cell: int
+    """Cell index k = ix + nx iy of the map grid."""
+    value: float
+    """m_i^k = F^k + n_i^k."""
+    var: float
+    """V_i^k = (||q_i - q_c^k||^2 + c_v) / (r^s)^2."""
+
+
 class Obs(Msg):
     """World (or bridge) -> agent: what agent `id` senses at `tick`."""
 
@@ -113,6 +124,8 @@ class Obs(Msg):
     handshake: bool = False
     """An episode's start-up handshake: subscribe around ``pos_m``, report ``Stats``, ack with a
     zero ``Cmd`` of this tick; no control. (Tick -1 of a run is always one.)"""
+    cells: list[CellMeasurement] = []
+    """Cells measured this tick, increasing cell index (Chapter 6; empty otherwise)."""
 
 
 class State(Msg):

@@ -38,6 +38,15 @@ def _seen(sensed, i: int) -> list[proto.TargetSeen]:
             for m in np.flatnonzero(sensed.mask[i])]
 
 
+def _cells(cells, i: int) -> list[proto.CellMeasurement]:
+    """Agent i's cell measurements (Chapter 6) as obs entries ([] when none this tick)."""
+    if cells is None:
+        return []
+    a, b = np.searchsorted(cells.row, [i, i + 1])
+    return [proto.CellMeasurement(int(k), float(v), float(w))
+            for k, v, w in zip(cells.cell[a:b].tolist(), cells.value[a:b].tolist(), cells.var[a:b].tolist())]
+
+
 class StartupError(RuntimeError):
     """Some agents never came up."""
 
@@ -179,7 +188,7 @@ class WorldServer:
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
             predators = _seen(obs.predators, i) if obs.predators is not None else []
             msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
-                            episode, handshake)
+                            episode, handshake, cells=_cells(obs.cells, i))
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
@@ -280,6 +289,7 @@ class WorldServer:
             "recovered": sum(st.recovered for st in self.stats.values()) + self.cmd_recovered,
             "deadline_drops": sum(st.deadline_drops for st in self.stats.values()) + self.cmd_missing,
             "stats_from_agents": len(self.stats),
+            "law_final": {j: dict(st.law) for j, st in sorted(self.stats.items()) if st.law},
             **self._partition_counts(),
         }
 

@@ -44,6 +44,10 @@ class DecideConfig:
     """Lockstep radio delay of neighbour states [ticks] (agent/core/delay.py), applied by the engine."""
     delay_jitter_ticks: int = 0
     """Plus a delay uniform in 0..this per (receiver, sender, tick)."""
+    mapping: Any = None
+    """Chapter 6: the mapping's ``[sensing]`` keys (``agent.mapping.params.MappingParams``)."""
+    grid: Any = None
+    """Chapter 6: the map's grid (``agent.mapping.params.Grid``)."""
 
     def law_at(self, tick: int) -> str:
         t = tick * self.dt_s
