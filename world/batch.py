@@ -49,6 +49,9 @@ class Frame:
     law: list[dict[str, float]] | None = None
     """Each agent's report of its law state (``LawBase.belief``: e.g. Chapter 5's chosen safe
     place and the safe places it knows), when the engine has them (None: it has not)."""
+    layers: dict[str, np.ndarray] | None = None
+    """Per-cell pictures of the law state (``LawBase.layers``: Chapter 6's built map and its
+    confidence), when the engine has them."""
 
 
 Observer = Callable[[Frame], None]
@@ -106,8 +109,10 @@ def make_recorder(sc: Scenario) -> Recorder:
 def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, paths: list[TargetPath],
            extra: dict[str, float] | None = None, groups: np.ndarray | None = None,
            predators: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
-           law: Callable[[], list[dict[str, float]] | None] | None = None) -> None:
-    """Record one step; ``law``: gives each agent's law report, asked only when observers listen."""
+           law: Callable[[], list[dict[str, float]] | None] | None = None,
+           layers: Callable[[], dict[str, np.ndarray] | None] | None = None) -> None:
+    """Record one step; ``law`` / ``layers``: each agent's law report and the law's per-cell
+    pictures, asked only when observers listen."""
     truth = target_truth(paths, t_s)
     active = [tr for tr in truth if tr is not None]
     tq = active[0][0] if active else None  # CoM error against the lowest-index present target
@@ -128,7 +133,7 @@ def record(res: RunResult, step: int, t_s: float, q: np.ndarray, p: np.ndarray, 
         res.predators.append([None if tr is None else tr[0].tolist() for tr in predators])
     if res.observers:
         frame = Frame(step, t_s, q.copy(), p.copy(), truth, row, None if groups is None else np.asarray(groups).copy(),
-                      predators, law() if law is not None else None)
+                      predators, law() if law is not None else None, layers() if layers is not None else None)
         for obs in res.observers:
             obs(frame)
 
@@ -146,6 +151,17 @@ def law_reports(cfg: DecideConfig, rows: Rows, tick: int) -> Callable[[], list[d
         return [law.belief(memory, i) for i in range(len(rows.ids))]
 
     return reports
+
+
+def law_layers(cfg: DecideConfig, rows: Rows, tick: int) -> Callable[[], dict[str, np.ndarray] | None]:
+    """The per-cell pictures of the law that runs at ``tick`` (for observers: the dashboard)."""
+    from agent.control.registry import get_law
+
+    def layers() -> dict[str, np.ndarray] | None:
+        name = cfg.law_at(max(tick, 0))
+        return get_law(name).layers(rows.memory.get(name)) or None
+
+    return layers
 
 
 def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
@@ -195,7 +211,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
         t = k * dt
         if record_steps and k % sc.sim.record_every == 0:
             record(res, k, t, q, p, paths, rows.columns() or None, rows.group,
-                   sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + k))
+                   sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + k),
+                   law_layers(cfg, rows, tick0 + k))
         obs = sensors.observe(q, p, t)
         sensing = Sensing(tick0 + k, obs.q, obs.p, obs.sensed, centers, radii, obs.predators, episode,
                           obs.cells if obs.cells is not None or cfg.grid is None else CellObs.empty())
@@ -208,7 +225,8 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
             progress(k + 1, steps)
     if record_steps:
         record(res, steps, steps * dt, q, p, paths, rows.columns() or None, rows.group,
-               sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + steps))
+               sensors.predator_truth() if sc.predators else None, law_reports(cfg, rows, tick0 + steps),
+               law_layers(cfg, rows, tick0 + steps))
     if rows.partitioners:
         res.extra["partition"] = partition_stats(rows.partitioners)
         if rows.partition_events:

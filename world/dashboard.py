@@ -16,6 +16,10 @@ Entity layout (one batch per kind renders fast in the 2-D view, even for hundred
 ``swarm/targets/<k>``              target k; ``swarm/targets/<k>/trail`` its path so far
 ``swarm/obstacles``                Ellipses2D / Ellipsoids3D (static)
 ``swarm/predators/<k>``            predator k (Chapter 5), while present
+``swarm/map/<layer>``              Chapter 6, batch engine: the built map and its confidence
+                                   (``map``, ``confidence``) as images over the field's grid,
+                                   coloured by value (viridis; unobserved cells transparent),
+                                   under the agents
 ``swarm/safe_places``              the safe places most agents know (Chapter 5), labelled
                                    by action; the agents are then coloured by the safe
                                    place they chose (grey: none yet)
@@ -102,6 +106,7 @@ class DashboardLogger:
         self.frames = 0
         self._law: dict[int, dict[str, float]] = {}
         """Live source: each agent's newest law report (``Belief.extra``)."""
+        self._layer_frames: set[str] = set()
 
     def log_static(self) -> None:
         centers, radii = obstacle_arrays(self.sc)
@@ -132,6 +137,8 @@ class DashboardLogger:
         if frame.groups is not None:
             g = np.asarray(frame.groups, np.intp) % len(GROUP_RGB)
             colors = np.asarray(GROUP_RGB, np.uint8)[g]
+        if frame.layers:
+            self._layers(frame.layers)
         law = frame.law if frame.law is not None else [self._law.get(i, {}) for i in range(n)] if self._law else None
         if law is not None and any("action" in r for r in law):
             colors = self._learning(law, n)
@@ -169,6 +176,33 @@ class DashboardLogger:
                 continue
             self.rec.log(f"metrics/{key}", rr.Scalars(float(v)))
         self.frames += 1
+
+    def _layers(self, layers: dict[str, np.ndarray]) -> None:
+        """Chapter 6: each per-cell layer as an image over the field's grid, coloured by value
+        (viridis, its own range per frame; unobserved cells transparent), under the agents."""
+        grid = getattr(self.sc, "field", None)
+        if grid is None:
+            return
+        from matplotlib import colormaps
+
+        nx, ny = int(grid.cells[0]), int(grid.cells[1])
+        step = grid.size_m / np.array([nx, ny], dtype=float)
+        for name, values in layers.items():
+            v = np.asarray(values, dtype=float)
+            if v.size != nx * ny:
+                continue
+            entity = f"swarm/map/{name}"
+            if entity not in self._layer_frames:  # pixel (ix, iy) -> the cell's corner in the world frame
+                self._layer_frames.add(entity)
+                self.rec.log(entity, rr.Transform3D(translation=[grid.min_m[0], grid.min_m[1], 0.0],
+                                                    scale=[step[0], step[1], 1.0]), static=True)
+            ok = np.isfinite(v)
+            lo, hi = (float(v[ok].min()), float(v[ok].max())) if ok.any() else (0.0, 1.0)
+            scaled = np.where(ok, (v - lo) / (hi - lo) if hi > lo else 0.0, 0.0)
+            rgba = (np.asarray(colormaps["viridis"](scaled)) * 255).astype(np.uint8)
+            rgba[:, 3] = np.where(ok, 170, 0)
+            self.rec.log(entity, rr.Image(rgba.reshape(ny, nx, 4), color_model="RGBA", draw_order=-10.0,
+                                          magnification_filter="Nearest"))
 
     def _learning(self, law: list[dict[str, float]], n: int) -> np.ndarray:
         """Chapter 5: log the safe places most agents know; the agents' colours by chosen place."""

@@ -102,6 +102,11 @@ class LawBase:
     def columns(self, memory: Any) -> dict[str, float]:
         return {}
 
+    def layers(self, memory: Any) -> dict[str, np.ndarray]:
+        """Per-cell pictures of the swarm's law state for observers (Chapter 6: the built map and
+        its confidence, (C,) each); empty for most laws."""
+        return {}
+
     def belief(self, memory: Any, row: int = 0) -> dict[str, float]:
         """What controlled row ``row`` reports of its law state (a node's ``Belief.extra`` and
         ``Stats.law``; the batch engine asks for every row)."""

@@ -259,6 +259,12 @@ class _Mapping(LawBase):
                 "confidence_mean_own": float(conf.mean()) if conf.size else 0.0,
                 "cf_messages": float(memory.sent_msgs.sum())}
 
+    def layers(self, memory: MapMemory | None) -> dict[str, np.ndarray]:
+        if memory is None:
+            return {}
+        est, conf, _, seen = built_map(memory)
+        return {"map": np.where(seen, est, np.nan), "confidence": np.where(seen, conf, np.nan)}
+
     def belief(self, memory: MapMemory | None, row: int = 0) -> dict[str, float]:
         if memory is None:
             return {}

@@ -114,3 +114,22 @@ def test_learning_runs_show_the_safe_places_and_colour_agents_by_their_choice(tm
     actions = res.rows.memory["predator_avoidance"].action
     assert [int(r["action"]) for r in last] == actions.tolist()
     assert "swarm/safe_places" in _rrd_entities(rrd)
+
+
+def test_mapping_runs_show_the_built_map_and_its_confidence_under_the_agents(tmp_path):
+    """Chapter 6 (batch engine): frames carry the law's per-cell layers; the logger draws them
+    as images placed over the field's grid."""
+    from agent.control import registry
+
+    name, over = registry.get_law("mapping_multi_com").example
+    sc = load_scenario(name, list(over))
+    rrd = tmp_path / "recording.rrd"
+    dash = open_dashboard(sc, rrd)
+    seen = []
+    run_batch(sc, observers=[dash, seen.append])
+    dash.close()
+    layers = seen[-1].layers
+    assert set(layers) == {"map", "confidence"} and len(layers["map"]) == sc.field.n_cells
+    assert np.isfinite(layers["map"]).sum() > 0
+    text = _rrd_entities(rrd)
+    assert "swarm/map/map" in text and "swarm/map/confidence" in text
