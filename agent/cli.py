@@ -99,11 +99,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="when the run stops, write each actor's learned Q table as DIR/agent-<id>.npy "
                          "(law predator_avoidance; what --q-table loads)")
     ap.add_argument("--log-level", default="WARNING")
+    ap.add_argument("--lease-ms", type=int, default=None,
+                    help="Zenoh link lease [ms] (default 10000): how soon the router notices this node is gone")
+    ap.add_argument("--tls", metavar="DIR", default=None,
+                    help="mutual TLS with DIR/ca.crt and DIR/agent-<id>.crt/.key (`swarm certs`); "
+                         "--connect must then be tls/HOST:PORT")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
     from agent.config import load_agent_config, node_settings
-    from agent.node import run_host
+    from agent.node import HandshakeMismatch, run_host
+    from agent.transport import make_config, tls_files
 
     try:
         if args.config is not None:
@@ -121,10 +127,16 @@ def main(argv: list[str] | None = None) -> int:
             if cfg.control.law != "predator_avoidance":
                 raise ValueError(f"--save-q: the law is {cfg.control.law!r}; only predator_avoidance learns a Q table")
             settings = [replace(s, save_q=args.save_q) for s in settings]
-    except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids or --q-table
+        connect = args.connect or ["tcp/127.0.0.1:7447"]
+        tls = None
+        if args.tls is not None:
+            if len(ids) != 1:
+                raise ValueError("--tls: one certificate is one node: use --id K (not --ids)")
+            tls = tls_files(args.tls, f"agent-{ids[0]}")
+        zconfig = make_config("client", connect, lease_ms=args.lease_ms, tls=tls)
+    except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids, --q-table or --tls
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()
@@ -132,11 +144,21 @@ def main(argv: list[str] | None = None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, task.cancel)
         try:
-            await run_host(connect, args.run, settings)
+            await run_host(connect, args.run, settings, config=zconfig)
         except asyncio.CancelledError:
             pass
 
-    asyncio.run(main_async())
+    try:
+        asyncio.run(main_async())
+    except HandshakeMismatch as exc:
+        print(f"swarm-agent: error: {exc}", file=sys.stderr)
+        return 3
+    except Exception as exc:  # zenoh.ZError: the router refused us (TLS) or is not there
+        if type(exc).__name__ != "ZError":
+            raise
+        print(f"swarm-agent: error: cannot connect to {' '.join(connect)}: {exc}"
+              + (" (is the router up, and does it trust this node's certificate?)" if tls else ""), file=sys.stderr)
+        return 1
     return 0
 
 

@@ -241,6 +241,7 @@ def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
         clock=cfg.clock, comm_range_m=comm,
         recovery_after_s=cfg.recovery_after_s, round_deadline_s=cfg.round_deadline_s,
         belief_every=cfg.belief_every, stale_ticks=cfg.stale_ticks, message_loss=message_loss(cfg, agent_id),
+        config_hash=config_hash(cfg),
     )
 
 
@@ -360,3 +361,12 @@ def dump_agent_config(cfg: AgentConfig, header: str = "") -> str:
     text = tomli_w.dumps(data)
     lines = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return lines + ("\n" if lines else "") + text
+
+
+def config_hash(cfg: AgentConfig) -> str:
+    """A short hash of the resolved agent config (every key, defaults included, sorted): the world
+    and each node compare it at the start-up handshake, so machines that run different scenarios
+    or overrides stop with a clear error instead of a silently wrong run."""
+    import hashlib
+
+    return hashlib.sha256(msgspec.json.encode(cfg, order="sorted")).hexdigest()[:16]

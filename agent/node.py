@@ -42,7 +42,7 @@ from agent.partition.runtime import PartitionConfig
 from agent.tick import Decision, Rows, Sensing, plan
 from agent.transport import Transport
 
-__all__ = ["NodeSettings", "Node", "Host", "run_host"]
+__all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch"]
 
 log = logging.getLogger("swarm.node")
 
@@ -83,6 +83,13 @@ class NodeSettings:
     """Chapter 5: a learned (S, A) Q table the node starts from (``swarm-agent --q-table``)."""
     message_loss: object | None = None
     """Realtime: an ``agent.core.radio.MessageLoss`` applied to inbound neighbour messages (None: none)."""
+    config_hash: str = ""
+    """Hash of the agent config this node runs (``agent.config.config_hash``), checked against the
+    world's at the start-up handshake."""
+
+
+class HandshakeMismatch(RuntimeError):
+    """The world runs another scenario or protocol version than this node: the node refuses to run."""
 
 
 class Node:
@@ -122,6 +129,8 @@ class Node:
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
+        self.refused = ""
+        """Why this node refused to run at the handshake ("" while it runs)."""
 
     def _seed_q_table(self, table: np.ndarray) -> None:
         """Start the learning law from a trained table (its per-episode state starts afresh)."""
@@ -430,6 +439,14 @@ class Node:
         if k < 0 or obs.handshake:
             # A run's or an episode's start-up handshake: the subscriptions are declared before
             # this ack leaves; the stats before it report the episode that just ended.
+            if error := proto.handshake_mismatch(obs.config_hash, obs.protocol, s.config_hash,
+                                                 proto.PROTOCOL_VERSION):
+                # Tell the world why (its error names this node), ack so it need not wait, and stop.
+                self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats(error)))
+                self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
+                self.refused = f"agent {s.id}: {error}"
+                log.error("%s", self.refused)
+                return
             self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats()))
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             self._first_tick = k + 1
@@ -463,13 +480,14 @@ class Node:
         self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
             k, s.id, com_q[0].tolist(), len(view.ids) - 1, self._estimate(self.rows.beliefs), self.drops.total, extra)))
 
-    def stats(self) -> proto.Stats:
+    def stats(self, error: str = "") -> proto.Stats:
         return proto.Stats(
             id=self.s.id, sent=dict(self.sent), received=dict(self.received),
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
             partition=self._partition_counts(), episode=self.episode,
             law=get_law(self.s.decide.law).belief(self.rows.memory.get(self.s.decide.law)),
+            config_hash=self.s.config_hash, protocol=proto.PROTOCOL_VERSION, error=error,
         )
 
     def _partition_counts(self) -> dict[str, int]:
@@ -489,6 +507,8 @@ class Node:
     async def run(self) -> None:
         while (obs := await self._obs.get()) is not None:
             await self.step(obs)
+            if self.refused:
+                return
         self.tr.put(proto.stats_key(self.s.run, self.s.id), proto.encode(self.stats()))
         if self.s.save_q is not None:
             self.save_q_table(self.s.save_q)
@@ -600,10 +620,13 @@ class Host:
             for node in self.nodes:
                 tg.create_task(node.run())
         await asyncio.sleep(0.2)  # let the stats leave before the session closes
+        if refused := [node.refused for node in self.nodes if node.refused]:
+            raise HandshakeMismatch(refused[0] + (f" (and {len(refused) - 1} more actors)" if len(refused) > 1 else ""))
 
 
-async def run_host(connect: list[str], run: str, settings: list[NodeSettings]) -> None:
+async def run_host(connect: list[str], run: str, settings: list[NodeSettings], config=None) -> None:
+    """``config``: a prepared Zenoh config (TLS, lease); default: a plain client of ``connect``."""
     from agent.transport import make_config
 
-    async with Transport(make_config("client", connect)) as tr:
+    async with Transport(config if config is not None else make_config("client", connect)) as tr:
         await Host(tr, run).serve(settings)

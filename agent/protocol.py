@@ -40,10 +40,14 @@ __all__ = [
     "obs_key", "cmd_key", "belief_key", "nbr_key", "nbr_cell_sub", "all_key", "all_sub",
     "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable", "parse_hist_key",
     "render_cell", "parse_cell", "parse_nbr_key", "alive_id",
-    "cell_of", "cells_covering",
+    "cell_of", "cells_covering", "PROTOCOL_VERSION", "handshake_mismatch",
 ]
 
 Cell = tuple[int, ...]
+
+PROTOCOL_VERSION = 1
+"""Bumped whenever the wire schema or the meaning of a key changes incompatibly; the world and
+every node compare it at the start-up handshake (``Obs.protocol``, ``Stats.protocol``)."""
 
 
 # --------------------------------------------------------------------------- messages
@@ -113,6 +117,11 @@ class Obs(Msg):
     handshake: bool = False
     """An episode's start-up handshake: subscribe around ``pos_m``, report ``Stats``, ack with a
     zero ``Cmd`` of this tick; no control. (Tick -1 of a run is always one.)"""
+    config_hash: str = ""
+    """Handshakes: the world's hash of the agent config it expects (``agent.config.config_hash``;
+    "": not checked, e.g. a bridge that does not know it)."""
+    protocol: int = 0
+    """Handshakes: the sender's ``PROTOCOL_VERSION`` (0: not checked)."""
 
 
 class State(Msg):
@@ -560,6 +569,12 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     law: dict[str, float] = {}
     """The law's per-agent report of that episode (``LawBase.belief``): sent with every
     handshake (the episode just ended) and at the stop."""
+    config_hash: str = ""
+    """The hash of the agent config this node runs (``agent.config.config_hash``)."""
+    protocol: int = 0
+    """The node's ``PROTOCOL_VERSION``."""
+    error: str = ""
+    """Why the node refuses to run (a config or protocol mismatch at the handshake); "" if it runs."""
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)
@@ -579,3 +594,17 @@ def belief_sub(run: str) -> str:
 
 def cmd_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/cmd"
+
+
+def handshake_mismatch(want_hash: str, want_protocol: int, have_hash: str, have_protocol: int) -> str:
+    """"" if a node running (``have_hash``, ``have_protocol``) may join a world expecting
+    (``want_hash``, ``want_protocol``), else one sentence saying what differs. An empty hash or a
+    protocol of 0 on the world's side is not checked (a bridge that does not know them)."""
+    if want_protocol and have_protocol != want_protocol:
+        return (f"protocol version {have_protocol} here, {want_protocol} at the other end: "
+                f"install the same swarmsense version on every machine")
+    if want_hash and have_hash != want_hash:
+        return (f"agent config hash {have_hash or '(none)'} here, {want_hash} at the world: "
+                f"every machine must run the same scenario with the same --set overrides "
+                f"(make the agents' file with `swarm agent-config` from the world's scenario)")
+    return ""

@@ -30,7 +30,7 @@ from typing import Literal
 import zenoh
 
 __all__ = [
-    "Mode", "make_config",
+    "Mode", "make_config", "tls_files", "TlsError",
     "Transport", "Handle", "Subscription", "SampleQueue", "RecentRing",
 ]
 
@@ -46,7 +46,8 @@ _PUBLISHER_CACHE_MAX = 512
 # --------------------------------------------------------------------------- config
 
 def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequence[str] = (),
-                lease_ms: int | None = None, *, gossip: bool | None = None) -> zenoh.Config:
+                lease_ms: int | None = None, *, gossip: bool | None = None,
+                tls: tuple[str, str, str] | None = None) -> zenoh.Config:
     """A Zenoh config with explicit endpoints only; multicast scouting is always off.
 
     `gossip` (scouting over the already-open links, never multicast) defaults to off for
@@ -54,6 +55,10 @@ def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequ
     a router only find each other through gossip - with it off on either side, two peers behind
     the same router exchange nothing (the router does not broker between them). Peers also
     need a `listen` endpoint (e.g. ``tcp/127.0.0.1:0``) for the others to connect to.
+
+    `tls`: ``(ca, certificate, key)`` files (`tls_files`): mutual TLS on ``tls/HOST:PORT``
+    endpoints; a router presents the certificate and requires one signed by ``ca`` from every
+    client, a client presents its own and checks the router's name against the endpoint's host.
     """
     if mode not in ("peer", "client", "router"):
         raise ValueError(f"mode must be peer, client or router, got {mode!r}")
@@ -69,7 +74,36 @@ def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequ
     c.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if lease_ms is not None:
         c.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+    if tls is not None:
+        ca, cert, key = tls
+        side = "listen" if mode == "router" else "connect"
+        c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca))
+        c.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(cert))
+        c.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(key))
+        c.insert_json5("transport/link/tls/enable_mtls", "true")
+        if side == "connect":
+            c.insert_json5("transport/link/tls/verify_name_on_connect", "true")
+        plain = [e for e in (*connect, *listen) if not e.startswith("tls/")]
+        if plain:
+            raise TlsError(f"with TLS every endpoint must be tls/HOST:PORT, not {plain[0]}")
     return c
+
+
+class TlsError(ValueError):
+    """Missing certificate files or a plain endpoint in a TLS session (a one-line user error)."""
+
+
+def tls_files(folder: str, identity: str) -> tuple[str, str, str]:
+    """``(ca.crt, <identity>.crt, <identity>.key)`` in ``folder`` (made by ``swarm certs``), each
+    checked to exist; TlsError naming the missing file otherwise."""
+    import os
+
+    files = tuple(os.path.join(folder, f) for f in ("ca.crt", f"{identity}.crt", f"{identity}.key"))
+    for f in files:
+        if not os.path.isfile(f):
+            raise TlsError(f"--tls {folder}: {f} not found (make the certificates with "
+                           f"`swarm certs --out {folder} --agents N`)")
+    return files  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------- handles

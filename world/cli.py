@@ -261,10 +261,13 @@ def _dashboard(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario, args.overrides) if args.scenario else msgspec.convert({"name": "live"}, _Sc)
     out = args.out or Path("runs") / f"dashboard-{args.run}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from agent.transport import tls_files
+
+    tls = tls_files(str(args.tls), "dashboard") if args.tls is not None else None  # before the viewer opens
     dash = _open_dashboard(sc, out / "recording.rrd", args, serve_default=True)
     try:
         n = asyncio.run(watch_live(args.connect, args.run, sc, dash, duration_s=args.duration,
-                                   stop_on_end=not args.keep_after_stop))
+                                   stop_on_end=not args.keep_after_stop, tls=tls))
         dash.close(keep_viewer=True)
         print(f"swarm dashboard: {n} frames; recording in {out / 'recording.rrd'}")
         _linger(dash, args.dashboard_linger)
@@ -311,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     dash.add_argument("--out", type=Path, default=None, help="folder for recording.rrd (default runs/dashboard-<run>-<time>)")
     dash.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     dash.add_argument("--keep-after-stop", action="store_true", help="do not end when the world broadcasts stop")
+    dash.add_argument("--tls", type=Path, default=None, metavar="DIR",
+                      help="mutual TLS with DIR/ca.crt and DIR/dashboard.crt/.key (`swarm certs`); tls/ endpoints")
     _add_dashboard_args(dash, default_serve=True)
 
     rep = sub.add_parser("report", help="figures and report.md comparing run folders with the claims of docs/claims.md")
@@ -354,6 +359,13 @@ def main(argv: list[str] | None = None) -> int:
                        help="start from the Q tables of an earlier run (its q/ folder)")
     learn.add_argument("--quiet", action="store_true")
     learn.add_argument("--no-plots", action="store_true")
+    certs = sub.add_parser("certs", help="a private CA and mutual-TLS certificates for the router, world, "
+                                         "bridge, dashboard and each agent (docs/security.md)")
+    certs.add_argument("--out", type=Path, required=True, help="folder to write (keys mode 0600)")
+    certs.add_argument("--agents", type=int, required=True, metavar="N", help="certificates agent-0 .. agent-N-1")
+    certs.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
+                       help="another name or address the router is reached at (repeatable; "
+                            "localhost and 127.0.0.1 are always in)")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
@@ -366,6 +378,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.verb == "agent-config":
             return _agent_config(args)
+        if args.verb == "certs":
+            from world.certs import make_certs
+
+            files = make_certs(args.out, args.agents, args.host)
+            print(f"swarm certs: {len(files)} files in {args.out} (CA, router, world, bridge, dashboard, "
+                  f"agent-0 .. agent-{args.agents - 1}); give each machine ca.crt and its own .crt/.key only")
+            return 0
         if args.verb == "sweep":
             from world.sweep import main as sweep_main
 
@@ -399,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
         _print_summary(doc, out)
         return 0
-    except ScenarioError as exc:
+    except ValueError as exc:  # ScenarioError, CertError, TlsError
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # LaunchError: a node failed to come up or died

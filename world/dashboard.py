@@ -281,7 +281,7 @@ def open_dashboard(sc: Scenario, rrd_path: Path | None, serve: str | None = None
 
 async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard,
                      duration_s: float | None = None, stop_on_end: bool = True,
-                     say: Callable[[str], None] | None = None) -> int:
+                     say: Callable[[str], None] | None = None, tls: tuple[str, str, str] | None = None) -> int:
     """Subscribe to a live run's ``world/truth`` and ``agent/*/belief`` and log them.
 
     A separate Zenoh client: it only reads what the world and the agents publish for
@@ -325,7 +325,7 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
         if msg is not None and msg.kind == "stop" and stop_on_end:
             done.set()
 
-    async with Transport(make_config("client", connect)) as tr:
+    async with Transport(make_config("client", connect, tls=tls)) as tr:
         tr.subscribe(proto.truth_key(run), on_truth)
         tr.subscribe(proto.belief_sub(run), on_belief)
         tr.subscribe(proto.ctl_key(run), on_ctl)

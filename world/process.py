@@ -25,7 +25,7 @@ from world.observe import Sensors, target_truth
 from world.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 
-__all__ = ["WorldServer", "serve", "serve_world", "main"]
+__all__ = ["WorldServer", "serve", "serve_world", "main", "HandshakeError"]
 
 log = logging.getLogger("swarm.world")
 
@@ -40,6 +40,10 @@ def _seen(sensed, i: int) -> list[proto.TargetSeen]:
 
 class StartupError(RuntimeError):
     """Some agents never came up."""
+
+
+class HandshakeError(StartupError):
+    """Some agents run another agent config or protocol version than the world."""
 
 
 class WorldServer:
@@ -63,6 +67,11 @@ class WorldServer:
         self._known = range(self.n)
         self._law: dict[int, dict[str, float]] = {}
         """Observers only: each agent's newest law report (``Belief.extra``)."""
+        from agent.config import config_hash
+        from world.to_agent import agent_config
+
+        self.config_hash = config_hash(agent_config(sc))
+        """What every node must run: checked at each handshake (``HandshakeError``)."""
 
     # ------------------------------------------------------------------ inbound
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -179,7 +188,7 @@ class WorldServer:
                         for k in np.flatnonzero(clear <= sensing_obstacles)]
             predators = _seen(obs.predators, i) if obs.predators is not None else []
             msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
-                            episode, handshake)
+                            episode, handshake, *((self.config_hash, proto.PROTOCOL_VERSION) if handshake else ()))
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
@@ -214,6 +223,7 @@ class WorldServer:
                           live, episode, handshake=True)
         await self._collect_cmds(tick0 - 1, live)
         self._cmds.pop(tick0 - 1, None)
+        self.check_handshake(live)
         if episode > 0:
             await self._wait(lambda: all(i in self.reports.get(episode - 1, {}) or i not in self.alive for i in live),
                              self.sc.process.round_deadline_s)
@@ -252,6 +262,23 @@ class WorldServer:
         res.extra["ticks_per_s"] = round(steps / res.wall_s, 2)
         res.extra["informed"] = np.flatnonzero(sensors.informed_agents()).tolist()
         return res
+
+    def check_handshake(self, ids: list[int]) -> None:
+        """Raise HandshakeError if a node among ``ids`` runs another config or protocol version."""
+        bad = {}
+        for i in ids:
+            st = self.stats.get(i)
+            if st is None:
+                continue  # no stats by the deadline: it is counted as missing, not as a mismatch
+            why = st.error or proto.handshake_mismatch(self.config_hash, proto.PROTOCOL_VERSION,
+                                                       st.config_hash, st.protocol)
+            if why:
+                bad[i] = proto.handshake_mismatch(st.config_hash, st.protocol, self.config_hash,
+                                                  proto.PROTOCOL_VERSION) or why
+        if bad:
+            ids_bad = sorted(bad)
+            raise HandshakeError(f"agents {ids_bad[:20]}{' ...' if len(ids_bad) > 20 else ''} do not run what this "
+                                 f"world runs: {bad[ids_bad[0]]}")
 
     async def stop_agents(self, timeout_s: float = 10.0) -> None:
         """Broadcast stop and wait for every agent's final stats (or the timeout)."""
@@ -299,19 +326,20 @@ class WorldServer:
 
 async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,
                       startup_timeout_s: float | None = None, check: Callable[[], None] | None = None,
-                      observers: list | None = None) -> RunResult:
+                      observers: list | None = None, config=None) -> RunResult:
     async def one_run(world: WorldServer) -> RunResult:
         return await world.run()
 
-    return await serve(connect, sc, run, one_run, progress, startup_timeout_s, check, observers)
+    return await serve(connect, sc, run, one_run, progress, startup_timeout_s, check, observers, config)
 
 
 async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[WorldServer], Awaitable[Any]],
                 progress: Progress | None = None, startup_timeout_s: float | None = None,
-                check: Callable[[], None] | None = None, observers: list | None = None) -> Any:
+                check: Callable[[], None] | None = None, observers: list | None = None, config=None) -> Any:
     """Open a session, wait for the agents, run ``body(world)``, stop the agents; a RunResult
-    returned by the body gets the run's message counts in ``extra``."""
-    async with Transport(make_config("client", connect)) as tr:
+    returned by the body gets the run's message counts in ``extra``. ``config``: a prepared Zenoh
+    config (TLS, lease); default: a plain client of ``connect``."""
+    async with Transport(config if config is not None else make_config("client", connect)) as tr:
         world = WorldServer(tr, sc, run, progress, observers=observers)
         world.start()
         try:
@@ -339,18 +367,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     ap.add_argument("--run", default="default")
     ap.add_argument("--out", default=None, help="write metrics.json, timeseries.csv, plots/ here")
+    ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
+    ap.add_argument("--tls", metavar="DIR", default=None,
+                    help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
+    ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
     args = ap.parse_args(argv)
+    from agent.transport import TlsError, tls_files
+
+    connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
         sc = load_any_scenario(args.scenario, args.overrides)
-    except ScenarioError as exc:
+        tls = tls_files(args.tls, args.identity) if args.tls is not None else None
+        zconfig = make_config("client", connect, lease_ms=args.lease_ms, tls=tls)
+    except (ScenarioError, TlsError) as exc:
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 2
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
     print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
     try:
-        res = asyncio.run(serve_world(connect, sc, args.run))
-    except StartupError as exc:
+        res = asyncio.run(serve_world(connect, sc, args.run, config=zconfig))
+    except StartupError as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # zenoh.ZError: the router refused us (TLS) or is not there
+        if type(exc).__name__ != "ZError":
+            raise
+        print(f"swarm-world: error: cannot connect to {' '.join(connect)}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

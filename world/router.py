@@ -15,7 +15,9 @@ from collections.abc import Sequence
 
 import zenoh
 
-from agent.transport import make_config
+from pathlib import Path
+
+from agent.transport import TlsError, make_config, tls_files
 
 __all__ = ["Router", "main", "DEFAULT_LISTEN"]
 
@@ -27,10 +29,19 @@ class Router:
     other routers via `connect`). Multicast scouting is off; endpoints are explicit."""
 
     def __init__(self, listen: Sequence[str] | str = (DEFAULT_LISTEN,), *,
-                 connect: Sequence[str] = (), lease_ms: int | None = None):
+                 connect: Sequence[str] = (), lease_ms: int | None = None, tls_dir: str | None = None,
+                 acl: bool = True):
+        """``tls_dir``: the folder of ``swarm certs``: mutual TLS on every endpoint and, unless
+        ``acl=False``, the role-based access control of `world.certs.acl_config` for the agents
+        whose certificates are in that folder (everyone else is denied everything)."""
         self.listen = [listen] if isinstance(listen, str) else list(listen)
         self.connect = list(connect)
-        self._config = make_config("router", self.connect, self.listen, lease_ms)
+        tls = tls_files(tls_dir, "router") if tls_dir is not None else None
+        self._config = make_config("router", self.connect, self.listen, lease_ms, tls=tls)
+        if tls_dir is not None and acl:
+            from world.certs import acl_json, agent_ids_in
+
+            self._config.insert_json5("access_control", acl_json(agent_ids_in(Path(tls_dir))))
         self._session: zenoh.Session | None = None
 
     @property
@@ -71,6 +82,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="another router to chain to (repeatable)")
     p.add_argument("--lease-ms", type=int, default=None)
+    p.add_argument("--tls", metavar="DIR", default=None,
+                   help="mutual TLS with the certificates of `swarm certs --out DIR` (tls/ endpoints only) "
+                        "and access control by certificate: each agent-K may use only its own keys")
+    p.add_argument("--no-acl", action="store_true", help="with --tls: mutual TLS only, no access control")
     args = p.parse_args(argv)
 
     stop = threading.Event()
@@ -82,8 +97,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(sig, on_signal)
 
     try:
-        router = Router(args.listen or [DEFAULT_LISTEN], connect=args.connect,
-                        lease_ms=args.lease_ms).open()
+        default = [DEFAULT_LISTEN.replace("tcp/127.0.0.1", "tls/localhost")] if args.tls else [DEFAULT_LISTEN]
+        router = Router(args.listen or default, connect=args.connect, lease_ms=args.lease_ms,
+                        tls_dir=args.tls, acl=not args.no_acl).open()
+    except TlsError as e:
+        print(f"swarm-router: error: {e}", file=sys.stderr)
+        return 2
     except zenoh.ZError as e:
         print(f"swarm-router: cannot open: {e}", file=sys.stderr)
         return 1

@@ -59,3 +59,42 @@ def test_agent_rejects_an_id_outside_the_swarm():
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "outside 0..2" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_handshake_refuses_an_agent_with_another_config(tmp_path):
+    """Consistency across machines: agent 1 runs the scenario with another dt; both the world and
+    that agent stop with one clear line naming the mismatch (no traceback, no silent wrong run)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    run = "mismatch"
+    procs = []
+    try:
+        router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs.append(router)
+        assert "listening" in router.stdout.readline()
+        world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
+                                  "--connect", ep, "--run", run], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        procs.append(world)
+        extra = [[], ["--set", "sim.dt_s=0.05"], []]
+        agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep, "--run", run,
+                                    "--scenario", "ch2_sine", *SET, *extra[k]],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(3)]
+        procs += agents
+        _, err = world.communicate(timeout=90)
+        assert world.returncode == 1, err
+        assert "Traceback" not in err
+        line = [ln for ln in err.splitlines() if "error" in ln]
+        assert len(line) == 1 and "agents [1] do not run what this world runs" in line[0] \
+            and "agent config hash" in line[0], err
+        _, aerr = agents[1].communicate(timeout=30)
+        assert agents[1].returncode == 3, aerr
+        assert "swarm-agent: error: agent 1: agent config hash" in aerr and "Traceback" not in aerr
+        for k in (0, 2):  # the others were told to stop
+            agents[k].wait(timeout=30)
+            assert agents[k].returncode == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)

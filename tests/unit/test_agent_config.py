@@ -102,3 +102,14 @@ def test_swarm_agent_config_verb(tmp_path, capsys):
     assert "swarm.nn: unknown key" in capsys.readouterr().err
     assert main(["agent-config", "ch2_sine"]) == 0
     assert parse_agent_config(capsys.readouterr().out) == agent_config(load_scenario("ch2_sine"))
+
+
+def test_config_hash_survives_the_toml_file_and_sees_an_override():
+    from agent.config import config_hash, dump_agent_config, parse_agent_config
+    from world.scenario import load_scenario
+    from world.to_agent import agent_config
+
+    cfg = agent_config(load_scenario("ch2_sine", ["swarm.n=5"]))
+    assert config_hash(parse_agent_config(dump_agent_config(cfg))) == config_hash(cfg)
+    other = agent_config(load_scenario("ch2_sine", ["swarm.n=5", "sim.dt_s=0.05"]))
+    assert config_hash(other) != config_hash(cfg)

@@ -258,3 +258,13 @@ def test_truth_and_obs_carry_predators_and_stay_readable_without_them():
     assert decode("truth", legacy).predators == []
     o = decode("obs", msgspec.msgpack.encode(["Obs", 1, 2, 0.0, [0.0, 0.0], [0.0, 0.0], [], [], []]))
     assert o.predators == [] and o.episode == 0
+
+
+def test_handshake_mismatch_names_what_differs():
+    from agent.protocol import PROTOCOL_VERSION, handshake_mismatch
+
+    assert handshake_mismatch("abc", PROTOCOL_VERSION, "abc", PROTOCOL_VERSION) == ""
+    assert handshake_mismatch("", 0, "xyz", PROTOCOL_VERSION) == ""  # a world that does not check
+    assert "protocol version" in handshake_mismatch("abc", PROTOCOL_VERSION + 1, "abc", PROTOCOL_VERSION)
+    assert "agent config hash xyz here, abc at the world" in handshake_mismatch("abc", PROTOCOL_VERSION, "xyz",
+                                                                                 PROTOCOL_VERSION)
