@@ -67,6 +67,9 @@ class WorldServer:
         self._known = range(self.n)
         self._law: dict[int, dict[str, float]] = {}
         """Observers only: each agent's newest law report (``Belief.extra``)."""
+        self.lost: dict[int, int] = {}
+        """Agents whose liveliness vanished during a run -> the tick the world was at."""
+        self._tick: int | None = None
         from agent.config import config_hash
         from world.to_agent import agent_config
 
@@ -77,6 +80,10 @@ class WorldServer:
     def _on_alive(self, key: str, alive: bool) -> None:
         j = proto.alive_id(key)
         if j is not None and j in self._known:
+            if not alive and j in self.alive and self._tick is not None:
+                self.lost.setdefault(j, self._tick)
+                log.warning("agent %d lost at tick %d (its liveliness token is gone: crashed, or its link is "
+                            "down for longer than its lease); the others go on without it", j, self._tick)
             (self.alive.add if alive else self.alive.discard)(j)
             self._wake.set()
 
@@ -234,6 +241,7 @@ class WorldServer:
                 pred = sensors.predator_truth() if sc.predators else None
                 record(res, k, t, q, p, paths, groups=groups.copy(), predators=pred, law=self._law_reports)
                 self._publish_truth(k, t, q, p, paths, pred)
+            self._tick = tick0 + k
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
             self._publish_obs(tick0 + k, t, obs, centers, radii, live, episode)
@@ -307,6 +315,7 @@ class WorldServer:
             "recovered": sum(st.recovered for st in self.stats.values()) + self.cmd_recovered,
             "deadline_drops": sum(st.deadline_drops for st in self.stats.values()) + self.cmd_missing,
             "stats_from_agents": len(self.stats),
+            **({"lost_agents": {str(j): t for j, t in sorted(self.lost.items())}} if self.lost else {}),
             **self._partition_counts(),
         }
 
@@ -370,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
     ap.add_argument("--tls", metavar="DIR", default=None,
                     help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
+    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
     ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
     args = ap.parse_args(argv)
     from agent.transport import TlsError, tls_files
@@ -384,7 +394,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
     try:
-        res = asyncio.run(serve_world(connect, sc, args.run, config=zconfig))
+        every = max(1, sc.sim.steps // 20)
+        progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
+                                                               flush=True)) if args.progress else None
+        res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig))
     except StartupError as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 1

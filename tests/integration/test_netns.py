@@ -1,0 +1,175 @@
+"""Many hosts without Docker: a router host, a world host and 3 agent hosts, each a Linux network
+namespace with its own address on a private test link (198.18.0.0/15, the benchmarking range,
+only inside the namespaces), then one agent host's link cut mid-run.
+
+Star of veth pairs, all created inside the namespaces (the host's own interfaces and routes are
+never touched): link i joins the router namespace (198.18.i.1) to host i (198.18.i.2). Needs
+root and `ip netns`; skipped otherwise."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+PY = sys.executable
+N_HOSTS = 3
+PER_HOST = 2
+STEPS = 300
+SET = ["--set", f"swarm.n={N_HOSTS * PER_HOST}", "--set", "swarm.box_max_m=[12.0, 12.0]",
+       "--set", f"sim.steps={STEPS}", "--set", "sim.record_every=10", "--set", "process.round_deadline_s=30"]
+LEASE = ["--lease-ms", "2000"]
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
+
+
+def _netns_ok() -> str:
+    if os.geteuid() != 0:
+        return "needs root (network namespaces)"
+    if shutil.which("ip") is None:
+        return "needs iproute2 (`ip`)"
+    probe = f"ssprobe{os.getpid()}"
+    try:
+        _ip("netns", "add", probe)
+        _ip("netns", "del", probe)
+    except (subprocess.CalledProcessError, OSError) as exc:
+        return f"`ip netns add` does not work here: {exc}"
+    return ""
+
+
+class Hosts:
+    """Namespaces ``<tag>r`` (router), ``<tag>w`` (world), ``<tag>a0..`` (agents) on a veth star."""
+
+    def __init__(self) -> None:
+        self.tag = f"ss{os.getpid() % 100000}"
+        self.names: list[str] = []
+        self.addr: dict[str, tuple[str, str]] = {}  # host -> (router side, host side)
+
+    def ns(self, role: str) -> str:
+        return f"{self.tag}{role}"
+
+    def up(self, roles: list[str]) -> None:
+        r = self.ns("r")
+        _ip("netns", "add", r)
+        self.names.append(r)
+        _ip("-n", r, "link", "set", "lo", "up")
+        for i, role in enumerate(roles, start=1):
+            h = self.ns(role)
+            _ip("netns", "add", h)
+            self.names.append(h)
+            _ip("-n", h, "link", "set", "lo", "up")
+            _ip("-n", r, "link", "add", f"v{role}", "type", "veth", "peer", "name", "eth0", "netns", h)
+            _ip("-n", r, "addr", "add", f"198.18.{i}.1/24", "dev", f"v{role}")
+            _ip("-n", h, "addr", "add", f"198.18.{i}.2/24", "dev", "eth0")
+            _ip("-n", r, "link", "set", f"v{role}", "up")
+            _ip("-n", h, "link", "set", "eth0", "up")
+            self.addr[role] = (f"198.18.{i}.1", f"198.18.{i}.2")
+
+    def cut(self, role: str) -> None:
+        _ip("-n", self.ns(role), "link", "set", "eth0", "down")
+
+    def run(self, role: str, argv: list[str], **kw) -> subprocess.Popen:
+        return subprocess.Popen(["ip", "netns", "exec", self.ns(role), *argv], stdin=subprocess.DEVNULL, **kw)
+
+    def down(self) -> None:
+        for name in reversed(self.names):
+            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+
+
+@pytest.fixture
+def hosts():
+    why = _netns_ok()
+    if why:
+        pytest.skip(why)
+    h = Hosts()
+    try:
+        yield h
+    finally:
+        h.down()
+
+
+def _stop(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
+    agents_hosts = [f"a{k}" for k in range(N_HOSTS)]
+    hosts.up(["w", *agents_hosts])
+    listen = [a for role in ["w", *agents_hosts] for a in ("--listen", f"tcp/{hosts.addr[role][0]}:7447")]
+    procs: list[subprocess.Popen] = []
+    logs = {}
+
+    def log(name):
+        logs[name] = open(tmp_path / f"{name}.log", "w+")
+        return logs[name]
+
+    try:
+        router = hosts.run("r", [PY, "-m", "world.router", *listen, *LEASE], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+        procs.append(router)
+        assert "listening" in router.stdout.readline()
+        out = tmp_path / "out"
+        world = hosts.run("w", [PY, "-m", "world.process", "--scenario", "ch2_sine", *SET, "--run", "netns",
+                                "--connect", f"tcp/{hosts.addr['w'][0]}:7447", "--out", str(out), "--progress",
+                                *LEASE], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        procs.append(world)
+        agents = {}
+        for h, role in enumerate(agents_hosts):
+            for j in range(PER_HOST):
+                k = h * PER_HOST + j
+                agents[k] = hosts.run(role, [PY, "-m", "agent.cli", "--id", str(k), "--scenario", "ch2_sine", *SET,
+                                             "--run", "netns", "--connect", f"tcp/{hosts.addr[role][0]}:7447", *LEASE],
+                                      stdout=log(f"agent-{k}"), stderr=subprocess.STDOUT)
+                procs.append(agents[k])
+        # Cut agent host a2's link once the run is well under way.
+        cut_role, cut_ids = agents_hosts[-1], [k for k in agents if k // PER_HOST == N_HOSTS - 1]
+        err_lines = []
+        t_cut = None
+        deadline = time.monotonic() + 300
+        for line in world.stderr:
+            err_lines.append(line)
+            if t_cut is None and line.startswith("swarm-world: tick") and int(line.split()[2].split("/")[0]) >= STEPS // 4:
+                hosts.cut(cut_role)
+                t_cut = time.monotonic()
+            assert time.monotonic() < deadline, "".join(err_lines)
+        world.wait(timeout=60)
+        err = "".join(err_lines)
+        assert world.returncode == 0, err
+        assert t_cut is not None, err
+        doc = json.loads((out / "metrics.json").read_text())
+        # The loss is reported: the world logged it and metrics.json names the lost agents.
+        assert sorted(int(j) for j in doc["lost_agents"]) == cut_ids, doc.get("lost_agents")
+        lost_at = list(doc["lost_agents"].values())
+        assert all(STEPS // 4 <= t < STEPS for t in lost_at), lost_at
+        assert all(f"agent {j} lost at tick" in err for j in cut_ids), err
+        # The survivors went on to the end of the run and reported at the stop.
+        survivors = [k for k in agents if k not in cut_ids]
+        for k in survivors:
+            agents[k].wait(timeout=60)
+            assert agents[k].returncode == 0, (tmp_path / f"agent-{k}.log").read_text()
+        assert doc["messages"]["sent"]["state"] >= len(survivors) * STEPS
+        assert f"swarm-world: tick {STEPS}/{STEPS}" in err
+        print(f"\nnetns: cut {cut_role} (agents {cut_ids}) at ticks {lost_at}; {len(survivors)} survivors ran "
+              f"{STEPS} ticks; wall {doc['wall_s']} s; deadline drops {doc['deadline_drops']}; "
+              f"lost reported {doc['lost_agents']}")
+    finally:
+        _stop(procs)
+        for f in logs.values():
+            f.close()
