@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     from agent.config import load_agent_config, node_settings
     from agent.node import HandshakeMismatch, run_host
     from agent.transport import make_config, tls_files
+    from zenoh import ZError
 
     try:
         if args.config is not None:
@@ -153,9 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     except HandshakeMismatch as exc:
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 3
-    except Exception as exc:  # zenoh.ZError: the router refused us (TLS) or is not there
-        if type(exc).__name__ != "ZError":
-            raise
+    except ZError as exc:  # the router refused us (TLS) or is not there
         print(f"swarm-agent: error: cannot connect to {' '.join(connect)}: {exc}"
               + (" (is the router up, and does it trust this node's certificate?)" if tls else ""), file=sys.stderr)
         return 1

@@ -382,6 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
     ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
     args = ap.parse_args(argv)
+    from zenoh import ZError
+
     from agent.transport import TlsError, tls_files
 
     connect = args.connect or ["tcp/127.0.0.1:7447"]
@@ -401,9 +403,7 @@ def main(argv: list[str] | None = None) -> int:
     except StartupError as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 1
-    except Exception as exc:  # zenoh.ZError: the router refused us (TLS) or is not there
-        if type(exc).__name__ != "ZError":
-            raise
+    except ZError as exc:  # the router refused us (TLS) or is not there
         print(f"swarm-world: error: cannot connect to {' '.join(connect)}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
