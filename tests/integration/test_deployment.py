@@ -15,19 +15,25 @@ SET = ["--set", "swarm.n=3", "--set", "swarm.box_max_m=[10.0, 10.0]", "--set", "
        "--set", "sim.record_every=10"]
 
 
+def _router_and_world(procs: list, ep: str, run: str, *world_args: str) -> subprocess.Popen:
+    """Start swarm-router on ``ep`` and swarm-world (ch2_sine with SET) on it; both join ``procs``."""
+    router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    procs.append(router)
+    assert "listening" in router.stdout.readline()
+    world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
+                              "--connect", ep, "--run", run, *world_args],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.append(world)
+    return world
+
+
 def test_router_world_and_single_node_agents(tmp_path):
     ep = f"tcp/127.0.0.1:{free_port()}"
     run = "deploytest"
     procs = []
     try:
-        router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        procs.append(router)
-        assert "listening" in router.stdout.readline()
-        world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
-                                  "--connect", ep, "--run", run, "--out", str(tmp_path / "out")],
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        procs.append(world)
+        world = _router_and_world(procs, ep, run, "--out", str(tmp_path / "out"))
         # Agents 0 and 1 convert the scenario themselves; agent 2 runs from `swarm agent-config`'s
         # file alone: all three must run the same node.
         cfg = tmp_path / "agent.toml"
@@ -68,14 +74,7 @@ def test_handshake_refuses_an_agent_with_another_config(tmp_path):
     run = "mismatch"
     procs = []
     try:
-        router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        procs.append(router)
-        assert "listening" in router.stdout.readline()
-        world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
-                                  "--connect", ep, "--run", run], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True)
-        procs.append(world)
+        world = _router_and_world(procs, ep, run)
         extra = [[], ["--set", "sim.dt_s=0.05"], []]
         agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep, "--run", run,
                                     "--scenario", "ch2_sine", *SET, *extra[k]],

@@ -5,6 +5,7 @@ import pytest
 
 from agent.control.flocking import Edges, LawInputs
 from agent.exchange import answer_batch
+from agent.tick import run_sync
 from agent.mapping import active, filters, fusion, path, weights
 from agent.mapping.params import CellObs, Grid, MappingParams
 
@@ -82,14 +83,7 @@ def _law_step(design: str, obs: CellObs, q: np.ndarray, edges: Edges, rounds: in
     x = LawInputs(q=q, p=np.zeros_like(q), edges=edges, n_out=n, target_q=np.zeros_like(q),
                   target_p=np.zeros_like(q), target_known=np.zeros(n, bool), obstacle_centers=np.zeros((0, 2)),
                   obstacle_radii=np.zeros(0), ids=np.arange(n), cells=obs)
-    gen = mapping_step(x, cfg, MapMemory.fresh(n, 3))
-    reply = None
-    while True:
-        try:
-            ex = gen.send(reply)
-        except StopIteration as stop:
-            return stop.value
-        reply = answer_batch(ex, edges)
+    return run_sync(mapping_step(x, cfg, MapMemory.fresh(n, 3)), lambda ex: answer_batch(ex, edges))
 
 
 def _edges(adj):
