@@ -201,7 +201,9 @@ class DashboardLogger:
             scaled = np.where(ok, (v - lo) / (hi - lo) if hi > lo else 0.0, 0.0)
             rgba = (np.asarray(colormaps["viridis"](scaled)) * 255).astype(np.uint8)
             rgba[:, 3] = np.where(ok, 170, 0)
-            self.rec.log(entity, rr.Image(rgba.reshape(ny, nx, 4), color_model="RGBA", draw_order=-10.0,
+            # explicit width and height: from an array, Rerun drops a leading axis of length 1
+            self.rec.log(entity, rr.Image(bytes=np.ascontiguousarray(rgba).tobytes(), width=nx, height=ny,
+                                          color_model="RGBA", datatype=np.uint8, draw_order=-10.0,
                                           magnification_filter="Nearest"))
 
     def _learning(self, law: list[dict[str, float]], n: int) -> np.ndarray:
