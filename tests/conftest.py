@@ -21,3 +21,10 @@ def router():
 
     with Router(f"tcp/127.0.0.1:{free_port()}") as r:
         yield r.endpoint
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
