@@ -579,3 +579,73 @@ def belief_sub(run: str) -> str:
 
 def cmd_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/cmd"
+
+
+# --------------------------------------------------------------------------- hardware bridges
+
+class TargetPose(Msg):
+    """Target publisher or tracker -> bridges on ``target/<m>``: where target ``target`` is.
+
+    A virtual target (``swarm-bridge target``: the scenario's path against the wall clock) or a
+    tracked rigid body. Bridges put the freshest one in their agents' ``Obs.targets``."""
+
+    tick: int
+    """Wall-clock tick (agent.core.clock.wall_tick) of the measurement."""
+    target: int
+    t_s: float
+    """Time on the target's path [s] (0 when the run started)."""
+    pos_m: list[float]
+    """Target position [m; world frame]."""
+    vel_mps: list[float]
+    """Target velocity [m/s; world frame]."""
+
+
+CHANNELS["target"] = Channel.of("target", TargetPose)
+
+
+class BridgeStatus(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """Bridge -> observers on ``bridge/<id>/status`` (1 Hz, on every state change and at exit):
+    what the bridge of agent ``id`` is doing and what it refused. A plain msgpack map, like Stats."""
+
+    id: int
+    state: str
+    """connecting, arming, takeoff, hold (waiting for commands), flying, failsafe, landing,
+    landed, gone (vehicle heartbeat lost), stopped."""
+    sysid: int = 0
+    """The vehicle's MAVLink system id."""
+    refused: dict[str, int] = {}
+    """Commands refused, per reason (nonfinite, wrong_dim, stale, ...)."""
+    limited: dict[str, int] = {}
+    """Setpoints changed by a safety rule, per rule (accel_limit, speed_limit, geofence)."""
+    counts: dict[str, int] = {}
+    """obs, cmd, setpoints, failsafes, malformed (MAVLink bytes that did not parse), wrong_sysid, ..."""
+    latency_ms: dict[str, float] = {}
+    """Obs in -> setpoint out through the agent: p50, p99, max, n; internal_p50/p99: the bridge's own
+    share (vehicle message -> obs published plus cmd received -> setpoint sent)."""
+    failsafe_s: float = -1.0
+    """Seconds from the agent's last command (or its disappearance) to the first brake setpoint
+    of the last failsafe (-1: none)."""
+
+
+BRIDGE_STATUS_DECODER = msgspec.msgpack.Decoder(BridgeStatus)
+
+
+def target_key(run: str, target: int) -> str:
+    return f"{_root(run)}/target/{_id(target)}"
+
+
+def target_sub(run: str) -> str:
+    return f"{_root(run)}/target/*"
+
+
+def bridge_status_key(run: str, id: int) -> str:
+    return f"{_root(run)}/bridge/{_id(id)}/status"
+
+
+def bridge_status_sub(run: str) -> str:
+    return f"{_root(run)}/bridge/*/status"
+
+
+def bridge_alive_key(run: str, id: int) -> str:
+    """Liveliness token a bridge holds while its vehicle's heartbeat is fresh."""
+    return f"{_root(run)}/bridge/{_id(id)}/alive"

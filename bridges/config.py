@@ -28,6 +28,7 @@ fence_max_m = [50.0, 50.0]
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -54,6 +55,16 @@ class SwarmPart(_S):
     """Tick length [s]; the agents' ``dt_s``. Obs ticks are ``wall_tick(dt_s)``."""
     dim: Literal[2, 3] = 2
     """The agents' ``dim``. 2: horizontal only, the vehicle holds ``vehicle.takeoff_alt_m``."""
+    target_range_m: float = math.inf
+    """Targets (``target/<m>`` poses) within this distance go into the obs [m]."""
+    obstacle_range_m: NonNeg = 10.0
+    """Obstacles whose boundary is within this distance go into the obs [m]."""
+
+
+class Obstacle(_S):
+    center_m: list[float]
+    """Centre [m; world frame, swarm.dim values]."""
+    radius_m: Pos
 
 
 class VehiclePart(_S):
@@ -119,8 +130,13 @@ class BridgeConfig(_S):
     vehicle: VehiclePart = msgspec.field(default_factory=VehiclePart)
     frame: FramePart = msgspec.field(default_factory=FramePart)
     safety: SafetyPart = msgspec.field(default_factory=SafetyPart)
+    obstacles: list[Obstacle] = msgspec.field(default_factory=list)
+    """Known obstacles (``[[obstacles]]``), put in the obs like the world's."""
 
     def __post_init__(self) -> None:
+        for i, o in enumerate(self.obstacles):
+            if len(o.center_m) != self.swarm.dim:
+                raise ConfigError(f"obstacles[{i}].center_m: needs swarm.dim = {self.swarm.dim} values")
         if len(self.frame.origin_ned_m) != 3:
             raise ConfigError("frame.origin_ned_m: needs 3 values (north, east, down)")
         s, dim = self.safety, self.swarm.dim

@@ -325,6 +325,11 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--mavlink" in argv:  # the scenario's agents as simulated MAVLink vehicles (world/vehicles.py)
+        from world.vehicles import main as mavlink_main
+
+        return mavlink_main([a for a in argv if a != "--mavlink"])
     from world.scenario import load_any_scenario
     from world.scenario import ScenarioError
 
