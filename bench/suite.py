@@ -3,7 +3,9 @@
 * processes engine, lockstep ticks/s at N = 20, 50, 120 for the Multi-CoM law and for the
   ``idle`` law (full message exchange, u = 0): the ratio is the law's share of the cost;
 * processes engine at N = 20 with one OS process per node vs node actors packed per process;
-* batch engine agent-steps/s at N = 120 and 10,000, and the batch/processes speed ratio.
+* batch engine agent-steps/s at N = 120 and 10,000, and the batch/processes speed ratio;
+* MAVLink bridge latency (vehicle message in -> setpoint out, through the agent) p50/p99 on the
+  simulated fleet (``--engine vehicles``).
 
 Machines here are noisy: compare ratios taken in the same run, not absolute numbers across runs.
 """
@@ -64,6 +66,25 @@ def _learn(episodes: int) -> dict:
             "projected_100_episodes_min": round(100 * wall / episodes / 60.0, 1)}
 
 
+def _bridge_latency(n: int, seconds: float) -> dict:
+    """MAVLink bridge latency: vehicle LOCAL_POSITION_NED in -> the setpoint answering it out,
+    through the agent (``swarm run --engine vehicles``: simulated fleet, one bridge process per
+    vehicle, realtime agents at 50 Hz); ``internal``: the bridge's own share of it."""
+    from world.vehicles import run_vehicles
+
+    steps = round(seconds / 0.02)
+    sc = load_scenario("ch2_sine", [f"swarm.n={n}", "swarm.box_max_m=[15.0, 15.0]", "sim.dt_s=0.02",
+                                    f"sim.steps={steps}", "sim.realtime_hz=50.0", "control.c1_alpha=20.0",
+                                    "targets.0.offset_m=[25.0, 25.0]", "targets.0.velocity_mps=[1.0, 0.0]",
+                                    "targets.0.amplitude_m=[0.0, -2.0]"])
+    res = run_vehicles(sc)
+    b = res.extra["bridges"]
+    return {"engine": "vehicles", "what": "MAVLink bridge latency, obs in -> setpoint out", "n": n,
+            "seconds": seconds, "latency_p50_ms": b["latency_p50_ms_median"], "latency_p99_ms": b["latency_p99_ms_max"],
+            "internal_p50_ms": b["internal_p50_ms_median"], "internal_p99_ms": b["internal_p99_ms_max"],
+            "refused": b["refused"], "failsafes": b["failsafes"], "collisions": res.recorder.summary()["collisions"]}
+
+
 def run_suite(quick: bool = False, log=print) -> dict:
     sizes = [20] if quick else [20, 50, 120]
     steps = {20: 100 if quick else 300, 50: 200, 120: 150}
@@ -93,6 +114,11 @@ def run_suite(quick: bool = False, log=print) -> dict:
     rows.append(learn)
     log(f"  swarm learn, 15 agents: {learn['cpu_s_per_sim_s']} CPU s per simulated s, "
         f"{learn['wall_s_per_episode']} s per episode (100 episodes: ~{learn['projected_100_episodes_min']} min)")
+    lat = _bridge_latency(3 if quick else 10, 8.0 if quick else 20.0)
+    rows.append(lat)
+    log(f"  MAVLink bridges, {lat['n']} simulated vehicles at 50 Hz: obs in -> setpoint out p50 "
+        f"{lat['latency_p50_ms']} ms, p99 {lat['latency_p99_ms']} ms (bridge's own share p50 {lat['internal_p50_ms']}, "
+        f"p99 {lat['internal_p99_ms']} ms)")
     return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "python": sys.version.split()[0], "machine": platform.machine(), "rows": rows, "ratios": ratios}
 

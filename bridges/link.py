@@ -180,7 +180,8 @@ class VehicleLink:
                 return False
             self._wake.clear()
             try:
-                await asyncio.wait_for(self._wake.wait(), timeout=min(left, 0.25))
+                async with asyncio.timeout(min(left, 0.25)):
+                    await self._wake.wait()
             except TimeoutError:
                 pass
         return True

@@ -95,6 +95,12 @@ class MavlinkBridge:
         self.alt_sp_m = cfg.vehicle.takeoff_alt_m
         self.flying = False
         """True once the bridge streams the agent's setpoints (after the mode switch)."""
+        self._streaming = False
+        """The setpoint and status loops run (ended by this flag, not only by a cancel)."""
+        self._lost = False
+        """The vehicle's heartbeat is lost: nothing is sent, the state is ``gone``."""
+        self._was_flying = False
+        self._reported_back = False
         link.on_message = self._on_vehicle
 
     # ------------------------------------------------------------------ inbound
@@ -245,12 +251,15 @@ class MavlinkBridge:
         """The setpoint loop: a fresh command goes out at once, else every 1 / setpoint_hz."""
         period = 1.0 / self.cfg.vehicle.setpoint_hz
         timeout = self.cfg.safety.cmd_timeout_s
-        while True:
+        while self._streaming:
             self._fresh.clear()
-            try:
-                await asyncio.wait_for(self._fresh.wait(), timeout=period)
+            try:  # not wait_for: in 3.11 it can swallow the cancel of a loop like this one
+                async with asyncio.timeout(period):
+                    await self._fresh.wait()
             except TimeoutError:
                 pass
+            if self._lost or not self._streaming:
+                continue
             now = self.clock()
             fresh = self._cmd is not None and now - self._cmd_at <= timeout and self._agent_alive
             if fresh:
@@ -299,19 +308,27 @@ class MavlinkBridge:
             self.publish_status()
 
     async def _status_loop(self) -> None:
-        while True:
+        while self._streaming:
             await asyncio.sleep(1.0)
             self.publish_status()
 
+    def _in_control_mode(self) -> bool:
+        """The vehicle still in the mode the bridge flies it in (OFFBOARD / GUIDED)."""
+        hb = self.link.latest.get("HEARTBEAT")
+        if hb is None:
+            return False
+        if self.cfg.vehicle.autopilot == "px4":
+            return (hb.custom_mode >> 16) & 0xFF == 6
+        return hb.custom_mode == 4
+
     async def _heartbeat_loop(self) -> None:
         """GCS heartbeat out at 1 Hz; the vehicle's heartbeat watched."""
-        lost = False
         while True:
             self.link.send_heartbeat()
             age = self.link.heartbeat_age()
-            if age > self.cfg.vehicle.heartbeat_timeout_s and not lost:
-                lost = True
-                self.flying = False
+            if age > self.cfg.vehicle.heartbeat_timeout_s and not self._lost:
+                self._lost = True
+                self._was_flying, self.flying = self.flying, False
                 if self._token is not None:
                     self._token.close()
                     self._token = None
@@ -319,11 +336,19 @@ class MavlinkBridge:
                 log.error("bridge %d: no heartbeat from vehicle %d for %.1f s: agent %d reported gone",
                           self.id, self.link.sysid, age, self.id)
                 self._set_state("gone")
-            elif lost and age < 1.5:
-                lost = False
-                log.warning("bridge %d: vehicle %d heard again; holding until the run restarts it",
-                            self.id, self.link.sysid)
-            await asyncio.sleep(0.25 if lost else 1.0)
+            elif self._lost and age < 1.5:
+                if self._was_flying and self._in_control_mode():
+                    self._lost = False
+                    self.flying = True
+                    self._token = self.tr.declare_token(proto.bridge_alive_key(self.run_id, self.id))
+                    log.warning("bridge %d: vehicle %d heard again, still in its offboard mode: resuming",
+                                self.id, self.link.sysid)
+                    self._set_state("hold")
+                elif not self._reported_back:
+                    self._reported_back = True
+                    log.warning("bridge %d: vehicle %d heard again but no longer under the bridge's control; "
+                                "leaving it to its own failsafe", self.id, self.link.sysid)
+            await asyncio.sleep(0.25 if self._lost else 1.0)
 
     # ------------------------------------------------------------------ lifecycle
     def start_zenoh(self) -> None:
@@ -371,7 +396,7 @@ class MavlinkBridge:
 
     async def fly(self, duration_s: float | None = None) -> None:
         """Obs out, setpoints in, until stop / duration; then land or hold."""
-        self.flying = True
+        self.flying = self._streaming = True
         self._token = self.tr.declare_token(proto.bridge_alive_key(self.run_id, self.id))
         async with asyncio.TaskGroup() as tg:
             tasks = [tg.create_task(self._stream()), tg.create_task(self._status_loop())]
@@ -384,13 +409,14 @@ class MavlinkBridge:
                     except TimeoutError:
                         pass
             finally:
-                self.flying = False
+                self.flying = self._streaming = False
+                self._fresh.set()
                 for t in tasks:
                     t.cancel()
 
     async def finish(self) -> None:
         v = self.cfg.vehicle
-        if self.state == "gone":
+        if self._lost:
             return
         if v.on_stop == "land":
             self._set_state("landing")
@@ -411,8 +437,7 @@ class MavlinkBridge:
             try:
                 await self.fly(duration_s)
             finally:
-                if self.state != "gone":
-                    await asyncio.shield(self.finish())
+                await asyncio.shield(self.finish())
         finally:
             hb.cancel()
             self.publish_status()

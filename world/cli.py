@@ -82,6 +82,10 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
     from world.output import write_outputs
 
     out.mkdir(parents=True, exist_ok=True)
+    if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
+        from world.vehicles import vehicle_scenario
+
+        sc = vehicle_scenario(sc)
     dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     try:
@@ -89,6 +93,11 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
             from world.batch import run_batch
 
             res = run_batch(sc, progress=bar, observers=[dash])
+        elif engine == "vehicles":
+            from world.vehicles import run_vehicles
+
+            res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                               observers=[dash])
         else:
             from world.launch import run_processes
 
@@ -281,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
 
     run = sub.add_parser("run", help="run a scenario and write metrics.json, timeseries.csv, plots/")
     run.add_argument("scenario", help="scenario name (see `swarm scenarios`) or path to a .toml file")
-    run.add_argument("--engine", choices=("batch", "processes"), default="batch")
+    run.add_argument("--engine", choices=("batch", "processes", "vehicles"), default="batch",
+                     help="vehicles: the world as simulated MAVLink vehicles, one swarm-bridge mavlink per "
+                          "vehicle, realtime agents (world/vehicles.py)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<law>-<engine>-<time>)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

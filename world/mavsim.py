@@ -123,7 +123,6 @@ class SimVehicle:
         self._due: dict[int, float] = {}
         self.events: list[tuple[float, str]] = []
         """(time, what) of every mode change, arming and setpoint kind change (for tests)."""
-        self._last_kind = ""
         self.alive = True
         """False: the vehicle is silent (a simulated radio or power loss)."""
 
@@ -183,6 +182,8 @@ class SimVehicle:
             used = [not (mask & (1 << b)) for b in range(9)]
             if not all(math.isfinite(x) for x, u in zip(vals, used) if u):
                 return []
+            if self.setpoint is None or self.setpoint[0] != mask:
+                self._event(now, f"setpoint {mask}")
             self.setpoint = (mask, np.array(vals[0:3]), np.array(vals[3:6]), np.array(vals[6:9]))
             self.setpoint_at = now
             self.setpoints += 1
@@ -343,9 +344,6 @@ class SimVehicle:
             self.v[:] = 0.0
             self.a[:] = 0.0
             return
-        kind = self.behaviour
-        if kind != self._last_kind:
-            self._last_kind = kind
         h = float(np.hypot(a[0], a[1]))
         if h > lim.max_accel_mps2:
             a[:2] *= lim.max_accel_mps2 / h
@@ -462,7 +460,7 @@ class Fleet:
 
     def __init__(self, starts_ned_m: np.ndarray, *, gcs_port: int | None = 14540, listen_port: int = 0,
                  autopilot: Literal["px4", "ardupilot"] = "px4", limits: VehicleLimits | None = None,
-                 telemetry_hz: float = 50.0, physics_hz: float = 200.0,
+                 telemetry_hz: float = 50.0, physics_hz: float = 100.0,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.clock = clock
         self.gcs_port, self.listen_port = gcs_port, listen_port

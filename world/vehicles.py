@@ -209,10 +209,17 @@ class VehicleWorld:
         record(res, steps, time.time() - t0, q, p, paths)
         res.final_q, res.final_p = q, p
         res.wall_s = time.perf_counter() - start
-        self.tr.put(proto.ctl_key(self.run), proto.encode(proto.Control("stop", -1)))
+        last_stop = [-math.inf]
+
+        def stop_again() -> None:  # a stop is idempotent: say it again until everyone is down
+            if time.monotonic() - last_stop[0] >= 1.0:
+                last_stop[0] = time.monotonic()
+                self.tr.put(proto.ctl_key(self.run), proto.encode(proto.Control("stop", -1)))
+
         landed = lambda: all(i in self.status and self.status[i].state in ("landed", "stopped", "gone")  # noqa: E731
                              for i in range(n))
-        if not await self._wait(landed, self.opts.land_timeout_s, None):
+        stop_again()
+        if not await self._wait(landed, self.opts.land_timeout_s, stop_again):
             log.warning("vehicles engine: not every vehicle landed within %.0f s", self.opts.land_timeout_s)
         res.extra.update(self.bridge_summary())
         return res
