@@ -59,7 +59,7 @@ class VehicleOptions:
     listen_port: int = 0
     """Vehicle i listens on listen_port + i (0: a free port each)."""
     takeoff_alt_m: float = 2.5
-    max_speed_mps: float = 8.0
+    max_speed_mps: float = 5.0
     """The bridges' speed limit (the simulated vehicles allow 1.5x that)."""
     max_accel_mps2: float = 5.0
     startup_timeout_s: float = 90.0
@@ -95,7 +95,7 @@ def bridge_config_for(sc: Scenario, i: int, start_ned: np.ndarray, opts: Vehicle
         "swarm": {"dt_s": sc.sim.dt_s, "dim": sc.sim.dim, "target_range_m": sc.sensing.target_range_m,
                   "obstacle_range_m": sc.sensing.obstacle_range_m},
         "vehicle": {"autopilot": opts.autopilot, "system_id": i + 1, "takeoff_alt_m": opts.takeoff_alt_m,
-                    "setpoint": "accel"},
+                    "setpoint": "accel", "telemetry_hz": sc.sim.realtime_hz},
         "frame": {"origin_ned_m": (-np.asarray(start_ned, float)).tolist(), "x_heading_deg": opts.heading_deg},
         "safety": {"max_speed_mps": opts.max_speed_mps, "max_accel_mps2": opts.max_accel_mps2,
                    "fence_min_m": lo, "fence_max_m": hi},

@@ -212,10 +212,11 @@ def test_mavlink_bridge_gives_clear_errors_for_vehicles_it_cannot_fly(tmp_path):
 
 
 # A Chapter 2 flock (ch2_sine's law and geometry, 10 agents, a slow sine target) on the wall
-# clock at 50 Hz: gains softened for the loop's latency (c1_alpha 20; 1500 is unstable at 50 Hz,
-# docs/protocol.md), the bridges' limits 8 m/s and 5 m/s^2.
-FLEET = ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.dt_s=0.02", "sim.steps=600", "sim.record_every=5",
-         "sim.realtime_hz=50.0", "targets.0.offset_m=[30.0, 30.0]", "targets.0.velocity_mps=[1.5, 0.0]",
+# clock at 25 Hz (light enough for a busy 2-core machine: 10 bridges, 10 agents and the fleet):
+# gains softened for the loop's latency (c1_alpha 20; 1500 is unstable in realtime,
+# docs/protocol.md), the bridges' limits 5 m/s and 5 m/s^2.
+FLEET = ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.dt_s=0.04", "sim.steps=300", "sim.record_every=3",
+         "sim.realtime_hz=25.0", "targets.0.offset_m=[30.0, 30.0]", "targets.0.velocity_mps=[1.5, 0.0]",
          "targets.0.amplitude_m=[0.0, -3.0]", "control.c1_alpha=20.0"]
 
 
@@ -232,5 +233,5 @@ def test_mavlink_fleet_flies_a_chapter2_scenario_realtime():
     assert summary["collisions"] == 0
     assert rows[-1]["com_error"] < 0.3 * rows[0]["com_error"]
     assert set(b["states"].values()) == {"landed"} and len(b["states"]) == 10
-    assert b["obs"] > 10 * 300 and b["setpoints"] > 0.3 * b["obs"]
+    assert b["obs"] > 10 * 150 and b["setpoints"] > 0.3 * b["obs"]
     assert not b["refused"].get("nonfinite")
