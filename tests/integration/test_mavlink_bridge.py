@@ -235,3 +235,26 @@ def test_mavlink_fleet_flies_a_chapter2_scenario_realtime():
     assert set(b["states"].values()) == {"landed"} and len(b["states"]) == 10
     assert b["obs"] > 10 * 150 and b["setpoints"] > 0.3 * b["obs"]
     assert not b["refused"].get("nonfinite")
+
+
+def test_mavlink_bridge_flies_ardupilot_guided():
+    """The ArduPilot copter path: GUIDED, arm, takeoff to the height, setpoints, LAND, disarmed."""
+
+    async def go():
+        port, ep = free_udp_port(), f"tcp/127.0.0.1:{free_port()}"
+        with Router([ep]):
+            async with Fleet(np.zeros((1, 3)), gcs_port=port, autopilot="ardupilot") as fleet:
+                v = fleet.vehicles[0]
+                p = await asyncio.create_subprocess_exec(
+                    sys.executable, "-m", "bridges.cli", "mavlink", "--id", "0", "--vehicle", f"udpin:127.0.0.1:{port}",
+                    "--connect", ep, "--run", "ap", "--duration", "2", "--set", "vehicle.autopilot='ardupilot'",
+                    stderr=subprocess.PIPE)
+                _, err = await asyncio.wait_for(p.communicate(), 120.0)
+                return p.returncode, err.decode(), [what for _, what in v.events], v
+
+    code, err, events, v = asyncio.run(go())
+    assert code == 0, err
+    assert '"state": "landed"' in err
+    assert events[:3] == ["mode 4", "armed", "takeoff"]  # GUIDED before arming, as ArduPilot copter wants
+    assert f"setpoint {MASK_POSITION}" in events and "land" in events and events[-1] == "disarmed"
+    assert not v.armed and v.q[2] == 0.0
