@@ -106,16 +106,7 @@ def bridge_config_for(sc: Scenario, i: int, start_ned: np.ndarray, opts: Vehicle
 def _toml(data: dict) -> str:
     import tomli_w
 
-    def clean(x):
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [clean(v) for v in x]
-        if isinstance(x, float) and math.isinf(x):
-            return 1e12  # TOML has inf, tomli_w writes it; keep files readable by every parser
-        return x
-
-    return tomli_w.dumps(clean(data))
+    return tomli_w.dumps(data)
 
 
 @dataclass
