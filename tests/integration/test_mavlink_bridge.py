@@ -220,18 +220,27 @@ FLEET = ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.dt_s=0.04", "sim.ste
          "targets.0.amplitude_m=[0.0, -3.0]", "control.c1_alpha=20.0"]
 
 
-def test_mavlink_fleet_flies_a_chapter2_scenario_realtime():
-    """World as 10 MAVLink vehicles, one bridge process per vehicle, 10 realtime agents: the
-    whole deployment path, the world frame turned 30 degrees off ENU."""
-    from world.scenario import load_scenario
-    from world.vehicles import VehicleOptions, run_vehicles
+def test_mavlink_fleet_flies_a_chapter2_scenario_realtime(tmp_path):
+    """`swarm run --engine vehicles`: the world as 10 MAVLink vehicles (each with its own EKF
+    origin), one bridge process per vehicle, 10 realtime agents: the whole deployment path. Run as
+    a process of its own, as a user would, so nothing of this test process can starve the fleet."""
+    import csv
+    import json
 
-    res = run_vehicles(load_scenario("ch2_sine", FLEET), VehicleOptions(heading_deg=60.0))
-    rows, summary, b = res.recorder.rows, res.recorder.summary(), res.extra["bridges"]
-    print(f"fleet: CoM error {rows[0]['com_error']:.2f} -> {rows[-1]['com_error']:.2f} m, collisions "
-          f"{summary['collisions']}, min distance {summary['min_inter_agent_distance']:.2f} m; bridges {b}")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "world.cli", "run", "ch2_sine", "--engine", "vehicles", "--out", str(out),
+                        "--quiet", "--no-plots", *(w for o in FLEET for w in ("--set", o))],
+                       capture_output=True, text=True, timeout=280, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads((out / "metrics.json").read_text())
+    rows = list(csv.DictReader((out / "timeseries.csv").open()))
+    first, last = float(rows[0]["com_error"]), float(rows[-1]["com_error"])
+    summary, b = doc["summary"], doc["bridges"]
+    print(f"fleet: CoM error {first:.2f} -> {last:.2f} m, collisions {summary['collisions']}, min distance "
+          f"{summary['min_inter_agent_distance']:.2f} m; bridges {b}")
+    assert doc["engine"] == "vehicles"
     assert summary["collisions"] == 0
-    assert rows[-1]["com_error"] < 0.3 * rows[0]["com_error"]
+    assert last < 0.3 * first
     assert set(b["states"].values()) == {"landed"} and len(b["states"]) == 10
     assert b["obs"] > 10 * 150 and b["setpoints"] > 0.3 * b["obs"]
     assert not b["refused"].get("nonfinite")
