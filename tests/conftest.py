@@ -47,3 +47,10 @@ def busy_cores():
             h.join(timeout=5)
             if h.is_alive():
                 h.kill()
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
