@@ -121,8 +121,6 @@ class SafetyPart(_S):
     """dim 3: the highest [m]."""
     hold_speed_mps: Pos = 0.3
     """After a brake, below this speed the bridge switches to a position hold."""
-    min_battery_pct: Annotated[int, msgspec.Meta(ge=0, le=100)] = 15
-    """SYS_STATUS battery below this -> land (0: never; -1 from the vehicle: unknown, ignored)."""
 
 
 class BridgeConfig(_S):
