@@ -27,7 +27,7 @@ from world.router import Router
 from world.scenario import Scenario
 from world.to_agent import agent_config
 
-__all__ = ["run_processes", "launch", "LaunchError", "free_port"]
+__all__ = ["run_processes", "launch", "reap", "LaunchError", "free_port"]
 
 STAGGER_S = 0.02
 """Pause between starting two agent processes."""
@@ -41,6 +41,23 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3.0) -> None:
+    """Let ``procs`` exit on their own for ``grace_s`` in all, then terminate the rest, then kill
+    whatever still runs ``term_s`` later."""
+    deadline = time.monotonic() + grace_s
+    for pr in procs:
+        try:
+            pr.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pr.terminate()
+    for pr in procs:
+        try:
+            pr.wait(timeout=term_s)
+        except subprocess.TimeoutExpired:
+            pr.kill()
+            pr.wait()
 
 
 def _groups(n: int, per: int) -> list[list[int]]:
@@ -112,15 +129,4 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         finally:
-            deadline = time.monotonic() + 10.0
-            for _, pr in procs:
-                try:
-                    pr.wait(timeout=max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pr.terminate()
-            for _, pr in procs:
-                try:
-                    pr.wait(timeout=3.0)
-                except subprocess.TimeoutExpired:
-                    pr.kill()
-                    pr.wait()
+            reap([pr for _, pr in procs])

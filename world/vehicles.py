@@ -270,7 +270,7 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
                  log_fn: Callable[[str], None] | None = None, agents_per_process: int = 5,
                  observers: list | None = None) -> RunResult:
     """``swarm run --engine vehicles``: router, fleet world, one bridge per vehicle, agents."""
-    from world.launch import _env, free_port
+    from world.launch import _env, free_port, reap
     from world.router import Router
     from world.to_agent import agent_config
 
@@ -321,18 +321,7 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
         try:
             res = asyncio.run(body())
         finally:
-            deadline = time.monotonic() + 10.0
-            for _, pr in procs:
-                try:
-                    pr.wait(timeout=max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pr.terminate()
-            for _, pr in procs:
-                try:
-                    pr.wait(timeout=5.0)
-                except subprocess.TimeoutExpired:
-                    pr.kill()
-                    pr.wait()
+            reap([pr for _, pr in procs], term_s=5.0)
     return res
 
 
