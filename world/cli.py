@@ -48,6 +48,15 @@ def _add_dashboard_args(p: argparse.ArgumentParser, default_serve: bool = False)
                    help="keep serving S seconds after the run (default 0; on a terminal: until Enter)")
 
 
+def _add_cluster_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("where the runs go (world/cluster.py, docs/deployment.md)")
+    g.add_argument("--workers", type=int, default=None, metavar="W",
+                   help="size of the local Dask cluster on 127.0.0.1 (default: one worker per core; 1: in this process)")
+    g.add_argument("--cluster", default=None, metavar="tcp://HOST:8786",
+                   help="an existing Dask scheduler: its workers, on any machines, run the runs")
+    g.add_argument("--serial", action="store_true", help="run the runs one after the other in this process")
+
+
 def _open_dashboard(sc: Scenario, rrd: Path, args: argparse.Namespace, serve_default: bool = False):
     from world.dashboard import open_dashboard
 
@@ -114,26 +123,21 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
 
 
 def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: Path) -> int:
-    from tqdm import tqdm
-
+    from world.cluster import Where, failure_summary
     from world.repeat import run_repeat
 
     if args.repeat < 1:
         raise ScenarioError("--repeat: must be >= 1")
+    where = Where(cluster=args.cluster, workers=args.workers, serial=args.serial)
+    where.check()
+    if args.engine != "batch" and (args.cluster is not None or (args.workers or 1) > 1):
+        raise ScenarioError(f"--cluster/--workers: --engine {args.engine} repeats run one after the other in this "
+                            "process (each run starts its own OS processes); use the batch engine on a cluster")
     base = sc.seed if args.repeat_key == "seed" else 0
     load_scenario(args.scenario, overrides + [f"{args.repeat_key}={base}"], seed=None)  # a bad key fails now
-    bar = tqdm(total=args.repeat, desc=f"{sc.name} x{args.repeat} ({args.repeat_key})", unit="run",
-               file=sys.stderr, disable=args.quiet)
-
-    def one(s: Scenario, d: Path) -> dict:
-        doc = _run(s, args.engine, d, quiet=True, plots=False, args=None)
-        bar.update(1)
-        return doc
-
     seed_over = [f"seed={args.seed}"] if args.seed is not None and args.repeat_key != "seed" else []
     doc = run_repeat(lambda o: load_scenario(args.scenario, o), overrides + seed_over, args.repeat_key, base,
-                     args.repeat, one, out)
-    bar.close()
+                     args.repeat, args.engine, out, where=where, quiet=args.quiet)
     s = doc["summary"]
     show = [k for k in ("com_error_mean", "connected_fraction", "collisions") if s.get(k) and s[k]["mean"] is not None]
     print(f"{doc['scenario']} x{doc['repeat']} ({doc['repeat_key']} = {doc['repeat_values'][0]}..): " +
@@ -143,6 +147,10 @@ def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: P
         print(f"  group {g['id']}: t_T mean {tt['mean']} ({tt['missing']} never), t_F mean {tf['mean']} "
               f"({tf['missing']} never), D_tt mean {g['travel_distance']['mean']}")
     print(f"results in {out}/ (metrics.json with mean and spread, run-*/)")
+    if doc["failed"]:
+        print(failure_summary("swarm run --repeat", args.repeat,
+                              [(f"{args.repeat_key}={f['value']}", f["error"]) for f in doc["failed"]]), file=sys.stderr)
+        return 1
     return 0
 
 
@@ -304,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
                      help="run R times varying --repeat-key; metrics.json gets mean and spread")
     run.add_argument("--repeat-key", default="seed", metavar="KEY",
                      help="the key varied by --repeat (default seed; e.g. partition.rs_seed)")
+    _add_cluster_args(run)
     run.add_argument("--agents-per-process", type=int, default=None,
                      help="processes engine: node actors per OS process (each still a separate Zenoh node)")
     run.add_argument("--no-plots", action="store_true")
@@ -351,10 +360,10 @@ def main(argv: list[str] | None = None) -> int:
                          "(sensing.noise_bound_m, bounded)")
     sw.add_argument("--laws", default="no_com,multi_com_shrink,multi_com_cohesion", help="comma-separated laws")
     sw.add_argument("--repeat", type=int, default=1, metavar="R", help="seeds seed..seed+R-1 per cell")
-    sw.add_argument("--workers", type=int, default=2, help="worker processes (spawned)")
     sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     sw.add_argument("--out", type=Path, default=None, help="folder (default runs/sweep-<name>-<time>)")
-    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--quiet", action="store_true", help="only failed runs on the progress lines")
+    _add_cluster_args(sw)
     learn = sub.add_parser("learn", help="Chapter 5 learning episodes: episodes.csv, metrics.json, q/")
     learn.add_argument("scenario", help="a scenario whose law is predator_avoidance, e.g. ch5_predator")
     learn.add_argument("--episodes", type=int, default=None, help="episodes to run (default: [episodes] count)")
@@ -426,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out or _default_out(sc, args.engine)
         if args.repeat is not None:
             return _repeat(args, sc, overrides, out)
+        if args.cluster is not None or args.workers is not None or args.serial:
+            raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
         doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
         _print_summary(doc, out)
         return 0

@@ -43,17 +43,59 @@ def aggregate(docs: list[dict[str, Any]], key: str, values: list[Any], dirs: lis
             "summary": summary, "groups": groups}
 
 
+def run_one(task: dict) -> dict[str, Any]:
+    """Task (in this process or on a Dask worker): one run of the resolved scenario
+    ``task["spec"]`` (msgpack bytes) on ``task["engine"]``, written to a temporary folder as
+    ``swarm run`` writes it; -> {"doc": metrics document, "files": {relative path: bytes}}, for
+    the caller to write where it wants (a worker's disk is not the caller's)."""
+    import tempfile
+
+    import msgspec
+
+    from world.cli import _run
+    from world.scenario import Scenario
+
+    sc = msgspec.msgpack.decode(task["spec"], type=Scenario)
+    with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp:
+        doc = _run(sc, task["engine"], Path(tmp), quiet=True, plots=False, args=None)
+        files = {str(f.relative_to(tmp)): f.read_bytes() for f in sorted(Path(tmp).rglob("*")) if f.is_file()}
+    return {"doc": doc, "files": files}
+
+
 def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key: str, start: int, count: int,
-               run_one: Callable[[Any, Path], dict], out: Path) -> dict[str, Any]:
-    docs, dirs, values = [], [], []
-    for i in range(count):
-        value = start + i
-        sc = load(base_overrides + [f"{key}={value}"])
-        d = out / f"run-{i:03d}"
-        docs.append(run_one(sc, d))
-        dirs.append(d)
-        values.append(value)
-    doc = aggregate(docs, key, values, dirs)
+               engine: str, out: Path, where: Any = None, quiet: bool = False) -> dict[str, Any]:
+    """``count`` runs with ``key`` = start, start + 1, ...; each in ``out/run-<i>``, and their
+    mean and spread in ``out/metrics.json`` (with ``failed``: the runs that did not finish and
+    why). The batch engine's runs go where ``where`` says (world/cluster.py); the processes and
+    vehicles engines run one after the other here: each run is many OS processes of its own.
+    Raises RuntimeError when no run finished."""
+    import msgspec
+
+    from world.cluster import Where, run_tasks
+
+    where = where or Where()
+    if engine != "batch":
+        where = Where(serial=True)
+    values = [start + i for i in range(count)]
+    tasks = [{"spec": msgspec.msgpack.encode(load(base_overrides + [f"{key}={v}"])), "engine": engine}
+             for v in values]
+    dirs = [out / f"run-{i:03d}" for i in range(count)]
+    outs = run_tasks(run_one, tasks, [f"{key}={v}" for v in values], where, f"repeat {key}", quiet=quiet)
+    docs, kept_dirs, kept_values, failed = [], [], [], []
+    for o, d, v in zip(outs, dirs, values):
+        if not o.ok:
+            failed.append({"value": v, "run": str(d), "error": o.error})
+            continue
+        for rel, data in o.value["files"].items():
+            (d / rel).parent.mkdir(parents=True, exist_ok=True)
+            (d / rel).write_bytes(data)
+        docs.append(o.value["doc"])
+        kept_dirs.append(d)
+        kept_values.append(v)
+    if not docs:
+        raise RuntimeError(f"all {count} runs failed; the first: {key}={failed[0]['value']}: {failed[0]['error']}")
+    doc = aggregate(docs, key, kept_values, kept_dirs)
+    doc["failed"] = failed
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc

@@ -22,15 +22,15 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-import multiprocessing
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
-from world.scenario import ScenarioError, load_scenario
+from world.cluster import Where, failure_summary, run_tasks
+from world.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "ALIASES", "METRICS"]
 
@@ -82,7 +82,8 @@ def _assignments(key: str, value: str) -> list[str]:
 
 
 def expand(spec: SweepSpec) -> list[dict]:
-    """Every run: {point: {key: value}, law, repeat, overrides}; validates each scenario once."""
+    """Every run: {point: {key: value}, law, repeat, seed, overrides, spec}; ``spec`` is the
+    resolved scenario (msgpack bytes), what a worker runs: it reads no scenario file."""
     base = load_scenario(spec.scenario, list(spec.overrides))
     runs = []
     keys = [k for k, _ in spec.grid]
@@ -93,18 +94,24 @@ def expand(spec: SweepSpec) -> list[dict]:
             ov = [*spec.overrides, *sets, f"control.law='{law}'"]
             load_scenario(spec.scenario, ov)  # fail here, with the key's name, not in a worker
             for r in range(spec.repeat):
-                runs.append({"point": point, "law": law, "repeat": r, "seed": base.seed + r, "overrides": ov})
+                sc = load_scenario(spec.scenario, ov, seed=base.seed + r)
+                runs.append({"point": point, "law": law, "repeat": r, "seed": base.seed + r, "overrides": ov,
+                             "spec": msgspec.msgpack.encode(sc)})
     return runs
 
 
-def _one(scenario: str, run: dict) -> dict:
-    """Worker: one batch run -> its Chapter 4 numbers."""
+def _label(run: dict) -> str:
+    return " ".join([run["law"], *(f"{k}={v}" for k, v in run["point"].items()), f"seed={run['seed']}"])
+
+
+def _one(run: dict) -> dict:
+    """Task (in this process or on a Dask worker): one batch run -> its Chapter 4 numbers."""
     from world.batch import run_batch
     from world.netstats import noisy_summary
 
-    sc = load_scenario(scenario, run["overrides"], seed=run["seed"])
-    res = run_batch(sc)
-    return {**{k: v for k, v in run.items() if k != "overrides"}, **noisy_summary(res), "wall_s": res.wall_s}
+    res = run_batch(msgspec.msgpack.decode(run["spec"], type=Scenario))
+    return {**{k: v for k, v in run.items() if k not in ("overrides", "spec")}, **noisy_summary(res),
+            "wall_s": res.wall_s}
 
 
 def _mean(vals: list) -> float:
@@ -193,30 +200,36 @@ def _heatmaps(out: Path, spec: SweepSpec, rows: list[dict]) -> list[Path]:
     return paths
 
 
-def run_sweep(spec: SweepSpec, out: Path, workers: int = 2, quiet: bool = False) -> list[dict]:
-    """Run the grid in ``workers`` spawned processes; write runs.csv, table.*, heatmaps. -> table rows."""
+def run_sweep(spec: SweepSpec, out: Path, where: Where = Where(), quiet: bool = False) -> tuple[list[dict], list[dict]]:
+    """Run the grid (``where``: world/cluster.py); write runs.csv, table.*, heatmaps and, when runs
+    failed, failed.csv. -> (table rows, failed runs with their ``error``). The table averages the
+    runs that finished."""
     if spec.repeat < 1:
         raise ScenarioError("--repeat: must be >= 1")
-    if workers < 1:
-        raise ScenarioError("--workers: must be >= 1")
+    where.check()
     runs = expand(spec)
+    outs = run_tasks(_one, runs, [_label(r) for r in runs], where, f"sweep {spec.scenario}", quiet=quiet)
     out.mkdir(parents=True, exist_ok=True)
-    from tqdm import tqdm
-
-    results = []
-    bar = tqdm(total=len(runs), desc=f"sweep {spec.scenario}", unit="run", file=sys.stderr, disable=quiet)
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_one, spec.scenario, run) for run in runs]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                bar.update(1)
-    finally:
-        bar.close()
+    results = [o.value for o in outs if o.ok]
+    failed = [{**{k: v for k, v in run.items() if k not in ("overrides", "spec")}, "error": o.error}
+              for run, o in zip(runs, outs) if not o.ok]
+    if failed:
+        _write_failed(out, spec, failed)
+    if not results:
+        return [], failed
     rows = _table(spec, results)
     _write_tables(out, spec, results, rows)
     _heatmaps(out, spec, rows)
-    return rows
+    return rows, failed
+
+
+def _write_failed(out: Path, spec: SweepSpec, failed: list[dict]) -> None:
+    keys = [k for k, _ in spec.grid]
+    with (out / "failed.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[*keys, "law", "repeat", "seed", "error"])
+        w.writeheader()
+        for f in failed:
+            w.writerow({**f["point"], **{k: v for k, v in f.items() if k != "point"}})
 
 
 def main(args) -> int:
@@ -231,7 +244,14 @@ def main(args) -> int:
         raise ScenarioError(f"--laws: unknown {bad}; known: {', '.join(LAW_NAMES)}")
     spec = SweepSpec(args.scenario, parse_grid(args.grid), laws, args.repeat, tuple(args.overrides))
     out = args.out or Path("runs") / f"sweep-{Path(args.scenario).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_sweep(spec, out, workers=args.workers, quiet=args.quiet)
-    print((out / "table.md").read_text())
-    print(f"swarm sweep: results in {out}/ (runs.csv, table.csv, table.md, heatmap_<law>.png)")
+    where = Where(cluster=args.cluster, workers=args.workers, serial=args.serial)
+    rows, failed = run_sweep(spec, out, where=where, quiet=args.quiet)
+    if rows:
+        print((out / "table.md").read_text())
+        print(f"swarm sweep: results in {out}/ (runs.csv, table.csv, table.md, heatmap_<law>.png"
+              f"{', failed.csv' if failed else ''})")
+    if failed:
+        total = len(failed) + sum(r["runs"] for r in rows)
+        print(failure_summary("swarm sweep", total, [(_label(f), f["error"]) for f in failed]), file=sys.stderr)
+        return 1
     return 0

@@ -95,7 +95,7 @@ def test_repeat_averages_random_selection(tmp_path, capsys):
 
     from world.cli import main
 
-    code = main(["run", "ch3_sggp", "--repeat", "3", "--repeat-key", "partition.rs_seed", "--quiet",
+    code = main(["run", "ch3_sggp", "--repeat", "3", "--repeat-key", "partition.rs_seed", "--quiet", "--serial",
                  "--set", "partition.method='rs'", "--set", "swarm.n=20", "--set", "swarm.box_max_m=[30.0, 30.0]",
                  "--set", "sim.steps=300", "--set", "targets.1.appear_s=0.2", "--out", str(tmp_path)])
     assert code == 0

@@ -7,6 +7,7 @@ import pytest
 from world.batch import run_batch
 from world.netstats import noisy_summary
 from world.scenario import load_scenario
+from world.cluster import Where
 from world.sweep import SweepSpec, parse_grid, run_sweep
 
 pytestmark = pytest.mark.integration
@@ -36,7 +37,8 @@ def test_sweep_runs_a_tiny_grid_and_writes_its_table_and_heatmaps(tmp_path):
     spec = SweepSpec("ch4_sine", parse_grid(["noise.sigma=0,1", "radio.loss=0,0.3"]),
                      ("no_com", "multi_com_cohesion"), repeat=2,
                      overrides=("swarm.n=8", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60"))
-    rows = run_sweep(spec, tmp_path, workers=2, quiet=True)
+    rows, failed = run_sweep(spec, tmp_path, where=Where(serial=True), quiet=True)  # on Dask: test_sweep_cluster.py
+    assert failed == []
     assert len(rows) == 2 * 2 * 2 and all(r["runs"] == 2 for r in rows)
     with (tmp_path / "runs.csv").open() as fh:
         runs = list(csv.DictReader(fh))
