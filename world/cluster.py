@@ -182,6 +182,15 @@ def _client(where: Where, n_tasks: int):
     from distributed import Client, LocalCluster
 
     if where.cluster is not None:
+        import dask
+
+        from world.scenario import ScenarioError
+
+        if where.cluster.startswith("tls://") and not all(
+                dask.config.get(f"distributed.comm.tls.{k}", None) for k in ("ca-file", "client.cert", "client.key")):
+            raise ScenarioError(f"--cluster {where.cluster}: TLS needs DASK_DISTRIBUTED__COMM__TLS__CA_FILE, "
+                                "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT and DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY "
+                                "(docs/deployment.md)")
         try:
             return Client(where.cluster, timeout=10), None
         except (OSError, TimeoutError) as exc:

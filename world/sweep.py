@@ -1,7 +1,8 @@
 """`swarm sweep`: a grid of noise / radio settings x laws x repeats on the batch engine.
 
 Each grid point runs every law from the same seeds (repeat r uses seed + r), so the laws
-start from the same initial states. Runs go to worker processes (spawn context); the
+start from the same initial states. Runs go where ``world/cluster.py`` says (a local Dask
+cluster, a scheduler's workers, or this process), each with its resolved scenario; the
 results are one CSV row per run (``runs.csv``), a table of means over the repeats
 (``table.csv``, ``table.md``) and, per law, heatmaps of the fraction of time connected and
 of the mean CoM error (``heatmap_<law>.png``: rows = all grid keys but the last, columns =

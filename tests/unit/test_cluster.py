@@ -83,3 +83,10 @@ def test_a_task_refuses_to_run_on_other_versions():
     assert _guarded(_half, _versions(), 4) == 2.0
     with pytest.raises(VersionMismatch, match=r"this worker runs other versions: numpy .* \(here 0.0\)"):
         _guarded(_half, {**_versions(), "numpy": "0.0"}, 4)
+
+
+def test_a_tls_scheduler_without_client_certificates_fails_on_one_line(monkeypatch):
+    for k in ("CA_FILE", "CLIENT__CERT", "CLIENT__KEY"):
+        monkeypatch.delenv(f"DASK_DISTRIBUTED__COMM__TLS__{k}", raising=False)
+    with pytest.raises(ScenarioError, match=r"^--cluster tls://127.0.0.1:1: TLS needs DASK_DISTRIBUTED__COMM__TLS__CA_FILE"):
+        run_tasks(_half, [1, 2], ["a", "b"], Where(cluster="tls://127.0.0.1:1"), "t", say=lambda m: None)
