@@ -147,9 +147,9 @@ class Node:
         self.tr.declare_token(proto.alive_key(s.run, s.id))
 
     def _on_obs(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("obs", payload, self.drops, known_ids=self._known,
-                           expect_tick=lambda t: t > self._last_obs_tick)
-        if msg is None or msg.id != self.s.id:
+        msg = proto.decode("obs", payload, self.drops, known_ids=self._known, dim=self.s.dim,
+                           expect_tick=lambda t: t > self._last_obs_tick, key_id=self.s.id)
+        if msg is None:
             return
         self.received["obs"] += 1
         self._last_obs_tick = msg.tick
@@ -161,6 +161,9 @@ class Node:
 
     def _file(self, channel: str, msg: proto.Msg) -> None:
         if msg.id == self.s.id:
+            return
+        if msg.tick > self._horizon():
+            self.drops.add(channel, "future_tick")
             return
         if msg.tick < self.tick - 1 - (self._delayed if channel == "state" else 0):
             self.drops.add(channel, "late")
@@ -180,6 +183,15 @@ class Node:
             if prev is None or (prev.tick, prev.round) <= (msg.tick, msg.round):
                 self._latest_round[(channel, msg.id)] = msg
         self._wake.set()
+
+    def _horizon(self) -> float:
+        """The newest tick a neighbour message may have: lockstep, one past this node's newest
+        obs (the world sends tick k + 1 only after every command of k); realtime, ``stale_ticks``
+        past it (clocks of different machines differ a little), unbounded before the first obs."""
+        ref = max(self.tick, self._last_obs_tick)
+        if self.s.clock == "lockstep":
+            return ref + 1
+        return ref + self.s.stale_ticks if ref >= 0 else float("inf")
 
     def _radio_lost(self, channel: str, msg: proto.Msg) -> bool:
         """Realtime only: the radio model's loss and partitions (lockstep: the world's link set)."""
@@ -239,7 +251,8 @@ class Node:
             log.debug("recovery query failed: %s", exc)
             return
         for _, payload in replies:
-            msg = decoder.decode(payload, self.drops, known_ids=self._known, count_as=channel)
+            msg = decoder.decode(payload, self.drops, known_ids=self._known, count_as=channel,
+                                 dim=self.s.dim, key_id=j)
             if msg is not None and msg.id == j and msg.tick == tick \
                     and (msg.round if isinstance(msg, proto.RoundMsg) else 0) == rnd:
                 if j not in self._inbox.get((channel, tick, rnd), {}):
@@ -465,7 +478,12 @@ class Node:
                 decision: Decision = stop.value
                 break
             reply = await self._answer(ex, obs)
-        cmd = proto.Cmd(k, s.id, decision.u[0].tolist(), int(self.rows.group[0]))
+        u = decision.u[0]
+        if not np.isfinite(u).all():  # never reached with validated inputs; never sent either
+            self.drops.add("cmd", "nonfinite_output")
+            log.warning("node %d tick %d: the law gave a non-finite command %s; sending zeros", s.id, k, u)
+            u = np.zeros_like(u)
+        cmd = proto.Cmd(k, s.id, u.tolist(), int(self.rows.group[0]))
         cmd_payload = proto.encode(cmd)
         self._remember("cmd", k, 0, cmd_payload)
         self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
@@ -545,7 +563,8 @@ class Host:
         self._cells: dict[tuple[int, ...], tuple[object, set[Node]]] = {}
         self._global: list[Node] = []
         self._known = range(0)
-        self._routes: dict[str, tuple[str, proto.Channel | None]] = {}
+        self._routes: dict[str, tuple[str, proto.Channel | None, int | None]] = {}
+        self._dim: int | None = None
 
     def hold_cell(self, cell: tuple[int, ...], node: Node) -> None:
         entry = self._cells.get(cell)
@@ -565,13 +584,13 @@ class Host:
             entry[0].close()
             del self._cells[cell]
 
-    def _route(self, key: str) -> tuple[str, proto.Channel | None]:
-        """``nbr/<cell>/<id>/<channel>`` -> (channel, its decoder or None), cached per key."""
+    def _route(self, key: str) -> tuple[str, proto.Channel | None, int | None]:
+        """``nbr/<cell>/<id>/<channel>`` -> (channel, its decoder or None, id), cached per key."""
         hit = self._routes.get(key)
         if hit is None:
             parsed = proto.parse_nbr_key(key)
             channel = parsed[3] if parsed else "nbr"
-            hit = (channel, proto.round_channel(channel))
+            hit = (channel, proto.round_channel(channel), parsed[2] if parsed else -1)
             if len(self._routes) >= ROUTE_CACHE_MAX:
                 self._routes.clear()
             self._routes[key] = hit
@@ -579,15 +598,16 @@ class Host:
 
     def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
         if channel is None:
-            channel, decoder = self._route(key)
+            channel, decoder, sender = self._route(key)
         else:
             decoder = proto.round_channel("state" if channel == "all" else channel)
+            sender = proto.all_key_id(key)
         if decoder is None:
             for node in listeners:
                 node.drops.add(channel, "unknown_channel")
             return
         drops = proto.DropCounter()
-        msg = decoder.decode(payload, drops, known_ids=self._known, count_as=channel)
+        msg = decoder.decode(payload, drops, known_ids=self._known, count_as=channel, dim=self._dim, key_id=sender)
         for node in listeners:
             if msg is None:
                 node.drops.add(channel, next(iter(drops.by_reason[channel])))
@@ -615,6 +635,7 @@ class Host:
         self.tr.subscribe(proto.ctl_key(self.run), self._on_ctl)
         self.nodes = [Node(self, s) for s in settings]
         self._known = range(max(s.n_agents for s in settings))
+        self._dim = settings[0].dim
         self._global = [node for node in self.nodes if node.s.needs_global_com]
         if self._global:
             self.tr.subscribe(proto.all_sub(self.run, "state"), self._on_all)

@@ -39,7 +39,8 @@ __all__ = [
     "Channel", "CHANNELS", "register_round", "round_channel", "DropCounter", "DROP_REASONS", "encode", "decode",
     "obs_key", "cmd_key", "belief_key", "nbr_key", "nbr_cell_sub", "all_key", "all_sub",
     "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable", "parse_hist_key",
-    "render_cell", "parse_cell", "parse_nbr_key", "alive_id",
+    "render_cell", "parse_cell", "parse_nbr_key", "alive_id", "agent_key_id", "all_key_id", "decode_stats",
+    "MAX_ABS_PHYS", "MAX_ABS_VALUE", "MAX_ABS_INT",
     "cell_of", "cells_covering", "PROTOCOL_VERSION", "handshake_mismatch",
 ]
 
@@ -237,13 +238,36 @@ def encode(msg: Msg) -> bytes:
 
 # --------------------------------------------------------------------------- validation
 
-DROP_REASONS = ("undecodable", "nonfinite", "wrong_tick", "unknown_id",
-                "late", "overflow", "deadline", "wrong_dim", "radio_loss", "unknown_channel")
-"""Decoder reasons (first four) and the node's/world's own: a message for a tick already
-past (late), a full inbound queue (overflow), a round closed with senders missing
-(deadline, counted once per round), a command or round row of the wrong dimension
-(wrong_dim), a message the realtime radio model dropped (radio_loss), a message on a
-``nbr`` channel no feature registered (unknown_channel)."""
+DROP_REASONS = ("undecodable", "nonfinite", "out_of_bounds", "wrong_dim", "wrong_tick", "future_tick",
+                "unknown_id", "spoofed_id",
+                "late", "overflow", "deadline", "radio_loss", "unknown_channel", "nonfinite_output")
+"""Decoder reasons (first eight, `Channel.decode`) and the node's/world's own: a message for a
+tick already past (late), a full inbound queue (overflow), a round closed with senders missing
+(deadline, counted once per round), a message the realtime radio model dropped (radio_loss), a
+message on a ``nbr`` channel no feature registered (unknown_channel), a command of the node's
+own law that was not finite and was replaced by zeros (nonfinite_output). ``wrong_dim`` is also
+the node's reason for a dense round row and the world's for a command of the wrong width."""
+
+MAX_ABS_PHYS = 1e10
+"""Largest magnitude a physical quantity may have on the wire: every float of a field whose name
+ends in ``_m``, ``_mps``, ``_mps2`` or ``_s`` (positions, velocities, accelerations, radii,
+times [s]; the wall clock is ~1.8e9 s). A square or a product of two stays far from overflow."""
+
+MAX_ABS_VALUE = 1e150
+"""Largest magnitude of any other float (round values, Q values, map states, belief scalars): a
+product of two stays finite. (A diverging Q table is flagged long before, at
+``learning.divergence_threshold``.)"""
+
+MAX_ABS_INT = 2**53
+"""Largest magnitude of any integer on the wire (ticks, ids, rounds, cells, counters): numpy's
+int64 and a float64 hold it exactly."""
+
+_PHYS_SUFFIXES = ("_m", "_mps", "_mps2", "_s")
+_PHYS_LISTS = frozenset({"targets", "predators"})
+"""`Truth`'s flattened [position, velocity] rows (in `Obs` the same names hold records whose own
+fields say it)."""
+_VECTOR_FIELDS = frozenset({"pos_m", "vel_mps", "center_m", "com_m", "accel_mps2"})
+"""Fields that are one ``dim``-vector (or, in `Truth`, one per row) when the caller gives ``dim``."""
 
 
 @dataclass
@@ -270,17 +294,62 @@ class DropCounter:
                 "by_reason": {k: dict(v) for k, v in self.by_reason.items()}}
 
 
+def _scan(value: Any, phys: bool = False) -> str | None:
+    """The first problem inside `value` (Struct, list, tuple, dict, scalar): ``nonfinite`` (a NaN
+    or inf float), ``out_of_bounds`` (a physical float beyond `MAX_ABS_PHYS`, another float
+    beyond `MAX_ABS_VALUE`, an int beyond `MAX_ABS_INT`); None if there is none. ``phys``: `value` belongs to a physical field."""
+    if isinstance(value, float):
+        if -MAX_ABS_PHYS <= value <= MAX_ABS_PHYS:
+            return None
+        if not math.isfinite(value):
+            return "nonfinite"
+        return "out_of_bounds" if phys or not -MAX_ABS_VALUE <= value <= MAX_ABS_VALUE else None
+    if isinstance(value, int):  # bool included
+        return None if -MAX_ABS_INT <= value <= MAX_ABS_INT else "out_of_bounds"
+    if isinstance(value, msgspec.Struct):
+        for f in value.__struct_fields__:
+            if (why := _scan(getattr(value, f), f.endswith(_PHYS_SUFFIXES) or f in _PHYS_LISTS)) is not None:
+                return why
+        return None
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            if (why := _scan(v, phys)) is not None:
+                return why
+        return None
+    if isinstance(value, dict):
+        for v in value.values():
+            if (why := _scan(v, phys)) is not None:
+                return why
+        return None
+    return None  # str, None
+
+
 def _all_finite(value: Any) -> bool:
     """True if no float anywhere inside `value` (Struct, list, dict, scalar) is NaN or inf."""
-    if isinstance(value, float):
-        return math.isfinite(value)
+    return _scan(value) != "nonfinite"
+
+
+def _dims_ok(value: Any, dim: int) -> bool:
+    """Every vector field (`_VECTOR_FIELDS`) inside `value` has ``dim`` components; in `Truth`
+    one row per id, ``2 dim`` per target row and ``2 dim`` (or none) per predator row."""
+    if isinstance(value, Truth):
+        n = len(value.ids)
+        return (len(value.pos_m) == n and len(value.vel_mps) == n
+                and all(len(r) == dim for r in value.pos_m) and all(len(r) == dim for r in value.vel_mps)
+                and all(len(r) == 2 * dim for r in value.targets)
+                and all(len(r) in (0, 2 * dim) for r in value.predators))
     if isinstance(value, msgspec.Struct):
-        return all(_all_finite(getattr(value, f)) for f in value.__struct_fields__)
-    if isinstance(value, list):
-        return all(_all_finite(v) for v in value)
-    if isinstance(value, dict):
-        return all(_all_finite(v) for v in value.values())
-    return True  # int, str, bool, None
+        for f in value.__struct_fields__:
+            v = getattr(value, f)
+            if f in _VECTOR_FIELDS:
+                if len(v) != dim:
+                    return False
+            elif not _dims_ok(v, dim):
+                return False
+        return True
+    if isinstance(value, list) and value and isinstance(value[0], msgspec.Struct):
+        return all(_dims_ok(v, dim) for v in value)
+    return True
 
 
 def _ids_in(msg: Msg) -> Iterable[int]:
@@ -315,12 +384,21 @@ class Channel(Generic[M]):
     def decode(self, payload: bytes, drops: DropCounter | None = None, *,
                expect_tick: Callable[[int], bool] | None = None,
                known_ids: Collection[int] | None = None,
-               count_as: str | None = None) -> M | None:
+               count_as: str | None = None,
+               dim: int | None = None,
+               max_tick: int | None = None,
+               key_id: int | None = None) -> M | None:
         """Decode and validate; on any problem count it in `drops` and return None.
 
-        Never raises for bad input (garbage, wrong type, NaN/inf, a tick `expect_tick`
-        rejects, an id outside `known_ids`). Drops are counted under `count_as` (e.g. the
-        logical channel ``"cf"`` of a ``nbr`` message) or else the channel's name.
+        Never raises for bad input. Checks, in this order (the first failing one is the
+        reason): it decodes as the channel's type (``undecodable``); no float is NaN or inf
+        (``nonfinite``); no physical float exceeds `MAX_ABS_PHYS` and no int `MAX_ABS_INT`
+        (``out_of_bounds``); with `dim`, every position, velocity, centre, CoM and acceleration
+        has `dim` components (``wrong_dim``); `expect_tick` accepts the tick (``wrong_tick``);
+        the tick is at most `max_tick` (``future_tick``); every id it names is in `known_ids`
+        (``unknown_id``); the sender id equals `key_id`, the id in the key it came on
+        (``spoofed_id``). Drops are counted under `count_as` (e.g. the logical channel
+        ``"cf"`` of a ``nbr`` message) or else the channel's name.
         """
         reason = None
         msg = None
@@ -329,12 +407,19 @@ class Channel(Generic[M]):
         except Exception:  # msgspec.DecodeError, ValidationError, TypeError on non-bytes
             reason = "undecodable"
         else:
-            if not _all_finite(msg):
-                reason = "nonfinite"
+            reason = _scan(msg)
+            if reason is not None:
+                pass
+            elif dim is not None and not _dims_ok(msg, dim):
+                reason = "wrong_dim"
             elif expect_tick is not None and not _safe_pred(expect_tick, msg.tick):
                 reason = "wrong_tick"
+            elif max_tick is not None and msg.tick > max_tick:
+                reason = "future_tick"
             elif known_ids is not None and any(i not in known_ids for i in _ids_in(msg)):
                 reason = "unknown_id"
+            elif key_id is not None and getattr(msg, "id", key_id) != key_id:
+                reason = "spoofed_id"
         if reason is not None:
             if drops is not None:
                 drops.add(count_as or self.name, reason)
@@ -392,13 +477,17 @@ def round_channel(name: str) -> Channel | None:
 def decode(kind: str, payload: bytes, drops: DropCounter | None = None, *,
            expect_tick: Callable[[int], bool] | None = None,
            known_ids: Collection[int] | None = None,
-           count_as: str | None = None) -> Any | None:
-    """Decode `payload` as channel `kind` (a key of `CHANNELS`); None if dropped.
+           count_as: str | None = None,
+           dim: int | None = None,
+           max_tick: int | None = None,
+           key_id: int | None = None) -> Any | None:
+    """Decode `payload` as channel `kind` (a key of `CHANNELS`); None if dropped
+    (`Channel.decode` lists the checks).
 
     Raises KeyError only for an unknown `kind` (a programming error, not bad input).
     """
-    return CHANNELS[kind].decode(payload, drops, expect_tick=expect_tick,
-                                 known_ids=known_ids, count_as=count_as)
+    return CHANNELS[kind].decode(payload, drops, expect_tick=expect_tick, known_ids=known_ids,
+                                 count_as=count_as, dim=dim, max_tick=max_tick, key_id=key_id)
 
 
 # --------------------------------------------------------------------------- key expressions
@@ -477,6 +566,17 @@ def all_key(run: str, id: int, channel: str) -> str:
     return f"{_root(run)}/all/{_id(id)}/{_chunk(channel, 'channel')}"
 
 
+def all_key_id(key: str) -> int:
+    """``swarm/<run>/all/<id>/<channel>`` -> id (-1, which no sender has, if not one)."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "all":
+        return -1
+    try:
+        return int(parts[3])
+    except ValueError:
+        return -1
+
+
 def all_sub(run: str, channel: str) -> str:
     """Subscription to everyone's all-to-all `channel` (O(N) inbound per agent; ``"*"`` ok)."""
     return f"{_root(run)}/all/*/{_sub_chunk(channel, 'channel')}"
@@ -494,6 +594,17 @@ def alive_id(key: str) -> int | None:
     """``swarm/<run>/alive/<id>`` -> id (None if the key is not an alive key)."""
     parts = key.split("/")
     if len(parts) != 4 or parts[0] != "swarm" or parts[2] != "alive":
+        return None
+    try:
+        return int(parts[3])
+    except ValueError:
+        return None
+
+
+def agent_key_id(key: str) -> int | None:
+    """``swarm/<run>/agent/<id>/<channel>`` -> id (None if the key is not an agent key)."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "agent":
         return None
     try:
         return int(parts[3])
@@ -591,6 +702,30 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)
+
+
+def decode_stats(payload: bytes, drops: DropCounter | None = None, *,
+                 known_ids: Collection[int] | None = None, key_id: int | None = None) -> Stats | None:
+    """`Stats` (a plain map, not a `Channel`) checked like `Channel.decode`: ``undecodable``,
+    ``nonfinite`` / ``out_of_bounds`` (in ``law`` or a counter), ``unknown_id``, ``spoofed_id``
+    (counted under ``stats``); None if dropped."""
+    reason = None
+    msg = None
+    try:
+        msg = STATS_DECODER.decode(payload)
+    except Exception:
+        reason = "undecodable"
+    else:
+        if (reason := _scan(msg)) is None:
+            if known_ids is not None and msg.id not in known_ids:
+                reason = "unknown_id"
+            elif key_id is not None and msg.id != key_id:
+                reason = "spoofed_id"
+    if reason is not None:
+        if drops is not None:
+            drops.add("stats", reason)
+        return None
+    return msg
 
 
 def stats_key(run: str, id: int) -> str:

@@ -27,7 +27,7 @@ import time
 
 import msgspec
 
-__all__ = ["MocapSource", "SourceError", "main"]
+__all__ = ["MocapSource", "SourceError", "main", "parse_frame"]
 
 _HEAD = struct.Struct("<I")
 _MAX_MESSAGE = 16 * 1024 * 1024
@@ -93,6 +93,15 @@ def main(argv: list[str] | None = None) -> int:
 
 # --------------------------------------------------------------------------- parent side
 
+def parse_frame(msg) -> tuple[float, list] | None:
+    """``["frame", t_s, bodies]`` from the reader -> ``(t_s, bodies)``; None for anything else
+    (the bodies are checked one by one by `MocapCore.frame`)."""
+    if isinstance(msg, list) and len(msg) == 3 and msg[0] == "frame" and isinstance(msg[2], list) \
+            and isinstance(msg[1], (int, float)) and not isinstance(msg[1], bool):
+        return float(msg[1]), msg[2]
+    return None
+
+
 class MocapSource:
     """The bridge's end: starts the child, enforces the deadlines, yields frames."""
 
@@ -138,7 +147,7 @@ class MocapSource:
                         msg = await self._message()
                 except TimeoutError:
                     raise SourceError(f"cannot reach the {self.what}: no answer within {timeout_s:g} s") from None
-            if msg and msg[0] == "error":
+            if isinstance(msg, list) and len(msg) == 2 and msg[0] == "error":
                 raise SourceError(f"cannot connect to the {self.what}: {msg[1]}")
             if msg != ["connected"]:
                 raise SourceError(f"mocap reader for {self.what} said {msg!r} instead of connecting")
@@ -156,11 +165,8 @@ class MocapSource:
                     msg = await self._message()
             except TimeoutError:
                 raise SourceError(f"the {self.what} sent no frame for {timeout_s:g} s") from None
-            if len(msg) == 3 and msg[0] == "frame" and isinstance(msg[2], list):
-                try:
-                    return float(msg[1]), msg[2]
-                except (TypeError, ValueError):
-                    pass
+            if (frame := parse_frame(msg)) is not None:
+                return frame
             self.undecodable += 1
 
     async def close(self) -> None:

@@ -40,7 +40,7 @@ __all__ = ["FrameTransform", "BodyTrack", "FrameStats", "MocapCore", "RawBody", 
 RawBody = tuple[str, float, float, float, float, float, float, float]
 """One streamed body: name, x, y, z [m; mocap frame], qw, qx, qy, qz."""
 
-REFUSALS = ("nonfinite", "bad_rotation", "jump")
+REFUSALS = ("nonfinite", "out_of_bounds", "bad_rotation", "jump")
 
 _WINDOW = 20_000
 """Frame intervals and latencies kept for percentiles (the newest ones)."""
@@ -94,6 +94,9 @@ class BodyTrack:
         lim = cfg.limits
         if not (np.isfinite(pos_m).all() and all(math.isfinite(q) for q in quat)):
             self._refuse("nonfinite")
+            return False
+        if float(np.abs(pos_m).max()) > proto.MAX_ABS_PHYS:
+            self._refuse("out_of_bounds")
             return False
         if abs(math.sqrt(sum(q * q for q in quat)) - 1.0) > lim.quat_norm_tol:
             self._refuse("bad_rotation")
@@ -150,6 +153,9 @@ class FrameStats:
     """Frames that arrived within a tick already published (used for velocity only)."""
     unknown_bodies: set[str] = field(default_factory=set)
     """Streamed names that are neither mapped nor targets."""
+    malformed: int = 0
+    """Frames or bodies that were not what the reader sends (a frame time that is not a finite
+    wall time, bodies that are not a list, a body that is not a list starting with its name)."""
 
     def frame(self, t_s: float) -> None:
         if self.last_t_s is not None and t_s > self.last_t_s:
@@ -164,6 +170,7 @@ class FrameStats:
         out: dict = {"frames": self.frames, "span_s": round(span, 3),
                      "rate_hz": round((self.frames - 1) / span, 2) if span > 0 else None,
                      "ticks_published": self.ticks_published, "frames_same_tick": self.frames_same_tick,
+                     "malformed": self.malformed,
                      "unknown_bodies": sorted(self.unknown_bodies)[:50]}
         if iv.size:
             med = float(np.median(iv))
@@ -193,6 +200,9 @@ class MocapCore:
     def _ingest(self, t_s: float, bodies: Sequence[RawBody]) -> None:
         seen = set()
         for body in bodies:
+            if not (isinstance(body, (list, tuple)) and body and isinstance(body[0], str)):
+                self.stats.malformed += 1
+                continue
             name = body[0]
             track = self.tracks.get(name)
             if track is None:
@@ -203,7 +213,7 @@ class MocapCore:
             try:
                 xyz = [float(v) for v in body[1:4]]
                 quat = [float(v) for v in body[4:8]]
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 track._refuse("nonfinite")
                 continue
             if len(quat) != 4:
@@ -216,7 +226,8 @@ class MocapCore:
 
     def frame(self, t_s: float, bodies: Sequence[RawBody]) -> list[proto.Obs]:
         """One frame received at wall time ``t_s`` [Unix s]; the obs to publish now (maybe none)."""
-        if not math.isfinite(t_s):
+        if not (isinstance(t_s, (int, float)) and abs(t_s) <= proto.MAX_ABS_PHYS) or not isinstance(bodies, (list, tuple)):
+            self.stats.malformed += 1  # NaN and inf fail the comparison too
             return []
         self.stats.frame(t_s)
         self._ingest(t_s, bodies)

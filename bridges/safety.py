@@ -4,7 +4,8 @@ no I/O (the bridge passes times and ticks in), so every rule is unit-tested.
 * ``check_cmd``: a command is refused (and counted under the returned reason) when it holds
   NaN/inf (``nonfinite``), has the wrong number of components (``wrong_dim``), names another
   agent (``wrong_id``), is older than ``max_cmd_age_ticks`` by the shared wall-clock tick
-  (``stale``), or is older than the command already applied (``out_of_order``).
+  (``stale``), is for a tick after the next one (``future_tick``: it would make every later
+  command ``out_of_order``), or is older than the command already applied (``out_of_order``).
 * ``limit_accel``: the acceleration actually sent: clipped to ``max_accel_mps2``; at the speed
   limit the component that would speed the vehicle up is replaced by a brake; near the geofence
   (a world-frame box) the vehicle brakes hard enough to stop inside it, and outside it is
@@ -47,6 +48,8 @@ def check_cmd(accel: Sequence[float], cmd_id: int, cmd_tick: int, *, own_id: int
         return "nonfinite"
     if now_tick - cmd_tick > limits.max_cmd_age_ticks:
         return "stale"
+    if cmd_tick > now_tick + 1:
+        return "future_tick"  # answers an obs this bridge has not sent yet (it would block every later command)
     if cmd_tick < last_tick:
         return "out_of_order"
     return None

@@ -97,11 +97,9 @@ class WorldServer:
             self._wake.set()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("cmd", payload, self.drops, known_ids=self._known)
+        msg = proto.decode("cmd", payload, self.drops, known_ids=self._known, dim=self.sc.sim.dim,
+                           max_tick=None if self._tick is None else self._tick + 1, key_id=proto.agent_key_id(key))
         if msg is None:
-            return
-        if len(msg.accel_mps2) != self.sc.sim.dim:
-            self.drops.add("cmd", "wrong_dim")
             return
         self._cmds.setdefault(msg.tick, {})[msg.id] = msg
         prev = self._latest_cmd.get(msg.id)
@@ -110,10 +108,8 @@ class WorldServer:
         self._wake.set()
 
     def _on_stats(self, key: str, payload: bytes) -> None:
-        try:
-            msg = proto.STATS_DECODER.decode(payload)
-        except Exception:
-            self.drops.add("stats", "undecodable")
+        msg = proto.decode_stats(payload, self.drops, known_ids=self._known, key_id=proto.agent_key_id(key))
+        if msg is None:
             return
         self.stats[msg.id] = msg
         self._stats_seen[msg.id] = self._stats_seen.get(msg.id, 0) + 1
@@ -122,7 +118,8 @@ class WorldServer:
         self._wake.set()
 
     def _on_belief(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("belief", payload, self.drops, known_ids=self._known)
+        msg = proto.decode("belief", payload, self.drops, known_ids=self._known, dim=self.sc.sim.dim,
+                           key_id=proto.agent_key_id(key))
         if msg is not None:
             self._law[msg.id] = dict(msg.extra)
 

@@ -61,6 +61,7 @@ log = logging.getLogger("swarm.learning")
 
 ALERT, Q, MAF = "alert", "q", "maf"
 NO_STAMP = -1
+NO_ACTION = -1
 
 
 class AlertValues(Values):
@@ -218,6 +219,8 @@ class _PredatorAvoidance(LawBase):
         for e in range(len(x.edges.i)):
             i, j = int(x.edges.i[e]), int(x.edges.j[e])
             s_j, src_j = int(got[j, 0]), int(got[j, 1])
+            if not (NO_STAMP <= s_j <= x.tick and 0 <= src_j < cfg.n_agents):
+                continue  # a stamp from the future or a source outside the run: a bad payload, ignored
             if s_j > stamp[i] or (s_j == stamp[i] and s_j != NO_STAMP and src_j < source[i]):
                 stamp[i], source[i] = s_j, src_j
                 places[i] = got[j, 2:].reshape(lp.n_actions, dim)
@@ -298,6 +301,8 @@ class _PredatorAvoidance(LawBase):
                     continue
                 changed_nbr = False
                 for j, msg in got[i].items():
+                    if not NO_ACTION <= msg.action < lp.n_actions:
+                        continue  # not an action of this configuration: a bad payload, ignored
                     if latest[i].get(j, msg.action) != msg.action:
                         changed_nbr = True
                     latest[i][j] = msg.action

@@ -152,8 +152,8 @@ def mapping_step(x: LawInputs, cfg, mem: MapMemory):
         own = obs.cell[ob[i]:ob[i + 1]]
         for jid in nbrs[i]:
             msg = got[i].get(jid)
-            if msg is None or len(msg.aux) != len(msg.cells):
-                continue
+            if msg is None or len(msg.aux) != len(msg.cells) or min(msg.aux, default=1.0) <= 0.0:
+                continue  # missing, or not a round-0 list (a variance V is > 0): no pull on this link
             sizes[(i, jid)] = len(msg.cells)
             _, ia, ib = np.intersect1d(own, np.asarray(msg.cells, dtype=np.int64), assume_unique=True,
                                        return_indices=True)
@@ -196,6 +196,7 @@ def mapping_step(x: LawInputs, cfg, mem: MapMemory):
         got = yield SparseRound(CF, r, out, nbrs)
         if r == 1:
             d_j = gather(got, "aux", deg[lo].astype(float))
+            d_j = np.where(d_j >= 1.0, d_j, deg[lo])  # a sender's degree on a link it has is >= 1
             w1 = link_weights(mp.filter, obs.var, deg, lo, v_j, d_j, c1, c2)
             wm = link_weights("metropolis", obs.var, deg, lo, v_j, d_j, c1, c2)
         x_j = gather(got, "x", x_val[lo])
