@@ -39,7 +39,8 @@ __all__ = [
     "Channel", "CHANNELS", "register_round", "round_channel", "DropCounter", "DROP_REASONS", "encode", "decode",
     "obs_key", "cmd_key", "belief_key", "nbr_key", "nbr_cell_sub", "all_key", "all_sub",
     "alive_key", "alive_sub", "truth_key", "ctl_key", "hist_key", "hist_queryable", "parse_hist_key",
-    "render_cell", "parse_cell", "parse_nbr_key", "alive_id", "agent_key_id", "all_key_id", "decode_stats",
+    "render_cell", "parse_cell", "parse_nbr_key", "alive_id", "agent_key_id", "all_key_id", "bridge_key_id",
+    "decode_stats", "decode_bridge_status",
     "MAX_ABS_PHYS", "MAX_ABS_VALUE", "MAX_ABS_INT",
     "cell_of", "cells_covering", "PROTOCOL_VERSION", "handshake_mismatch",
 ]
@@ -704,15 +705,12 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)
 
 
-def decode_stats(payload: bytes, drops: DropCounter | None = None, *,
-                 known_ids: Collection[int] | None = None, key_id: int | None = None) -> Stats | None:
-    """`Stats` (a plain map, not a `Channel`) checked like `Channel.decode`: ``undecodable``,
-    ``nonfinite`` / ``out_of_bounds`` (in ``law`` or a counter), ``unknown_id``, ``spoofed_id``
-    (counted under ``stats``); None if dropped."""
+def _decode_plain(decoder: msgspec.msgpack.Decoder, channel: str, payload: bytes, drops: DropCounter | None,
+                  known_ids: Collection[int] | None, key_id: int | None) -> Any | None:
     reason = None
     msg = None
     try:
-        msg = STATS_DECODER.decode(payload)
+        msg = decoder.decode(payload)
     except Exception:
         reason = "undecodable"
     else:
@@ -723,9 +721,17 @@ def decode_stats(payload: bytes, drops: DropCounter | None = None, *,
                 reason = "spoofed_id"
     if reason is not None:
         if drops is not None:
-            drops.add("stats", reason)
+            drops.add(channel, reason)
         return None
     return msg
+
+
+def decode_stats(payload: bytes, drops: DropCounter | None = None, *,
+                 known_ids: Collection[int] | None = None, key_id: int | None = None) -> Stats | None:
+    """`Stats` (a plain map, not a `Channel`) checked like `Channel.decode`: ``undecodable``,
+    ``nonfinite`` / ``out_of_bounds`` (in ``law`` or a counter), ``unknown_id``, ``spoofed_id``
+    (counted under ``stats``); None if dropped."""
+    return _decode_plain(STATS_DECODER, "stats", payload, drops, known_ids, key_id)
 
 
 def stats_key(run: str, id: int) -> str:
@@ -805,6 +811,23 @@ class BridgeStatus(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 BRIDGE_STATUS_DECODER = msgspec.msgpack.Decoder(BridgeStatus)
+
+
+def decode_bridge_status(payload: bytes, drops: DropCounter | None = None, *,
+                         known_ids: Collection[int] | None = None, key_id: int | None = None) -> BridgeStatus | None:
+    """`BridgeStatus` checked like `decode_stats` (counted under ``bridge_status``)."""
+    return _decode_plain(BRIDGE_STATUS_DECODER, "bridge_status", payload, drops, known_ids, key_id)
+
+
+def bridge_key_id(key: str) -> int | None:
+    """``swarm/<run>/bridge/<id>/<what>`` -> id (None if the key is not a bridge key)."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "bridge":
+        return None
+    try:
+        return int(parts[3])
+    except ValueError:
+        return None
 
 
 def target_key(run: str, target: int) -> str:

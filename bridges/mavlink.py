@@ -40,12 +40,23 @@ from bridges.config import BridgeConfig
 from bridges.link import MASK_ACCEL, MASK_POSITION, MASK_VELOCITY, VehicleError, VehicleLink
 from bridges.safety import check_cmd, limit_accel
 
-__all__ = ["MavlinkBridge", "percentiles"]
+__all__ = ["MavlinkBridge", "percentiles", "local_position"]
 
 log = logging.getLogger("swarm.bridge")
 
 TARGET_FRESH_S = 1.0
 """A target pose older than this is left out of the obs."""
+
+
+def local_position(msg) -> tuple[np.ndarray, np.ndarray] | str:
+    """(position, velocity) [m, m/s; NED] of a LOCAL_POSITION_NED, or why it is refused:
+    ``nonfinite_position`` (NaN/inf) or ``out_of_bounds_position`` (beyond protocol.MAX_ABS_PHYS)."""
+    ned_q, ned_v = np.array([msg.x, msg.y, msg.z], dtype=float), np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+    if not (np.isfinite(ned_q).all() and np.isfinite(ned_v).all()):
+        return "nonfinite_position"
+    if max(np.abs(ned_q).max(), np.abs(ned_v).max()) > proto.MAX_ABS_PHYS:
+        return "out_of_bounds_position"
+    return ned_q, ned_v
 
 
 def percentiles(values, qs=(50, 99)) -> dict[str, float]:
@@ -107,10 +118,11 @@ class MavlinkBridge:
     def _on_vehicle(self, msg, at: float) -> None:
         if msg.get_type() != "LOCAL_POSITION_NED":
             return
-        ned_q, ned_v = np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz])
-        if not (np.isfinite(ned_q).all() and np.isfinite(ned_v).all()):
-            self.counts["nonfinite_position"] += 1
+        got = local_position(msg)
+        if isinstance(got, str):
+            self.counts[got] += 1
             return
+        ned_q, ned_v = got
         self._pos_w, self._vel_w = self.frame.pos_to_world(ned_q), self.frame.vec_to_world(ned_v)
         self._ned_q = ned_q
         if not self.flying:
@@ -146,7 +158,7 @@ class MavlinkBridge:
                 if math.dist(o.center_m, self._pos_w[:self.dim]) - o.radius_m <= rng]
 
     def _on_target(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("target", payload, None)
+        msg = proto.decode("target", payload, None, dim=self.dim)
         if msg is None:
             self.counts["target_undecodable"] += 1
             return

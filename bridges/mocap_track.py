@@ -216,7 +216,7 @@ class MocapCore:
             except (TypeError, ValueError, OverflowError):
                 track._refuse("nonfinite")
                 continue
-            if len(quat) != 4:
+            if len(quat) != 4 or not all(map(math.isfinite, xyz)):
                 track._refuse("nonfinite")
                 continue
             track.update(t_s, self.transform.apply(xyz), quat, self.cfg)

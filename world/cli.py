@@ -380,6 +380,9 @@ def main(argv: list[str] | None = None) -> int:
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
+    bench.add_argument("--fuzz", action="store_true",
+                       help="instead: fuzz every decoder and channel (bench/fuzz.py), crashes and rejections per channel")
+    bench.add_argument("--payloads", type=int, default=100_000, metavar="N", help="--fuzz: payloads per channel")
     args = ap.parse_args(argv)
 
     try:
@@ -400,6 +403,12 @@ def main(argv: list[str] | None = None) -> int:
             from world.sweep import main as sweep_main
 
             return sweep_main(args)
+        if args.verb == "bench" and args.fuzz:
+            if args.payloads < 1:
+                raise ScenarioError(f"--payloads must be >= 1, got {args.payloads}")
+            from bench.fuzz import main as fuzz_main
+
+            return fuzz_main(payloads=args.payloads, out=args.out)
         if args.verb == "bench":
             from bench.suite import main as bench_main
 

@@ -337,7 +337,7 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
     count = [0]
 
     def on_truth(_key: str, payload: bytes) -> None:
-        msg = proto.decode("truth", payload, drops)
+        msg = proto.decode("truth", payload, drops, dim=sc.sim.dim)
         if msg is None or not msg.pos_m:
             return
         q = np.asarray(msg.pos_m, float)
@@ -352,7 +352,7 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
         count[0] += 1
 
     def on_belief(_key: str, payload: bytes) -> None:
-        msg = proto.decode("belief", payload, drops)
+        msg = proto.decode("belief", payload, drops, dim=sc.sim.dim)
         if msg is not None:
             dash.logger.log_belief(msg)
 

@@ -135,9 +135,8 @@ class VehicleWorld:
         self._wake = asyncio.Event()
 
     def _on_status(self, key: str, payload: bytes) -> None:
-        try:
-            st = proto.BRIDGE_STATUS_DECODER.decode(payload)
-        except Exception:
+        st = proto.decode_bridge_status(payload, None, known_ids=range(self.sc.swarm.n), key_id=proto.bridge_key_id(key))
+        if st is None:
             return
         self.status[st.id] = st
         self._wake.set()
