@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import msgspec
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -295,3 +296,29 @@ def test_bridge_refuses_commands_from_the_future_and_bad_positions():
     assert [list(v) for v in local_position(pos)] == [[1.0, 2.0, -1.0], [0.0, 0.0, 0.0]]
     assert local_position(SimpleNamespace(**{**pos.__dict__, "vy": math.nan})) == "nonfinite_position"
     assert local_position(SimpleNamespace(**{**pos.__dict__, "x": 3e38})) == "out_of_bounds_position"
+
+
+def _drive_maf(reply_action: int) -> tuple[np.ndarray, int]:
+    """Agent 0's MAF rounds (Algorithm 4) with neighbours 3 and 5; 3 answers ``reply_action``."""
+    from types import SimpleNamespace
+
+    from agent.control.flocking import Edges
+    from agent.learning.params import LearningParams
+    from agent.learning.predator import MafMsg, _PredatorAvoidance
+
+    x = SimpleNamespace(n_out=1, ids=np.array([0, 3, 5]), tick=7)
+    gen = _PredatorAvoidance()._maf(x, Edges.star(2), np.array([1]), LearningParams())
+    ex = next(gen)
+    try:
+        while True:
+            got = {3: MafMsg(7, 3, ex.round, reply_action, False), 5: MafMsg(7, 5, ex.round, 2, False)}
+            ex = gen.send([{j: m for j, m in got.items() if j in (ex.expect[0] or [])}])
+    except StopIteration as stop:
+        return stop.value
+
+
+def test_maf_ignores_an_action_outside_the_table_instead_of_raising():
+    assert _drive_maf(2)[0].tolist() == [2]          # both neighbours chose 2: agent 0 follows
+    for bad in (4, 99, -2, 2**53):                   # not an action of a 4-action table
+        act, _ = _drive_maf(bad)
+        assert act.tolist() == [1]                   # a tie of its own 1 and neighbour 5's 2: it keeps 1
