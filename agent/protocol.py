@@ -567,17 +567,6 @@ def all_key(run: str, id: int, channel: str) -> str:
     return f"{_root(run)}/all/{_id(id)}/{_chunk(channel, 'channel')}"
 
 
-def all_key_id(key: str) -> int:
-    """``swarm/<run>/all/<id>/<channel>`` -> id (-1, which no sender has, if not one)."""
-    parts = key.split("/")
-    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "all":
-        return -1
-    try:
-        return int(parts[3])
-    except ValueError:
-        return -1
-
-
 def all_sub(run: str, channel: str) -> str:
     """Subscription to everyone's all-to-all `channel` (O(N) inbound per agent; ``"*"`` ok)."""
     return f"{_root(run)}/all/*/{_sub_chunk(channel, 'channel')}"
@@ -591,26 +580,36 @@ def alive_sub(run: str) -> str:
     return f"{_root(run)}/alive/*"
 
 
-def alive_id(key: str) -> int | None:
-    """``swarm/<run>/alive/<id>`` -> id (None if the key is not an alive key)."""
+def _key_id(key: str, section: str, chunks: int) -> int | None:
+    """The ``<id>`` of ``swarm/<run>/<section>/<id>[/...]`` with ``chunks`` chunks in all, else None."""
     parts = key.split("/")
-    if len(parts) != 4 or parts[0] != "swarm" or parts[2] != "alive":
+    if len(parts) != chunks or parts[0] != "swarm" or parts[2] != section:
         return None
     try:
         return int(parts[3])
     except ValueError:
         return None
+
+
+def alive_id(key: str) -> int | None:
+    """``swarm/<run>/alive/<id>`` -> id (None if the key is not an alive key)."""
+    return _key_id(key, "alive", 4)
 
 
 def agent_key_id(key: str) -> int | None:
     """``swarm/<run>/agent/<id>/<channel>`` -> id (None if the key is not an agent key)."""
-    parts = key.split("/")
-    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "agent":
-        return None
-    try:
-        return int(parts[3])
-    except ValueError:
-        return None
+    return _key_id(key, "agent", 5)
+
+
+def all_key_id(key: str) -> int:
+    """``swarm/<run>/all/<id>/<channel>`` -> id (-1, which no sender has, if not one)."""
+    got = _key_id(key, "all", 5)
+    return -1 if got is None else got
+
+
+def bridge_key_id(key: str) -> int | None:
+    """``swarm/<run>/bridge/<id>/<what>`` -> id (None if the key is not a bridge key)."""
+    return _key_id(key, "bridge", 5)
 
 
 def truth_key(run: str) -> str:
@@ -817,17 +816,6 @@ def decode_bridge_status(payload: bytes, drops: DropCounter | None = None, *,
                          known_ids: Collection[int] | None = None, key_id: int | None = None) -> BridgeStatus | None:
     """`BridgeStatus` checked like `decode_stats` (counted under ``bridge_status``)."""
     return _decode_plain(BRIDGE_STATUS_DECODER, "bridge_status", payload, drops, known_ids, key_id)
-
-
-def bridge_key_id(key: str) -> int | None:
-    """``swarm/<run>/bridge/<id>/<what>`` -> id (None if the key is not a bridge key)."""
-    parts = key.split("/")
-    if len(parts) != 5 or parts[0] != "swarm" or parts[2] != "bridge":
-        return None
-    try:
-        return int(parts[3])
-    except ValueError:
-        return None
 
 
 def target_key(run: str, target: int) -> str:
