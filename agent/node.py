@@ -479,9 +479,10 @@ class Node:
                 break
             reply = await self._answer(ex, obs)
         u = decision.u[0]
-        if not np.isfinite(u).all():  # never reached with validated inputs; never sent either
-            self.drops.add("cmd", "nonfinite_output")
-            log.warning("node %d tick %d: the law gave a non-finite command %s; sending zeros", s.id, k, u)
+        if not (np.abs(u) <= proto.MAX_ABS_PHYS).all():  # NaN fails too; never sent, nobody would take it
+            self.drops.add("cmd", "invalid_output")
+            log.warning("node %d tick %d: the law gave a non-finite or out-of-bounds command %s; sending zeros",
+                        s.id, k, u)
             u = np.zeros_like(u)
         cmd = proto.Cmd(k, s.id, u.tolist(), int(self.rows.group[0]))
         cmd_payload = proto.encode(cmd)

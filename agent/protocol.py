@@ -241,12 +241,12 @@ def encode(msg: Msg) -> bytes:
 
 DROP_REASONS = ("undecodable", "nonfinite", "out_of_bounds", "wrong_dim", "wrong_tick", "future_tick",
                 "unknown_id", "spoofed_id",
-                "late", "overflow", "deadline", "radio_loss", "unknown_channel", "nonfinite_output")
+                "late", "overflow", "deadline", "radio_loss", "unknown_channel", "invalid_output")
 """Decoder reasons (first eight, `Channel.decode`) and the node's/world's own: a message for a
 tick already past (late), a full inbound queue (overflow), a round closed with senders missing
 (deadline, counted once per round), a message the realtime radio model dropped (radio_loss), a
 message on a ``nbr`` channel no feature registered (unknown_channel), a command of the node's
-own law that was not finite and was replaced by zeros (nonfinite_output). ``wrong_dim`` is also
+own law that was not finite or beyond `MAX_ABS_PHYS` and was replaced by zeros (invalid_output). ``wrong_dim`` is also
 the node's reason for a dense round row and the world's for a command of the wrong width."""
 
 MAX_ABS_PHYS = 1e10

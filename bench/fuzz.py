@@ -11,7 +11,11 @@ bridges' refusal counters): accepted, or rejected with a reason. A crash is any 
 escapes the entry point. After the run every message the node or world kept is checked: all
 finite, within bounds, of the run's dimension, no tick beyond the horizon. Every
 ``probe_every`` payloads of the neighbour channels the node runs a whole tick on what it kept
-(a real `Node.step` of the multi-CoM law) and the command it sends must be finite.
+(a real `Node.step` of the law that consumes the channel: multi-CoM for states, adaptive,
+consensus_rendezvous, predator_avoidance for alert/q/maf, active_attract_repulse for cf) and the
+command it sends must be a valid, finite ``Cmd``. Payloads include "odd values": one number
+replaced by a well-typed value that may mean nothing to its consumer (an action of 7, a degree of
+-1, a variance of 0), which is how a consumer's own assumptions are tested.
 
 Channels: obs, state, all, adaptive, consensus, alert, q, maf, cf, sggp (node: `Node._on_obs`,
 `Host._dispatch`), ctl (`Host._on_ctl`), cmd, stats, belief (`WorldServer`), truth (the
@@ -61,8 +65,10 @@ PALETTE: tuple[Any, ...] = (
 class Mutator:
     """Payload generator for one channel from its valid samples (a callable: tick -> sample)."""
 
-    KINDS = (("random_bytes", 8), ("truncated", 10), ("byte_mutation", 14), ("structure", 34),
-             ("huge_array", 2), ("spoofed_id", 10), ("future_tick", 10), ("valid", 12))
+    KINDS = (("random_bytes", 8), ("truncated", 10), ("byte_mutation", 12), ("structure", 26),
+             ("odd_value", 12), ("huge_array", 2), ("spoofed_id", 9), ("future_tick", 9), ("valid", 12))
+    ODD = (-2, -1, 0, 1, 5, 7, 99, N, N + 1, 10**6, 1e9, -1e9, 0.0, -0.5, 1e-300, 3e9)
+    """In-range values that decode but may mean nothing to the consumer (an action, degree, variance...)."""
 
     def __init__(self, seed: int) -> None:
         self.rng = random.Random(seed)
@@ -103,6 +109,21 @@ class Mutator:
                 out.append(path + (k,))
                 out += self._slots(v, path + (k,))
         return out
+
+    def odd_value(self, tree: Any) -> Any:
+        """One number of the message replaced by an odd but well-typed one (int by int, float by float)."""
+        slots = []
+        for path in self._slots(tree):
+            parent = tree
+            for p in path[:-1]:
+                parent = parent[p]
+            v = parent[path[-1]]
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                slots.append((parent, path[-1], type(v)))
+        if slots:
+            parent, last, kind = self.rng.choice(slots)
+            parent[last] = kind(self.rng.choice(self.ODD))
+        return tree
 
     def mutate_tree(self, tree: Any, huge: bool = False) -> Any:
         slots = self._slots(tree)
@@ -163,6 +184,8 @@ class Mutator:
                 kind = "structure"
         if kind in ("structure", "huge_array"):
             tree = self.mutate_tree(tree, huge=kind == "huge_array")
+        elif kind == "odd_value":
+            tree = self.odd_value(tree)
         try:
             return kind, msgspec.msgpack.encode(tree), key_id
         except (OverflowError, TypeError, msgspec.EncodeError):
@@ -309,8 +332,12 @@ class ChannelReport:
     """Kept messages that were not finite, in bounds and of the run's dimension (must be 0)."""
     probes: int = 0
     """Node ticks run on what the node kept (neighbour channels)."""
-    nonfinite_commands: int = 0
-    """Probe ticks whose command was not finite (must be 0)."""
+    invalid_sent: int = 0
+    """Probe ticks whose command on the wire was not a valid finite, in-bounds ``Cmd`` (must be 0)."""
+    invalid_outputs: int = 0
+    """Commands the law computed that were non-finite or beyond MAX_ABS_PHYS, which the node's last
+    guard replaced by zeros (``cmd:invalid_output``): big-but-bounded inputs (a 1e9 m/s neighbour
+    velocity times the gains) can get there; NaN cannot."""
     seconds: float = 0.0
 
     def as_dict(self) -> dict:
@@ -321,18 +348,31 @@ def _delta(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
     return {k: v - before.get(k, 0) for k, v in after.items() if v != before.get(k, 0)}
 
 
-class Rig:
-    """One node (id 0 of an N-agent ch2_sine run), its host and a world, on a null transport."""
+PROBE_LAW = {"adaptive": "adaptive", "consensus": "consensus_rendezvous", "alert": "predator_avoidance",
+             "q": "predator_avoidance", "maf": "predator_avoidance", "cf": "active_attract_repulse"}
+"""The law whose node consumes a round channel in the probe ticks (others: multi_com)."""
 
-    def __init__(self) -> None:
+
+class Rig:
+    """One node (id 0 of an N-agent run of ``law``'s example scenario), its host and a world, on a
+    null transport."""
+
+    def __init__(self, law: str = "multi_com") -> None:
         from agent.config import node_settings
+        from agent.control.registry import get_law
         from agent.node import Host, Node
         from world.process import WorldServer
         from world.scenario import load_scenario
         from world.to_agent import agent_config
 
-        self.sc = load_scenario("ch2_sine", [f"swarm.n={N}", "process.round_deadline_s=0.05",
-                                             "process.recovery_after_s=10.0"])
+        import agent.learning.predator  # noqa: F401  (registers the Chapter 5 and 6 laws)
+        import agent.mapping.law  # noqa: F401
+
+        name, overrides = get_law(law).example
+        self.sc = load_scenario(name, [*overrides, f"swarm.n={N}", f"control.law={law!r}", "control.schedule=[]",
+                                       "process.round_deadline_s=0.05", "process.recovery_after_s=10.0"])
+        if self.sc.sim.dim != DIM:
+            raise ValueError(f"{name} is {self.sc.sim.dim}-D; the fuzz rig is {DIM}-D")
         cfg = agent_config(self.sc)
         self.tr = NullTransport()
         self.host = Host(self.tr, RUN)
@@ -373,17 +413,26 @@ class Rig:
         return bad
 
     async def probe(self) -> bool:
-        """One node tick on the neighbour states kept at tick T + 1; True if the command is finite."""
+        """One node tick T on what the node kept of tick T (a sender with only round messages gets a
+        valid state near the node, so its rounds are gathered and used); True if the command the
+        node sends is finite. The law's memory carries over from probe to probe."""
         node = self.node
-        senders = sorted(node._inbox.get(("state", T + 1, 0), {}))
-        self.host.alive = set(senders) | {ME}
-        obs = proto.Obs(T + 1, ME, 1.0, [1.0, 2.0], [0.1, 0.0], senders,
-                        [proto.TargetSeen(0, [5.0, 5.0], [0.5, 0.0])], [])
-        node._last_obs_tick = T + 1
+        senders = sorted({j for (_, t, _), box in node._inbox.items() if t == T for j in box} - {ME})
+        for j in senders:
+            if j not in node._inbox.get(("state", T, 0), {}):
+                node._file("state", proto.State(T, j, [1.0 + 0.4 * j, 2.0 - 0.1 * j], [0.0, 0.0], None))
+        self.host.alive = {ME}  # gather takes what is there and drops the missing at once, as dead
+        sc = self.sc
+        obs = proto.Obs(T, ME, T * sc.sim.dt_s, [1.0, 2.0], [0.1, 0.0], senders,
+                        [proto.TargetSeen(0, [5.0, 5.0], [0.5, 0.0])], [],
+                        predators=[proto.TargetSeen(0, [6.0, 2.0], [-1.0, 0.0])] if sc.predators else [],
+                        cells=[proto.CellMeasurement(c, 0.5, 1.0) for c in range(625)] if sc.field else [])
+        node.tick, node._last_obs_tick = T - 1, T
+        self.tr.last.pop(proto.cmd_key(RUN, ME), None)
         await node.step(obs)
         raw = self.tr.last.get(proto.cmd_key(RUN, ME))
         cmd = proto.decode("cmd", raw, None, dim=DIM) if raw is not None else None
-        return cmd is not None and cmd.tick == T + 1
+        return cmd is not None and cmd.tick == T
 
 
 def _handler(rig: Rig, channel: str) -> Callable[[bytes, int], tuple[dict[str, int], int, int]]:
@@ -577,7 +626,9 @@ BRIDGE_CHANNELS = ("cmd@bridge", "target", "bridge_status", "mocap", "mavlink")
 CHANNELS = NODE_CHANNELS + WORLD_CHANNELS + BRIDGE_CHANNELS
 
 
-async def _fuzz_channel(rig: Rig, channel: str, payloads: int, seed: int, probe_every: int) -> ChannelReport:
+async def _fuzz_channel(rigs: dict[str, Rig], channel: str, payloads: int, seed: int, probe_every: int
+                        ) -> ChannelReport:
+    rig = rigs.setdefault(PROBE_LAW.get(channel, "multi_com"), Rig(PROBE_LAW.get(channel, "multi_com")))
     rep = ChannelReport(channel)
     rng = random.Random(f"{seed}:{channel}")
     mut = Mutator(rng.getrandbits(32))
@@ -607,7 +658,9 @@ async def _fuzz_channel(rig: Rig, channel: str, payloads: int, seed: int, probe_
             elif isinstance(data, bytes):
                 kind = "valid"
             else:
-                if kind in ("structure", "huge_array", "spoofed_id", "future_tick"):
+                if kind == "odd_value":
+                    data = mut.odd_value(data)
+                elif kind in ("structure", "huge_array", "spoofed_id", "future_tick"):
                     data = mut.mutate_tree(data, huge=kind == "huge_array")
                     kind = "structure" if kind != "huge_array" else kind
                 try:
@@ -632,18 +685,19 @@ async def _fuzz_channel(rig: Rig, channel: str, payloads: int, seed: int, probe_
         rep.ignored += ign
         if (i + 1) % probe_every == 0 and channel in NODE_CHANNELS:
             rep.invariant_violations += rig.kept_ok()
-            if channel in ("state", "all"):
+            if channel in ("state", "all", *PROBE_LAW):
                 rep.probes += 1
                 try:
+                    guarded = rig.node.drops.by_reason.get("cmd", {}).get("invalid_output", 0)
                     if not await rig.probe():
-                        rep.nonfinite_commands += 1
+                        rep.invalid_sent += 1
+                    rep.invalid_outputs += rig.node.drops.by_reason.get("cmd", {}).get("invalid_output", 0) - guarded
                 except Exception as exc:
                     rep.crashes += 1
                     if len(rep.crash_examples) < 5:
                         rep.crash_examples.append(f"probe tick: {type(exc).__name__}: {exc}")
             rig.reset()
     rep.invariant_violations += rig.kept_ok()
-    rep.nonfinite_commands += rig.node.drops.by_reason.get("cmd", {}).get("nonfinite_output", 0)
     rep.payloads = payloads
     rep.rejected = dict(rejected.most_common())
     rep.by_kind = dict(kinds)
@@ -652,17 +706,17 @@ async def _fuzz_channel(rig: Rig, channel: str, payloads: int, seed: int, probe_
 
 
 def run_fuzz(payloads: int = 100_000, seed: int = 0, channels: tuple[str, ...] = CHANNELS,
-             probe_every: int = 500, log: Callable[[str], None] | None = print) -> list[ChannelReport]:
+             probe_every: int = 100, log: Callable[[str], None] | None = print) -> list[ChannelReport]:
     """Fuzz every channel in ``channels`` with ``payloads`` payloads each; the per-channel reports."""
     import logging
 
     logging.getLogger("swarm").setLevel(logging.ERROR)  # the node warns on deadline drops by design
 
     async def go() -> list[ChannelReport]:
-        rig = Rig()
+        rigs: dict[str, Rig] = {}
         out = []
         for ch in channels:
-            rep = await _fuzz_channel(rig, ch, payloads, seed, probe_every)
+            rep = await _fuzz_channel(rigs, ch, payloads, seed, probe_every)
             out.append(rep)
             if log is not None:
                 log(format_row(rep))
@@ -673,7 +727,8 @@ def run_fuzz(payloads: int = 100_000, seed: int = 0, channels: tuple[str, ...] =
 
 def format_row(rep: ChannelReport) -> str:
     why = ", ".join(f"{k} {v}" for k, v in rep.rejected.items())
-    extra = f"; {rep.probes} node ticks, {rep.nonfinite_commands} non-finite commands" if rep.probes else ""
+    extra = (f"; {rep.probes} node ticks: {rep.invalid_sent} invalid commands sent, "
+             f"{rep.invalid_outputs} zeroed by the output guard") if rep.probes else ""
     return (f"  {rep.channel:13s} {rep.payloads:>8d} payloads  {rep.crashes} crashes  {rep.accepted:>6d} accepted  "
             f"{rep.ignored:>5d} ignored  {rep.invariant_violations} kept-invalid{extra}  ({rep.seconds:.1f} s)\n"
             f"  {'':13s} rejected: {why or 'none'}")
@@ -686,12 +741,14 @@ def main(payloads: int = 100_000, seed: int = 0, out=None) -> int:
     print(f"swarm bench --fuzz: {payloads} payloads per channel, seed {seed}, {len(CHANNELS)} channels")
     reports = run_fuzz(payloads, seed)
     crashes = sum(r.crashes for r in reports)
-    bad = sum(r.invariant_violations + r.nonfinite_commands for r in reports)
+    bad = sum(r.invariant_violations + r.invalid_sent for r in reports)
+    guarded = sum(r.invalid_outputs for r in reports)
     out = Path(out) if out is not None else Path("bench") / "results" / f"fuzz-{time.strftime('%Y%m%d-%H%M%S')}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"suite": "swarm bench --fuzz", "payloads_per_channel": payloads, "seed": seed,
                                "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                "channels": [r.as_dict() for r in reports]}, indent=2) + "\n")
-    print(f"total: {payloads * len(reports)} payloads, {crashes} crashes, {bad} invalid values kept or sent")
+    print(f"total: {payloads * len(reports)} payloads, {crashes} crashes, {bad} invalid values kept or sent, "
+          f"{guarded} law outputs zeroed by the node's output guard")
     print(f"written {out}")
     return 1 if crashes or bad else 0

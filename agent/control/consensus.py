@@ -24,7 +24,7 @@ import numpy as np
 from agent.control.flocking import FlockingParams, LawInputs, alpha_term, row_sum
 from agent.control.law import LawBase, Needs
 from agent.exchange import DenseRound
-from agent.protocol import Values, register_round
+from agent.protocol import MAX_ABS_PHYS, Values, register_round
 
 __all__ = ["ConsensusValues", "ConsensusMemory", "metropolis_round", "CONSENSUS_LAWS", "ROUND", "MAX_ROUNDS"]
 
@@ -51,7 +51,10 @@ def metropolis_round(vals: np.ndarray, edges, n_out: int) -> np.ndarray:
     x_i = vals[:n_out, :dim]
     deg_i = vals[:n_out, dim]
     w = 1.0 / (1.0 + np.maximum(deg_i[edges.i], vals[edges.j, dim]))
-    return x_i + row_sum(edges.i, w[:, None] * (vals[edges.j, :dim] - x_i[edges.i]), n_out)
+    pull = w[:, None] * (vals[edges.j, :dim] - x_i[edges.i])
+    # A neighbour's x that is no position (beyond the wire bound: a bad payload) pulls nothing.
+    pull[~(np.abs(vals[edges.j, :dim]) <= MAX_ABS_PHYS).all(axis=1)] = 0.0
+    return x_i + row_sum(edges.i, pull, n_out)
 
 
 class _ConsensusRendezvous(LawBase):

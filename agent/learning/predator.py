@@ -52,7 +52,7 @@ from agent.learning.qlearning import (
     state_index,
 )
 from agent.learning.safe_places import safe_places
-from agent.protocol import RoundMsg, Values, register_round
+from agent.protocol import MAX_ABS_PHYS, RoundMsg, Values, register_round
 
 __all__ = ["AlertValues", "QValues", "MafMsg", "LearningMemory", "fresh_memory", "learned_memory", "agreement",
            "episode_summary", "reported_places", "speed_cap", "PREDATOR_LAWS", "ALERT", "Q", "MAF"]
@@ -219,8 +219,9 @@ class _PredatorAvoidance(LawBase):
         for e in range(len(x.edges.i)):
             i, j = int(x.edges.i[e]), int(x.edges.j[e])
             s_j, src_j = int(got[j, 0]), int(got[j, 1])
-            if not (NO_STAMP <= s_j <= x.tick and 0 <= src_j < cfg.n_agents):
-                continue  # a stamp from the future or a source outside the run: a bad payload, ignored
+            if not (NO_STAMP <= s_j <= x.tick and 0 <= src_j < cfg.n_agents
+                    and np.abs(got[j, 2:]).max(initial=0.0) <= MAX_ABS_PHYS):
+                continue  # a stamp from the future, a source outside the run, no positions: a bad payload
             if s_j > stamp[i] or (s_j == stamp[i] and s_j != NO_STAMP and src_j < source[i]):
                 stamp[i], source[i] = s_j, src_j
                 places[i] = got[j, 2:].reshape(lp.n_actions, dim)

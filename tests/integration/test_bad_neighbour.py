@@ -86,7 +86,7 @@ def test_nan_and_lying_neighbour_states_are_rejected_and_commands_stay_finite():
     for node in host.nodes:
         for r, v in node.drops.by_reason.get("state", {}).items():
             reasons[r] = reasons.get(r, 0) + v
-        assert node.drops.by_reason.get("cmd", {}).get("nonfinite_output", 0) == 0
+        assert node.drops.by_reason.get("cmd", {}).get("invalid_output", 0) == 0
         assert node.tick == sc.sim.steps - 1
     for want in ("nonfinite", "out_of_bounds", "wrong_dim", "future_tick", "spoofed_id"):
         assert reasons.get(want, 0) > 0, reasons

@@ -242,27 +242,29 @@ def test_a_node_tick_on_whatever_neighbours_sent_gives_a_finite_command(rig, sen
 
     rig.reset()
     for j, x, y, v in sent:
-        payload = msgspec.msgpack.encode(["State", fuzz.T + 1, j, [x, y], [v, 0.0], None])
+        payload = msgspec.msgpack.encode(["State", fuzz.T, j, [x, y], [v, 0.0], None])
         rig.host._dispatch(p.nbr_key(fuzz.RUN, (0, 0), j, "state"), payload, [rig.node])
-    assert asyncio.run(rig.probe())
-    cmd = decode("cmd", rig.tr.last[p.cmd_key(fuzz.RUN, fuzz.ME)], None)
-    assert cmd is not None and all(math.isfinite(a) for a in cmd.accel_mps2)
-    assert rig.node.drops.by_reason.get("cmd", {}).get("nonfinite_output", 0) == 0
+    kept = [m for (ch, t, _), box in rig.node._inbox.items() if ch == "state" for m in box.values()]
+    assert all(p._scan(m) is None for m in kept)                 # no NaN, inf or 1e300 got in
+    assert asyncio.run(rig.probe())                               # a real tick on them
+    cmd = decode("cmd", rig.tr.last[p.cmd_key(fuzz.RUN, fuzz.ME)], None, dim=DIM)
+    assert cmd is not None and cmd.tick == fuzz.T and all(abs(a) <= p.MAX_ABS_PHYS for a in cmd.accel_mps2)
     rig.reset()
 
 
 def test_fuzz_harness_small_run_has_no_crash_and_counts_every_payload():
-    reports = fuzz.run_fuzz(300, seed=1, channels=("state", "cf", "maf", "cmd", "mocap", "mavlink"),
+    reports = fuzz.run_fuzz(300, seed=1, channels=("state", "cf", "maf", "consensus", "cmd", "mocap", "mavlink"),
                             probe_every=100, log=None)
     for r in reports:
         assert r.crashes == 0, r.crash_examples
-        assert r.invariant_violations == 0 and r.nonfinite_commands == 0
+        assert r.invariant_violations == 0 and r.invalid_sent == 0
         assert r.accepted > 0 and r.rejected
         counted = r.accepted + r.ignored + sum(r.rejected.values())
         if r.channel != "mavlink":  # a datagram may be refused and also delay the next valid one
             assert counted >= r.payloads
     state = next(r for r in reports if r.channel == "state")
     assert {"undecodable", "future_tick", "spoofed_id"} <= set(state.rejected) and state.probes == 3
+    assert next(r for r in reports if r.channel == "maf").probes == 3    # MAF rounds consumed by the law
 
 
 # --------------------------------------------------------------------------- bridges' inputs
