@@ -58,7 +58,8 @@ class MocapBridge:
 
     def summary(self) -> dict:
         out = {"type": self.cfg.type, "host": self.cfg.host, "run": self.run, "dt_s": self.cfg.dt_s,
-               "reader_undecodable": self.source.undecodable, **self.core.summary()}
+               "reader_undecodable": self.source.undecodable, "reader_malformed": self.source.malformed,
+               "reader_restarts": self.source.restarted, **self.core.summary()}
         return out
 
     def _mapped_seen(self) -> bool:

@@ -7,7 +7,8 @@ nor asyncio can put a deadline on it. The child connects and streams; the bridge
 time, stops streaming, or the bridge stops.
 
 Wire format child -> parent on the child's stdout: frames of a little-endian ``uint32`` length
-then a msgpack array: ``["ready"]`` (started, about to connect), ``["connected"]``, ``["error", message]`` or ``["frame", t_s, bodies]``
+then a msgpack array: ``["ready"]`` (started, about to connect), ``["connected"]``, ``["error", message]``,
+``["malformed", message]`` (the backend's parser threw on a packet: skipped, the reader reads on) or ``["frame", t_s, bodies]``
 with ``t_s`` the wall time [Unix s] at which ``waitForNextFrame`` returned and ``bodies`` a list
 of ``[name, x, y, z, qw, qx, qy, qz]``. The backends' own console output (libmotioncapture
 prints to stdout) is sent to /dev/null so it cannot corrupt that stream.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import os
 import signal
 import struct
@@ -27,7 +29,9 @@ import time
 
 import msgspec
 
-__all__ = ["MocapSource", "SourceError", "main", "parse_frame"]
+__all__ = ["MocapSource", "SourceError", "ReaderDied", "RESTARTS_PER_MINUTE", "main", "parse_frame"]
+
+log = logging.getLogger("swarm.bridge.mocap")
 
 _HEAD = struct.Struct("<I")
 _MAX_MESSAGE = 16 * 1024 * 1024
@@ -35,6 +39,16 @@ _MAX_MESSAGE = 16 * 1024 * 1024
 
 class SourceError(RuntimeError):
     """The mocap system cannot be used (unreachable, refused, stopped streaming); one line."""
+
+
+class ReaderDied(SourceError):
+    """The reader child ended while streaming (e.g. the backend's parser crashed on a packet)."""
+
+
+RESTARTS_PER_MINUTE = 5
+"""A reader that dies while streaming is restarted, at most this often per minute; then the
+bridge stops with `ReaderDied` (libmotioncapture's NatNet parser segfaults on some malformed
+packets: one bad UDP datagram must not end the bridge)."""
 
 
 # --------------------------------------------------------------------------- child side
@@ -80,7 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     send(["connected"])
     try:
         while True:
-            mc.waitForNextFrame()
+            try:
+                mc.waitForNextFrame()
+            except (BrokenPipeError, OSError):
+                raise
+            except Exception as exc:  # a parser that throws on a malformed packet (NatNet: std::length_error)
+                send(["malformed", f"{type(exc).__name__}: {exc}"[:200]])
+                continue
             t = time.time()
             bodies = []
             for name, rb in mc.rigidBodies.items():
@@ -109,6 +129,14 @@ class MocapSource:
         self.kind, self.options, self.what = kind, dict(options), what
         self.proc: asyncio.subprocess.Process | None = None
         self.undecodable = 0
+        self.malformed = 0
+        """Packets the backend's own parser threw on (the reader skips them and reads on)."""
+        self.last_malformed = ""
+        self.restarts: list[float] = []
+        """Monotonic times of the restarts within the last minute."""
+        self.restarted = 0
+        """Readers that died while streaming and were restarted, in all."""
+        self._connect_timeout_s = 10.0
         self._dec = msgspec.msgpack.Decoder()
 
     async def _message(self) -> list:
@@ -121,7 +149,7 @@ class MocapSource:
             return self._dec.decode(await self.proc.stdout.readexactly(n))
         except asyncio.IncompleteReadError:
             code = await self.proc.wait()
-            raise SourceError(f"mocap reader for {self.what} ended (exit code {code})") from None
+            raise ReaderDied(f"mocap reader for {self.what} ended (exit code {code})") from None
         except msgspec.DecodeError:
             self.undecodable += 1
             return []
@@ -131,6 +159,7 @@ class MocapSource:
 
         ``timeout_s`` runs from the moment the child is about to connect; starting Python and
         importing the library has its own, generous ``startup_s`` (a busy machine is slow)."""
+        self._connect_timeout_s = timeout_s
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "bridges.mocap_source", self.kind, json.dumps(self.options),
@@ -165,8 +194,22 @@ class MocapSource:
                     msg = await self._message()
             except TimeoutError:
                 raise SourceError(f"the {self.what} sent no frame for {timeout_s:g} s") from None
+            except ReaderDied as exc:
+                now = time.monotonic()
+                self.restarts = [t for t in self.restarts if now - t < 60.0]
+                if len(self.restarts) >= RESTARTS_PER_MINUTE:
+                    raise ReaderDied(f"{exc}, the {len(self.restarts) + 1}th time within a minute; giving up") from None
+                self.restarts.append(now)
+                self.restarted += 1
+                log.warning("%s; restarting it (%d within a minute)", exc, len(self.restarts))
+                await self.start(self._connect_timeout_s)
+                continue
             if (frame := parse_frame(msg)) is not None:
                 return frame
+            if isinstance(msg, list) and len(msg) == 2 and msg[0] == "malformed":
+                self.malformed += 1
+                self.last_malformed = str(msg[1])
+                continue
             self.undecodable += 1
 
     async def close(self) -> None:
