@@ -325,11 +325,6 @@ def _scan(value: Any, phys: bool = False) -> str | None:
     return None  # str, None
 
 
-def _all_finite(value: Any) -> bool:
-    """True if no float anywhere inside `value` (Struct, list, dict, scalar) is NaN or inf."""
-    return _scan(value) != "nonfinite"
-
-
 def _dims_ok(value: Any, dim: int) -> bool:
     """Every vector field (`_VECTOR_FIELDS`) inside `value` has ``dim`` components; in `Truth`
     one row per id, ``2 dim`` per target row and ``2 dim`` (or none) per predator row."""

@@ -28,7 +28,6 @@ bridge's decode), bridge_status (the vehicles engine's decode), mocap (the reade
 from __future__ import annotations
 
 import asyncio
-import math
 import random
 import time
 from collections import Counter
