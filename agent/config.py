@@ -304,8 +304,46 @@ def _msgspec_key(err: str) -> str:
     return err
 
 
-def convert_strict(data: dict[str, Any], typ: type) -> Any:
-    """``msgspec.convert(data, typ, strict=True)``; errors become one-line ConfigErrors naming the key."""
+def _known_keys(typ: type, path: list[str]) -> list[str]:
+    """The field names of the table at ``path`` (list indices skipped) in struct ``typ``; [] if unknown."""
+    import msgspec.inspect as mi
+
+    t: Any = mi.type_info(typ)
+    for part in path:
+        while isinstance(t, (mi.UnionType, mi.ListType)):
+            t = next((u for u in t.types if not isinstance(u, mi.NoneType)), None) if isinstance(t, mi.UnionType) \
+                else t.item_type
+        if part.isdigit() or part.startswith("["):
+            continue
+        if not isinstance(t, mi.StructType):
+            return []
+        t = next((f.type for f in t.fields if f.name == part), None)
+    while isinstance(t, (mi.UnionType, mi.ListType)):
+        t = next((u for u in t.types if not isinstance(u, mi.NoneType)), None) if isinstance(t, mi.UnionType) \
+            else t.item_type
+    return [f.name for f in t.fields] if isinstance(t, mi.StructType) else []
+
+
+def override_keys(overrides: list[str]) -> list[str]:
+    """The keys of ``--set KEY=VALUE`` assignments, as typed."""
+    return [o.split("=", 1)[0].strip() for o in overrides]
+
+
+def unknown_key_message(key: str, known: list[str], typed: list[str] = ()) -> str:
+    """'KEY: unknown key; did you mean X?', naming the key as typed (``--set a.bb.c``: 'a.bb.c', not 'a.bb')."""
+    import difflib
+
+    head, _, last = key.rpartition(".")
+    full = next((t for t in typed if t == key or t.startswith(key + ".")), key)
+    close = difflib.get_close_matches(last, known, n=1, cutoff=0.6)
+    hint = f"; did you mean {head + '.' if head else ''}{close[0]}?" if close else ""
+    where = "" if full == key else f" ({key} is not a key here)"
+    return f"{full}: unknown key{where}{hint}"
+
+
+def convert_strict(data: dict[str, Any], typ: type, typed: list[str] = ()) -> Any:
+    """``msgspec.convert(data, typ, strict=True)``; errors become one-line ConfigErrors naming the key
+    (the key as ``typed`` in a ``--set``, when one of them caused it) and the closest known key."""
     try:
         return msgspec.convert(data, typ, strict=True)
     except msgspec.ValidationError as exc:
@@ -314,8 +352,9 @@ def convert_strict(data: dict[str, Any], typ: type) -> Any:
             field_name = msg.split("`")[1]
             where = _msgspec_key(msg).split(":")[0]
             path = where if where.startswith("Object") else f"{where}.{field_name}"
-            raise ConfigError(f"{path.replace('Object contains unknown field `' + field_name + '`', field_name)}: "
-                              "unknown key") from None
+            path = path.replace("Object contains unknown field `" + field_name + "`", field_name)
+            parts = [p for p in path.replace("[", ".").replace("]", "").split(".") if p]
+            raise ConfigError(unknown_key_message(path, _known_keys(typ, parts[:-1]), typed)) from None
         raise ConfigError(_msgspec_key(msg)) from None
 
 
@@ -333,7 +372,8 @@ def toml_with_overrides(text: str, overrides: list[str], source: str) -> dict[st
 
 def parse_agent_config(text: str, overrides: list[str] = (), source: str = "agent config") -> AgentConfig:
     """An AgentConfig from TOML text, after ``--set`` style overrides."""
-    return convert_strict(toml_with_overrides(text, list(overrides), source), AgentConfig)
+    return convert_strict(toml_with_overrides(text, list(overrides), source), AgentConfig,
+                          override_keys(overrides))
 
 
 def load_agent_config(path: str | Path, overrides: list[str] = ()) -> AgentConfig:

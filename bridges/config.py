@@ -34,7 +34,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from agent.config import ConfigError, convert_strict, toml_with_overrides
+from agent.config import ConfigError, convert_strict, override_keys, toml_with_overrides
 
 from bridges.frames import Frame
 from bridges.safety import Limits
@@ -163,7 +163,8 @@ class BridgeConfig(_S):
 
 
 def parse_bridge_config(text: str, overrides: list[str] = (), source: str = "bridge config") -> BridgeConfig:
-    return convert_strict(toml_with_overrides(text, list(overrides), source), BridgeConfig)
+    return convert_strict(toml_with_overrides(text, list(overrides), source), BridgeConfig,
+                          override_keys(overrides))
 
 
 def load_bridge_config(path: str | Path | None, overrides: list[str] = ()) -> BridgeConfig:

@@ -22,6 +22,8 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+
+from world.words import seconds
 from typing import Callable
 
 __all__ = ["chromium_path", "capture", "BrowserError", "CHROMIUM_FLAGS"]
@@ -68,7 +70,7 @@ class _Pipe:
                     if "error" in reply:
                         raise BrowserError(f"{method}: {reply['error']}")
                     return reply.get("result", {})
-        raise BrowserError(f"{method}: no reply within {timeout_s:.0f} s")
+        raise BrowserError(f"{method}: no reply within {seconds(timeout_s)}")
 
     def _read(self):
         while b"\0" not in self._buf:

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
+from world.words import seconds as fmt_s
 
 __all__ = ["main"]
 
@@ -71,7 +72,7 @@ def _linger(dash, seconds: float) -> None:
             print(f"swarm: the viewer keeps serving at {dash.viewer.web_url} ; press Enter to stop", file=sys.stderr)
             sys.stdin.readline()
         elif seconds > 0:
-            print(f"swarm: the viewer keeps serving for {seconds:.0f} s at {dash.viewer.web_url}", file=sys.stderr)
+            print(f"swarm: the viewer keeps serving for {fmt_s(seconds)} at {dash.viewer.web_url}", file=sys.stderr)
             time.sleep(seconds)
     except KeyboardInterrupt:
         pass
@@ -140,7 +141,7 @@ def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: P
           ", ".join(f"{k}={s[k]['mean']:.3g}+-{s[k]['std']:.2g}" for k in show))
     for g in doc["groups"]:
         tt, tf = g["tracking_time_s"], g["formation_time_s"]
-        print(f"  group {g['id']}: t_T mean {tt['mean']} ({tt['missing']} never), t_F mean {tf['mean']} "
+        print(f"  group {g['id'] + 1}: t_T mean {tt['mean']} ({tt['missing']} never), t_F mean {tf['mean']} "
               f"({tf['missing']} never), D_tt mean {g['travel_distance']['mean']}")
     print(f"results in {out}/ (metrics.json with mean and spread, run-*/)")
     return 0
@@ -156,7 +157,15 @@ def _print_summary(doc: dict, out: Path) -> None:
             "collisions", "min_inter_agent_distance", "past_gap_obstacle_mean")
     line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
     print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
-    print(f"results in {out}/ (metrics.json, timeseries.csv, recording.rrd, plots/)")
+    print(results_line(out))
+
+
+def results_line(out: Path) -> str:
+    """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
+    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
+    if (out / "plots").is_dir() and any((out / "plots").iterdir()):
+        names.append("plots/")
+    return f"results in {out}/ ({', '.join(names)})"
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -256,7 +265,7 @@ def _learn(args: argparse.Namespace) -> int:
     print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
           f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
           f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
-    print(f"results in {out}/ (episodes.csv, metrics.json, q/, plots/)")
+    print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0
 
 
@@ -314,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
     demo.add_argument("--engine", choices=("batch", "processes"), default="processes")
     demo.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    demo.add_argument("--no-plots", action="store_true")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_dashboard_args(demo)
 
     dash = sub.add_parser("dashboard", help="watch a live deployment: subscribe to its truth and beliefs over Zenoh")
@@ -413,9 +424,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = _run(sc, args.engine, args.out, quiet=False, plots=True, args=args)
+            doc = _run(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args)
             _print_summary(doc, args.out)
-            print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
+            if not args.no_plots:
+                print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
         overrides = list(args.overrides)
         if args.agents_per_process is not None:

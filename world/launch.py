@@ -26,6 +26,7 @@ from world.process import StartupError, serve
 from world.router import Router
 from world.scenario import Scenario
 from world.to_agent import agent_config
+from world.words import packing
 
 __all__ = ["run_processes", "launch", "reap", "LaunchError", "free_port"]
 
@@ -102,8 +103,7 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         logs.mkdir(parents=True, exist_ok=True)
         try:
             groups = _groups(sc.swarm.n, per)
-            say(f"swarm: router on {endpoint}; starting {sc.swarm.n} agents in {len(groups)} processes "
-                f"({per} node actors each), run {run!r}")
+            say(f"swarm: router on {endpoint}; starting {packing(groups)}, run {run!r}")
             t0 = time.perf_counter()
             for ids in groups:
                 err = open(logs / f"agent-{ids[0]}.log", "wb")

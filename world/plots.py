@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
     from world.batch import RunResult
 
-__all__ = ["make_plots", "compare_plot", "snapshot_indices"]
+__all__ = ["make_plots", "compare_plot", "snapshot_indices", "snapshot_titles", "snapshots_figure", "group_label"]
 
 _DPI = 110
 
@@ -78,6 +78,19 @@ def _target_trails(result: "RunResult") -> list[np.ndarray]:
     return trails
 
 
+def _obstacle_panel(result: "RunResult") -> tuple[int, bool]:
+    """(recorded-step index of the third panel, whether any agent came within r' of an obstacle)."""
+    last = len(result.positions) - 1
+    sc = result.scenario
+    centers, radii = obstacle_arrays(sc)
+    r_prime = sc.control.r_prime_ratio * sc.r_m
+    if len(radii):
+        counts = np.array([int(np.sum(obstacle_clearance(q, centers, radii) <= r_prime)) for q in result.positions])
+        if counts.max() > 0:
+            return int(np.argmax(counts)), True
+    return last // 2, False
+
+
 def snapshot_indices(result: "RunResult") -> list[int]:
     """Recorded-step indices of the four Figure 2.6 panels: start, ~1/4, obstacle window, end.
 
@@ -89,16 +102,26 @@ def snapshot_indices(result: "RunResult") -> list[int]:
     if m == 0:
         return []
     last = m - 1
-    sc = result.scenario
-    centers, radii = obstacle_arrays(sc)
-    r_prime = sc.control.r_prime_ratio * sc.r_m
-    mid = last // 2
-    obst = mid
-    if len(radii):
-        counts = np.array([int(np.sum(obstacle_clearance(q, centers, radii) <= r_prime)) for q in result.positions])
-        if counts.max() > 0:
-            obst = int(np.argmax(counts))
-    return [0, round(last / 4), obst, last]
+    return [0, round(last / 4), _obstacle_panel(result)[0], last]
+
+
+def snapshot_titles(result: "RunResult") -> list[str]:
+    """The panels' names: the third says when no agent reached an obstacle (it is then the middle)."""
+    _, radii = obstacle_arrays(result.scenario)
+    if not len(radii):
+        third = "middle"
+    elif _obstacle_panel(result)[1]:
+        third = "obstacle window"
+    else:
+        third = "middle (no agent reached an obstacle)"
+    return ["initial", "forming", third, "final"]
+
+
+def group_label(g: int) -> str:
+    """A group as people read it: numbered from 1, like the targets (group 1 tracks target 1).
+    The files number from 0 (metrics.json ``groups[].id``, ``com_error_g<k>``): group_label(0) is
+    "group 1 (target 1)"."""
+    return f"group {g + 1} (target {g + 1})"
 
 
 def _scene_limits(result: "RunResult", centers: np.ndarray, radii: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -125,14 +148,17 @@ def _draw_obstacles(ax: "Axes", centers: np.ndarray, radii: np.ndarray) -> None:
 _GROUP_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 
 
-def _snapshots(result: "RunResult", path: Path) -> Path:
+def snapshots_figure(result: "RunResult") -> "plt.Figure":
+    """Figure 2.6's four panels; one legend (on the first panel) for everything any panel shows."""
     sc = result.scenario
     centers, radii = obstacle_arrays(sc)
     idx = snapshot_indices(result)
-    titles = ["initial", "forming", "obstacle window" if len(radii) else "middle", "final"]
+    titles = snapshot_titles(result)
     xlim, ylim = _scene_limits(result, centers, radii)
     trails = _target_trails(result)
     r = sc.r_m
+    shown = [result.groups[k] for k in idx if k < len(result.groups)]
+    multi = any(len(set(g.tolist())) > 1 for g in shown)  # then every panel names its groups
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)
     for ax, k, title in zip(axes, idx, titles):
         q = result.positions[k][:, :2]
@@ -146,7 +172,7 @@ def _snapshots(result: "RunResult", path: Path) -> Path:
         informed[list(result.extra.get("informed") or [])] = True
         for g in sorted(set(groups.tolist())):
             sel = (groups == g) & ~informed
-            label = "agents" if len(set(groups.tolist())) == 1 else f"group {g} (target {g + 1})"
+            label = group_label(g) if multi else "agents"
             ax.scatter(q[sel, 0], q[sel, 1], s=9, color=_GROUP_COLOURS[g % len(_GROUP_COLOURS)],
                        edgecolors="none", zorder=3, label=label)
         if informed.any():
@@ -164,8 +190,17 @@ def _snapshots(result: "RunResult", path: Path) -> Path:
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x [m]")
     axes[0].set_ylabel("y [m]")
-    axes[0].legend(loc="best", fontsize=7)
+    seen: dict[str, object] = {}  # every label of every panel once (a later panel may show more groups)
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    axes[0].legend(list(seen.values()), list(seen), loc="best", fontsize=7)
     fig.suptitle(f"{sc.name} ({sc.control.law}, n = {sc.swarm.n}): snapshots")
+    return fig
+
+
+def _snapshots(result: "RunResult", path: Path) -> Path:
+    fig = snapshots_figure(result)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
     return path

@@ -24,6 +24,7 @@ from world.batch import RunResult, make_recorder, record, target_paths
 from world.observe import Sensors, target_truth
 from world.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
+from world.words import seconds
 
 __all__ = ["WorldServer", "serve", "serve_world", "main", "HandshakeError"]
 
@@ -157,7 +158,7 @@ class WorldServer:
                 check()
             if self.clock() > deadline:
                 missing = sorted(set(self._known) - self.alive)
-                raise StartupError(f"{len(missing)} of {self.n} agents did not come up within {timeout_s:.0f} s: "
+                raise StartupError(f"{len(missing)} of {self.n} agents did not come up within {seconds(timeout_s)}: "
                                    f"{missing[:20]}{' ...' if len(missing) > 20 else ''}")
             await self._wait(lambda: len(self.alive) >= self.n, 0.5)
 
@@ -378,6 +379,17 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
         return res
 
 
+def _recording(sc: Scenario, out: str | None):
+    """swarm-world --out: the run's Rerun recording in OUT/recording.rrd (file only, no viewer)."""
+    if not out:
+        return None
+    from pathlib import Path
+
+    from world.dashboard import open_dashboard
+
+    return open_dashboard(sc, Path(out) / "recording.rrd")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--mavlink" in argv:  # the scenario's agents as simulated MAVLink vehicles (world/vehicles.py)
@@ -392,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     ap.add_argument("--run", default="default")
-    ap.add_argument("--out", default=None, help="write metrics.json, timeseries.csv, plots/ here")
+    ap.add_argument("--out", default=None, help="write metrics.json, timeseries.csv, recording.rrd, plots/ here")
     ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
     ap.add_argument("--tls", metavar="DIR", default=None,
                     help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
@@ -416,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
         every = max(1, sc.sim.steps // 20)
         progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
                                                                flush=True)) if args.progress else None
-        res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig))
+        dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
+        res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig, observers=dash and [dash]))
     except StartupError as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 1
@@ -430,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from world.output import write_outputs
 
+        dash.close()
         write_outputs(res, Path(args.out))
         print(f"swarm-world: results in {args.out}", file=sys.stderr)
     return 0

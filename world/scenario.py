@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict, toml_with_overrides
+from agent.config import ConfigError, LawConfig, PartitionSpec, convert_strict, override_keys, toml_with_overrides
 from agent.config import SchedulePhase as Phase
 from agent.config import apply_override as _apply_override
 from agent.core.radio import LinkLoss, RadioPartition, delay_problem, partition_problem
@@ -456,12 +456,13 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
     except ConfigError as exc:
         raise ScenarioError(str(exc)) from None
     if "noise" in data:
-        raise ScenarioError("noise: unknown key (noise.sigma and noise.bound are aliases of `swarm sweep --grid` "
+        typed = next((k for k in override_keys(overrides) if k.split(".")[0] == "noise"), "noise")
+        raise ScenarioError(f"{typed}: unknown key (noise.sigma and noise.bound are aliases of `swarm sweep --grid` "
                             "only; in a scenario set the sensing.noise_* keys)")
     if seed is not None:
         data["seed"] = seed
     try:
-        sc = convert_strict(data, Scenario)
+        sc = convert_strict(data, Scenario, override_keys(overrides))
     except ConfigError as exc:
         raise ScenarioError(str(exc)) from None
     _validate(sc)

@@ -32,7 +32,7 @@ import numpy as np
 
 from world.scenario import ScenarioError, load_scenario
 
-__all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "ALIASES", "METRICS"]
+__all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "heatmap_figure", "heatmap_scale", "ALIASES", "METRICS"]
 
 ALIASES: dict[str, tuple[str, ...]] = {
     "noise.sigma": ("sensing.noise_model='gaussian'", "sensing.noise_pos_sigma_m", "sensing.noise_vel_sigma_mps",
@@ -71,6 +71,13 @@ def parse_grid(items: list[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
             raise ScenarioError(f"--grid {key}: no values")
         out.append((key.strip(), values))
     keys = [k for k, _ in out]
+    for key in keys:
+        if key.split(".")[0] == "noise" and key not in ALIASES:
+            import difflib
+
+            close = difflib.get_close_matches(key, list(ALIASES), n=1, cutoff=0.6)
+            raise ScenarioError(f"--grid {key}: unknown key{'; did you mean ' + close[0] + '?' if close else ''} "
+                                f"(the sweep aliases are {' and '.join(ALIASES)})")
     if len(set(keys)) != len(keys):
         raise ScenarioError("--grid: a key is given twice")
     return tuple(out)
@@ -152,7 +159,41 @@ def _write_tables(out: Path, spec: SweepSpec, results: list[dict], rows: list[di
     (out / "table.md").write_text("\n".join(lines) + "\n")
 
 
-def _heatmaps(out: Path, spec: SweepSpec, rows: list[dict]) -> list[Path]:
+TINY_SPREAD = 0.05
+"""A heatmap whose cells differ by less than this share of the largest |value| gets a colour
+scale from 0 (so the colours are nearly equal, as the values are) and says so in its title."""
+
+
+def heatmap_scale(metric: str, grid: np.ndarray) -> tuple[float | None, float | None, str]:
+    """Colour limits (None: matplotlib's own) and a note for the title.
+
+    ``connected_fraction`` is always 0..1. Otherwise, when the spread is tiny (below
+    ``TINY_SPREAD`` of the largest |value|), the scale starts at 0 instead of stretching a
+    0.2 m spread over the whole colour map, and the note gives the spread."""
+    if metric == "connected_fraction":
+        return 0.0, 1.0, ""
+    ok = grid[np.isfinite(grid)]
+    if ok.size < 2:
+        return None, None, ""
+    lo, hi = float(ok.min()), float(ok.max())
+    top = float(np.abs(ok).max())
+    if top > 0 and hi - lo < TINY_SPREAD * top:
+        unit = " m" if metric.startswith("com_error") else ""
+        return min(0.0, lo), max(0.0, hi), f"all cells within {hi - lo:.3g}{unit} ({100 * (hi - lo) / top:.2g} %)"
+    return None, None, ""
+
+
+def _cell_text(v: float, grid: np.ndarray) -> str:
+    """The value with enough digits that cells that differ read differently."""
+    ok = grid[np.isfinite(grid)]
+    if not np.isfinite(v) or ok.size < 2 or ok.max() == ok.min():
+        return _fmt(float(v))
+    digits = max(3, int(math.ceil(math.log10(max(abs(ok).max(), 1e-12) / (ok.max() - ok.min())))) + 2)
+    return f"{v:.{min(digits, 8)}g}"
+
+
+def heatmap_figure(spec: SweepSpec, rows: list[dict], law: str):
+    """One law's heatmaps (a matplotlib Figure): rows = all grid keys but the last, columns = the last."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -162,30 +203,38 @@ def _heatmaps(out: Path, spec: SweepSpec, rows: list[dict]) -> list[Path]:
     col_key, col_vals = spec.grid[-1]
     row_keys = keys[:-1]
     row_points = list(itertools.product(*(v for _, v in spec.grid[:-1])))
+    fig, axes = plt.subplots(1, len(HEATMAPS), figsize=(5.2 * len(HEATMAPS), 1.4 + 0.6 * max(2, len(row_points))))
+    for ax, (metric, label, cmap) in zip(np.atleast_1d(axes), HEATMAPS):
+        grid = np.full((len(row_points), len(col_vals)), np.nan)
+        for a, rp in enumerate(row_points):
+            for b, cv in enumerate(col_vals):
+                want = {**dict(zip(row_keys, rp)), col_key: cv}
+                hit = [r for r in rows if r["law"] == law and all(r[k] == v for k, v in want.items())]
+                grid[a, b] = hit[0][metric] if hit else np.nan
+        vmin, vmax, note = heatmap_scale(metric, grid)
+        im = ax.imshow(grid, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
+        for (a, b), v in np.ndenumerate(grid):
+            rgb = im.cmap(im.norm(v))[:3] if np.isfinite(v) else (1.0, 1.0, 1.0)
+            dark = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2] < 0.5
+            ax.text(b, a, _cell_text(float(v), grid), ha="center", va="center", fontsize=8,
+                    color="white" if dark else "black")
+        ax.set_xticks(range(len(col_vals)), col_vals)
+        ax.set_xlabel(col_key)
+        ax.set_yticks(range(len(row_points)), [", ".join(p) if p else "" for p in row_points])
+        ax.set_ylabel(", ".join(row_keys))
+        ax.set_title(f"{label}\n{note}" if note else label, fontsize=10)
+        fig.colorbar(im, ax=ax)
+    fig.suptitle(f"{spec.scenario}: {law} ({spec.repeat} repeat(s))")
+    fig.tight_layout()
+    return fig
+
+
+def _heatmaps(out: Path, spec: SweepSpec, rows: list[dict]) -> list[Path]:
+    import matplotlib.pyplot as plt
+
     paths = []
     for law in spec.laws:
-        fig, axes = plt.subplots(1, len(HEATMAPS), figsize=(5.2 * len(HEATMAPS), 1.2 + 0.6 * max(2, len(row_points))))
-        for ax, (metric, label, cmap) in zip(np.atleast_1d(axes), HEATMAPS):
-            grid = np.full((len(row_points), len(col_vals)), np.nan)
-            for a, rp in enumerate(row_points):
-                for b, cv in enumerate(col_vals):
-                    want = {**dict(zip(row_keys, rp)), col_key: cv}
-                    hit = [r for r in rows if r["law"] == law and all(r[k] == v for k, v in want.items())]
-                    grid[a, b] = hit[0][metric] if hit else np.nan
-            kw = {"vmin": 0.0, "vmax": 1.0} if metric == "connected_fraction" else {}
-            im = ax.imshow(grid, cmap=cmap, aspect="auto", **kw)
-            for (a, b), v in np.ndenumerate(grid):
-                rgb = im.cmap(im.norm(v))[:3] if np.isfinite(v) else (1.0, 1.0, 1.0)
-                dark = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2] < 0.5
-                ax.text(b, a, _fmt(float(v)), ha="center", va="center", fontsize=8, color="white" if dark else "black")
-            ax.set_xticks(range(len(col_vals)), col_vals)
-            ax.set_xlabel(col_key)
-            ax.set_yticks(range(len(row_points)), [", ".join(p) if p else "" for p in row_points])
-            ax.set_ylabel(", ".join(row_keys))
-            ax.set_title(label)
-            fig.colorbar(im, ax=ax)
-        fig.suptitle(f"{spec.scenario}: {law} ({spec.repeat} repeat(s))")
-        fig.tight_layout()
+        fig = heatmap_figure(spec, rows, law)
         path = out / f"heatmap_{law}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

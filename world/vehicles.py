@@ -43,6 +43,7 @@ from world.batch import RunResult, make_recorder, record, target_paths
 from world.mavsim import Fleet, VehicleLimits
 from world.physics import initial_state
 from world.scenario import Scenario
+from world.words import seconds
 
 __all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles", "main"]
 
@@ -178,7 +179,7 @@ class VehicleWorld:
         if not await self._wait(ready, self.opts.startup_timeout_s, check):
             states = {i: (self.status[i].state if i in self.status else "silent") for i in range(n)}
             raise RuntimeError(f"vehicles engine: not every bridge had its vehicle airborne within "
-                               f"{self.opts.startup_timeout_s:.0f} s: {states}")
+                               f"{seconds(self.opts.startup_timeout_s)}: {states}")
         paths = target_paths(sc)
         res = RunResult(scenario=sc, engine="vehicles", wall_s=0.0, recorder=make_recorder(sc),
                         observers=self.observers)

@@ -26,6 +26,8 @@ import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
+from world.words import seconds
+
 __all__ = ["ServedViewer", "serve_viewer", "spawn_native", "has_display", "free_port", "rerun_cli", "ViewerError"]
 
 LOOPBACK = "127.0.0.1"
@@ -82,7 +84,7 @@ def _wait_listening(ports: list[int], proc: subprocess.Popen, log: Path, timeout
                               f"{log.read_text(errors='replace')[-1500:]}")
         if time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL)
-            raise ViewerError(f"rerun viewer did not listen on {pending} within {timeout_s:.0f} s")
+            raise ViewerError(f"rerun viewer did not listen on {pending} within {seconds(timeout_s)}")
         port = pending[0]
         try:
             with socket.create_connection((LOOPBACK, port), timeout=0.5):

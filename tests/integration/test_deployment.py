@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from tests.conftest import free_port
+from world.viewer import rerun_cli
 
 pytestmark = pytest.mark.integration
 
@@ -53,6 +54,10 @@ def test_router_world_and_single_node_agents(tmp_path):
         assert doc["engine"] == "processes" and doc["agents"] == 3
         assert doc["messages"]["sent"]["state"] == 3 * 40
         assert doc["stats_from_agents"] == 3
+        rrd = tmp_path / "out" / "recording.rrd"  # swarm-world --out writes one, as every run does
+        check = subprocess.run([*rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+        assert check.returncode == 0, check.stdout + check.stderr
+        assert rrd.stat().st_size > 1000
     finally:
         for p in procs:
             if p.poll() is None:

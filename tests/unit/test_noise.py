@@ -155,7 +155,7 @@ def test_noise_aliases_are_sweep_only():
     from world.scenario import ScenarioError, load_scenario
     from world.sweep import SweepSpec, expand, parse_grid
 
-    with pytest.raises(ScenarioError, match=r"^noise: unknown key \(noise.sigma and noise.bound are aliases"):
+    with pytest.raises(ScenarioError, match=r"^noise\.sigma: unknown key \(noise.sigma and noise.bound are aliases"):
         load_scenario("ch4_sine", ["noise.sigma=1"])
     runs = expand(SweepSpec("ch4_sine", parse_grid(["noise.sigma=2", "noise.bound=0.5"]), ("no_com",)))
     sc = load_scenario("ch4_sine", runs[0]["overrides"])

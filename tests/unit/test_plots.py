@@ -74,3 +74,43 @@ def test_snapshots_of_120_agents_are_drawn(tmp_path: Path) -> None:
     res = run_batch(sc)
     paths = make_plots(res, tmp_path / "plots")
     assert paths and all(_distinct_colours(_check_png(p)) > 3 for p in paths if p.suffix == ".png")
+
+
+def _legend_texts(ax) -> list[str]:
+    leg = ax.get_legend()
+    return [t.get_text() for t in leg.get_texts()] if leg is not None else []
+
+
+def test_snapshot_legend_names_every_group_any_panel_shows_numbered_from_one(tiny: RunResult) -> None:
+    """Groups appear after the first panel: the one legend still names both, from 1 (group_label)."""
+    import dataclasses
+
+    import matplotlib.pyplot as plt
+
+    from world.plots import group_label, snapshots_figure
+
+    n = tiny.positions[0].shape[0]
+    split = np.r_[np.zeros(n // 2, int), np.ones(n - n // 2, int)]
+    groups = [np.zeros(n, int)] + [split] * (len(tiny.positions) - 1)
+    fig = snapshots_figure(dataclasses.replace(tiny, groups=groups))
+    texts = _legend_texts(fig.axes[0])
+    plt.close(fig)
+    assert "group 1 (target 1)" in texts and "group 2 (target 2)" in texts
+    assert "agents" not in texts and "group 0 (target 1)" not in texts
+    assert group_label(0) == "group 1 (target 1)"
+
+
+def test_snapshot_titled_obstacle_window_only_when_an_agent_reached_an_obstacle(tiny: RunResult) -> None:
+    import matplotlib.pyplot as plt
+
+    from world.plots import snapshot_titles, snapshots_figure
+
+    # the tiny ch2_sine run stops (0.2 s) long before the swarm reaches the gap
+    assert snapshot_titles(tiny)[2] == "middle (no agent reached an obstacle)"
+    fig = snapshots_figure(tiny)
+    assert fig.axes[2].get_title().startswith("middle (no agent reached an obstacle), t = ")
+    plt.close(fig)
+    reach = run_batch(load_scenario("demo", ["sim.steps=1000", "sim.record_every=50"]))  # the gap at 1.6 s
+    assert snapshot_titles(reach)[2] == "obstacle window"
+    free = run_batch(load_scenario("ch2_free_space", ["swarm.n=6", "sim.steps=20", "sim.record_every=10"]))
+    assert snapshot_titles(free)[2] == "middle"

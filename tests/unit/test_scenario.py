@@ -148,7 +148,7 @@ def test_cli_bad_key_is_one_line_on_stderr(capsys, tmp_path):
     rc = main(["run", "ch2_sine", "--set", "swarm.nn=3", "--out", str(tmp_path / "x"), "--quiet"])
     out, err = capsys.readouterr()
     assert rc == 2
-    assert err.strip() == "swarm: error: swarm.nn: unknown key"
+    assert err.strip() == "swarm: error: swarm.nn: unknown key; did you mean swarm.n?"
     assert "Traceback" not in err and out == ""
     assert not (tmp_path / "x").exists()
 
