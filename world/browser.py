@@ -22,9 +22,9 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 from world.words import seconds
-from typing import Callable
 
 __all__ = ["chromium_path", "capture", "BrowserError", "CHROMIUM_FLAGS"]
 

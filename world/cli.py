@@ -45,6 +45,8 @@ def _add_dashboard_args(p: argparse.ArgumentParser, default_serve: bool = False)
                    help="bind the viewer's servers to all interfaces (0.0.0.0): reachable from other hosts")
     g.add_argument("--web-port", type=int, default=0, help="web viewer HTTP port (default: a free one)")
     g.add_argument("--grpc-port", type=int, default=0, help="Rerun gRPC port (default: a free one)")
+    g.add_argument("--dashboard-hz", type=float, default=None, metavar="HZ",
+                   help="scene frames per second sent to the viewer (default 2; recording.rrd keeps every frame)")
     g.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
                    help="keep serving S seconds after the run (default 0; on a terminal: until Enter)")
 
@@ -58,8 +60,11 @@ def _open_dashboard(sc: Scenario, rrd: Path, args: argparse.Namespace, serve_def
     elif serve_default or getattr(args, "dashboard", False):
         serve = "web"
     bind = "0.0.0.0" if getattr(args, "dashboard_expose", False) else "127.0.0.1"
+    hz = getattr(args, "dashboard_hz", None)
+    if hz is not None and not hz > 0:
+        raise ScenarioError("--dashboard-hz: must be > 0")
     return open_dashboard(sc, rrd, serve=serve, bind=bind, web_port=getattr(args, "web_port", 0),
-                          grpc_port=getattr(args, "grpc_port", 0))
+                          grpc_port=getattr(args, "grpc_port", 0), **({"live_hz": hz} if hz else {}))
 
 
 def _linger(dash, seconds: float) -> None:

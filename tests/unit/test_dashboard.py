@@ -133,3 +133,87 @@ def test_mapping_runs_show_the_built_map_and_its_confidence_under_the_agents(tmp
     assert np.isfinite(layers["map"]).sum() > 0
     text = _rrd_entities(rrd)
     assert "swarm/map/map" in text and "swarm/map/confidence" in text
+
+
+def test_other_metrics_charts_never_put_two_units_on_one_axis():
+    from world.dashboard import MAIN_SERIES, metric_unit, other_metric_charts
+
+    cols = ["step", "t", "com_error", "connectivity", "velocity_mismatch", "min_distance", "min_obstacle_clearance",
+            "deviation_energy", "near_obstacle", "past_gap", "target_past_gap", "neighbours_mean", "rms_radius",
+            "com_error_g1", "size_g1", "d_alpha_mean", "agreement"]
+    charts = other_metric_charts(cols)
+    shown = [c for _, cs in charts for c in cs]
+    assert sorted(shown) == sorted(set(cols) - set(MAIN_SERIES) - {"step", "t"})  # every column once
+    for name, cs in charts:
+        assert len({metric_unit(c) for c in cs}) == 1, (name, cs)
+        if metric_unit(cs[0]) is None:  # unknown unit: a chart of its own, named by the column
+            assert cs == [name]
+        else:
+            assert name == f"other metrics [{metric_unit(cs[0])}]"
+    assert dict(charts)["other metrics [m]"] == ["min_distance", "min_obstacle_clearance", "rms_radius", "com_error_g1"]
+    assert dict(charts)["other metrics [m²]"] == ["deviation_energy"]
+    assert dict(charts)["other metrics [agents]"] == ["past_gap", "neighbours_mean", "size_g1"]
+
+
+class _FakeRec:
+    """Counts what a logger sends (a RecordingStream's log / send_columns / send_blueprint)."""
+
+    def __init__(self):
+        self.logged, self.columns, self.blueprints = [], {}, 0
+
+    def log(self, path, *a, **k):
+        self.logged.append(path)
+
+    def send_columns(self, path, indexes, columns):
+        self.columns.setdefault(path, 0)
+        self.columns[path] += 1
+
+    def send_blueprint(self, *a, **k):
+        self.blueprints += 1
+
+    def set_time(self, *a, **k):
+        pass
+
+
+def test_live_feed_sends_at_most_hz_scenes_per_second_and_every_metrics_row():
+    """100 frames in 10 s of (fake) wall time at 2 Hz: 20 scenes, the last frame among them, and all
+    100 rows of each metric in a few column calls; the file logger meanwhile logs all 100 frames."""
+    from world.dashboard import LiveFeed
+
+    sc = load_scenario("ch2_sine", ["swarm.n=5"])
+    now = [0.0]
+    live_rec, file_rec = _FakeRec(), _FakeRec()
+    live = LiveFeed(DashboardLogger(sc, live_rec), hz=2.0, clock=lambda: now[0], metrics_every_s=1.0)
+    file_log = DashboardLogger(sc, file_rec)
+    q = np.random.default_rng(0).uniform(0, 10, (5, 2))
+    for k in range(100):
+        now[0] = 0.1 * k
+        f = Frame(10 * k, 0.02 * k, q + k, np.zeros_like(q), [(np.array([k, 0.0]), np.zeros(2))],
+                  {"step": 10 * k, "t": 0.02 * k, "com_error": 1.0 + k, "connectivity": 1.0, "min_distance": 2.0})
+        live.frame(f)
+        file_log.log_frame(f)
+    live.send()  # the end of the run: the newest frame and the rest of the rows
+    assert live.offered == 100 and 20 <= live.sent <= 21
+    assert live_rec.logged.count("swarm/agents") == live.sent
+    assert file_rec.logged.count("swarm/agents") == 100 and file_log.frames == 100
+    assert live.logger._trails[0][-1] == [99.0, 0.0] and len(live.logger._trails[0]) == 100  # trail from every frame
+    assert 10 <= live_rec.columns["metrics/com_error"] <= 12  # one call per second, each holding all rows since
+    assert file_rec.columns["metrics/com_error"] == 100
+    per_frame_live = (len(live_rec.logged) + sum(live_rec.columns.values())) / live.offered
+    per_frame_file = (len(file_rec.logged) + sum(file_rec.columns.values())) / 100
+    assert per_frame_file == pytest.approx(8, abs=0.02)  # agents, links, com, target, trail + 3 metrics
+    assert per_frame_live < 1.5
+    assert file_log.calls == len(file_rec.logged) + sum(file_rec.columns.values())  # what `calls` counts
+    assert live_rec.blueprints == 1  # min_distance's chart appears with the first rows
+
+
+def test_live_feed_rows_reach_the_rrd_complete(tmp_path):
+    """Through real streams: the .rrd holds every frame's metrics while the viewer stream is thinned."""
+    sc = load_scenario("ch2_sine", TINY)
+    rrd = tmp_path / "recording.rrd"
+    dash = open_dashboard(sc, rrd)
+    run_batch(sc, observers=[dash])
+    dash.close()
+    assert dash.live is None and dash.logger.frames == 7
+    text = _rrd_entities(rrd)
+    assert "metrics/com_error" in text and "swarm/agents" in text
