@@ -31,6 +31,10 @@ Entity layout (one batch per kind renders fast in the 2-D view, even for hundred
 =================================  =========================================================
 
 Timelines: ``step`` (sequence, the tick) and ``sim_time`` (duration, seconds).
+
+Two recording streams: the file's (``recording.rrd``: every frame) and the viewer's
+(``LiveFeed``: the newest scene at most ``LIVE_HZ`` times a second, the metrics rows as columns
+once a second), so a slow viewer does not fall behind the run (bench/dashboard_lag.py).
 """
 
 from __future__ import annotations
@@ -319,10 +323,11 @@ class DashboardLogger:
 
 
 LIVE_HZ = 2.0
-"""Scene frames per wall-clock second sent to a viewer (``--dashboard``, ``--spawn``). Measured in
-headless Chromium with software WebGL on 2 busy cores (tests/integration/test_dashboard_browser.py,
-docs in README "Watching a swarm"): every frame of a 12-agent run (16 calls each) left the view
-tens of seconds behind; at 2 frames/s it stays about a second behind."""
+"""Scene frames per wall-clock second sent to a viewer (``--dashboard``, ``--spawn``,
+``--dashboard-hz``). ``python -m bench.dashboard_lag`` measures the lag in headless Chromium with
+software WebGL (README, "Watching a swarm"): a 12-agent run fed every frame (16 calls each) fell
+further behind all the time; thinned to this rate with the metrics as columns once a second, the
+view caught up to within 1.5-5 s in a 640 x 400 window (numbers there)."""
 
 
 LIVE_METRICS_EVERY_S = 1.0
