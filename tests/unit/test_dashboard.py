@@ -28,6 +28,7 @@ def test_recording_of_a_tiny_batch_run_verifies_and_holds_the_swarm(tmp_path):
     run_batch(sc, observers=[dash])
     dash.close()
     assert dash.logger.frames == 7  # steps 0, 10, ..., 50 and the final one
+    assert dash.live is None  # no viewer: the file stream only
     check = subprocess.run([*rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
     assert check.returncode == 0, check.stdout + check.stderr
     text = _rrd_entities(rrd)
@@ -206,14 +207,3 @@ def test_live_feed_sends_at_most_hz_scenes_per_second_and_every_metrics_row():
     assert file_log.calls == len(file_rec.logged) + sum(file_rec.columns.values())  # what `calls` counts
     assert live_rec.blueprints == 1  # min_distance's chart appears with the first rows
 
-
-def test_live_feed_rows_reach_the_rrd_complete(tmp_path):
-    """Through real streams: the .rrd holds every frame's metrics while the viewer stream is thinned."""
-    sc = load_scenario("ch2_sine", TINY)
-    rrd = tmp_path / "recording.rrd"
-    dash = open_dashboard(sc, rrd)
-    run_batch(sc, observers=[dash])
-    dash.close()
-    assert dash.live is None and dash.logger.frames == 7
-    text = _rrd_entities(rrd)
-    assert "metrics/com_error" in text and "swarm/agents" in text
