@@ -80,6 +80,12 @@ class RunResult:
     predators: list[list[list[float] | None]] = field(default_factory=list)
     """Recorded predator positions per recorded step (None: absent); empty without predators."""
 
+    def __post_init__(self) -> None:
+        for obs in self.observers:  # an observer that wants the result itself (world/partial.py Capture)
+            bind = getattr(obs, "bind_result", None)
+            if bind is not None:
+                bind(self)
+
 
 def decide_config(sc: Scenario) -> DecideConfig:
     """The nodes' own DecideConfig (agent/config.py via world/to_agent.py): one mapping for both engines."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -77,32 +78,67 @@ def _linger(dash, seconds: float) -> None:
         pass
 
 
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM after its partial results were written."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+@contextlib.contextmanager
+def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar):
+    """On an interruption or an error inside: write the partial results, say so on stderr in one
+    line, re-raise (a signal as ``Interrupted`` carrying the exit code: 130 SIGINT, 143 SIGTERM)."""
+    from world.partial import interruption_reason, write_partial
+
+    try:
+        yield
+    except (KeyboardInterrupt, Exception) as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        bar.close()
+        reason = interruption_reason(exc, capture)
+        doc = write_partial(capture, out, reason, sc, engine)
+        if doc is not None:
+            print(f"swarm: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in {out}/ "
+                  f"(metrics.json \"complete\": false)", file=sys.stderr)
+        if isinstance(exc, KeyboardInterrupt):
+            raise Interrupted(143 if capture.signal == "SIGTERM" else 130) from None
+        raise
+
+
 def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
          serve_default: bool = False) -> dict:
     from world.output import write_outputs
+    from world.partial import Capture, sigterm_as_sigint
 
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
         from world.vehicles import vehicle_scenario
 
         sc = vehicle_scenario(sc)
+    if sc.faults and engine != "processes":
+        raise ScenarioError(f"faults: [[faults]] act on agent processes; run with --engine processes (not {engine})")
     dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
+    capture = Capture()
     try:
-        if engine == "batch":
-            from world.batch import run_batch
+        with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
+            if engine == "batch":
+                from world.batch import run_batch
 
-            res = run_batch(sc, progress=bar, observers=[dash])
-        elif engine == "vehicles":
-            from world.vehicles import run_vehicles
+                res = run_batch(sc, progress=bar, observers=[dash, capture])
+            elif engine == "vehicles":
+                from world.vehicles import run_vehicles
 
-            res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
-                               observers=[dash])
-        else:
-            from world.launch import run_processes
+                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                                   observers=[dash, capture])
+            else:
+                from world.launch import run_processes
 
-            res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                observers=[dash])
+                res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                    observers=[dash, capture])
         bar.close()
         dash.close(keep_viewer=True)
         doc = write_outputs(res, out, plots=plots)
@@ -435,6 +471,8 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:  # LaunchError: a node failed to come up or died
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 1
+    except Interrupted as exc:  # the partial results are written and said so
+        return exc.code
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)
         return 130

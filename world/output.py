@@ -38,6 +38,7 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
         "equation": EQUATION.get(sc.control.law),
         "summary": res.recorder.summary(),
         "groups": [],
+        "complete": True,  # False, with "reason" and "steps_done": an interrupted run (world/partial.py)
     }
     doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final", "cf_test_arrays")})
     doc["summary"].update(res.extra.get("map_summary", {}))  # Chapter 6 keys (docs/metrics.md)
