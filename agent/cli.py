@@ -77,6 +77,29 @@ def scenario_converter():
     raise ConfigError(NO_WORLD)
 
 
+WAITING_EVERY_S = 15.0
+"""Repeat the "waiting for the world" line this often while nothing comes."""
+
+
+async def say_waiting(host, who: str, run: str, connect: list[str], say, every_s: float = WAITING_EVERY_S) -> None:
+    """Say what this process waits for until the world's first observation (its start-up
+    handshake) reaches one of its node actors; again every ``every_s`` while it does not."""
+    from agent import protocol as proto
+
+    waited = 0.0
+    while True:
+        if any(node.tick > -2 for node in host.nodes):
+            return
+        if waited == 0.0:
+            say(f"swarm-agent: {who} connected to {' '.join(connect)}; waiting for the world on run {run!r} "
+                f"(its first observation on {proto.obs_key(run, host.nodes[0].s.id) if host.nodes else 'obs/<id>'}; "
+                f"start `swarm-world --run {run}` with the same scenario)")
+        elif waited % every_s < 0.5:
+            say(f"swarm-agent: {who} still waiting for the world on run {run!r} after {waited:.0f} s")
+        await asyncio.sleep(0.5)
+        waited += 0.5
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="swarm-agent", description="one swarmsense sensor node")
     g = ap.add_mutually_exclusive_group(required=True)
@@ -104,11 +127,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tls", metavar="DIR", default=None,
                     help="mutual TLS with DIR/ca.crt and DIR/agent-<id>.crt/.key (`swarm certs`); "
                          "--connect must then be tls/HOST:PORT")
+    ap.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                    help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
+    ap.add_argument("--quiet", action="store_true", help="no start-up messages (errors only)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
     from agent.config import load_agent_config, node_settings
-    from agent.node import HandshakeMismatch, run_host
+    from agent.connect import ConnectTimeout, connected
+    from agent.node import HandshakeMismatch, Host
     from agent.transport import make_config, tls_files
     from zenoh import ZError
 
@@ -135,9 +162,13 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("--tls: one certificate is one node: use --id K (not --ids)")
             tls = tls_files(args.tls, f"agent-{ids[0]}")
         zconfig = make_config("client", connect, lease_ms=args.lease_ms, tls=tls)
+        if args.connect_timeout < 0:
+            raise ValueError("--connect-timeout: must be >= 0")
     except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids, --q-table or --tls
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
+    say = (lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    who = f"agent {ids[0]}" if len(ids) == 1 else f"agents {args.ids}"
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()
@@ -145,7 +176,13 @@ def main(argv: list[str] | None = None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, task.cancel)
         try:
-            await run_host(connect, args.run, settings, config=zconfig)
+            async with connected(zconfig, connect, args.connect_timeout, say, "swarm-agent") as tr:
+                host = Host(tr, args.run)
+                waiting = asyncio.create_task(say_waiting(host, who, args.run, connect, say))
+                try:
+                    await host.serve(settings)
+                finally:
+                    waiting.cancel()
         except asyncio.CancelledError:
             pass
 
@@ -154,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     except HandshakeMismatch as exc:
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 3
+    except ConnectTimeout as exc:
+        print(f"swarm-agent: error: {exc}" + (" (with --tls: does the router trust this node's certificate?)"
+                                              if tls else ""), file=sys.stderr)
+        return 1
     except ZError as exc:  # the router refused us (TLS) or is not there
         print(f"swarm-agent: error: cannot connect to {' '.join(connect)}: {exc}"
               + (" (is the router up, and does it trust this node's certificate?)" if tls else ""), file=sys.stderr)

@@ -22,6 +22,7 @@ from typing import Callable
 import msgspec
 
 from world.batch import RunResult
+from world.faults import FaultRunner, process_groups
 from world.process import StartupError, serve
 from world.router import Router
 from world.scenario import Scenario
@@ -72,6 +73,15 @@ def _env() -> dict[str, str]:
     return env
 
 
+def _ids_arg(ids: list[int]) -> str:
+    """``--ids`` of one process: a range when contiguous (the usual case), else a list."""
+    return f"{ids[0]}-{ids[-1]}" if ids == list(range(ids[0], ids[-1] + 1)) else ",".join(map(str, ids))
+
+
+def _lease_args(sc: Scenario) -> list[str]:
+    return ["--lease-ms", str(sc.process.lease_ms)] if sc.process.lease_ms is not None else []
+
+
 def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
                   extra_agent_args: list[str] | None = None, observers: list | None = None) -> RunResult:
@@ -95,20 +105,20 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
     endpoint = f"tcp/127.0.0.1:{port}"
     run = f"{sc.name}-{secrets.token_hex(3)}"
     procs: list[tuple[list[int], subprocess.Popen]] = []
-    with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]):
+    with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]) as router:
         spec = Path(tmp) / "agent.msgpack"  # the agents get an agent config, not the scenario
         spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
         logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
         logs.mkdir(parents=True, exist_ok=True)
         try:
-            groups = _groups(sc.swarm.n, per)
+            groups = process_groups(sc, per) if sc.faults else _groups(sc.swarm.n, per)
             say(f"swarm: router on {endpoint}; starting {sc.swarm.n} agents in {len(groups)} processes "
                 f"({per} node actors each), run {run!r}")
             t0 = time.perf_counter()
             for ids in groups:
                 err = open(logs / f"agent-{ids[0]}.log", "wb")
-                cmd = [sys.executable, "-m", "agent.cli", "--ids", f"{ids[0]}-{ids[-1]}", "--connect", endpoint,
-                       "--run", run, "--config", str(spec), *(extra_agent_args or [])]
+                cmd = [sys.executable, "-m", "agent.cli", "--ids", _ids_arg(ids), "--connect", endpoint,
+                       "--run", run, "--config", str(spec), *_lease_args(sc), *(extra_agent_args or [])]
                 procs.append((ids, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err, env=_env())))
                 time.sleep(STAGGER_S)
 
@@ -117,10 +127,11 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
                     code = pr.poll()
                     if code is not None:
                         tail = (logs / f"agent-{ids[0]}.log").read_text(errors="replace")[-800:]
-                        raise LaunchError(f"agent process for ids {ids[0]}-{ids[-1]} exited with status {code} "
+                        raise LaunchError(f"agent process for ids {_ids_arg(ids)} exited with status {code} "
                                           f"during start-up:\n{tail}")
 
-            res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers))
+            res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers,
+                                    hooks=FaultRunner(sc, procs, router)))
             if isinstance(res, RunResult):
                 res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
                 res.extra["agents_per_process"] = per

@@ -79,6 +79,16 @@ class WorldServer:
         self.lost: dict[int, int] = {}
         """Agents whose liveliness vanished during a run -> the tick the world was at."""
         self._tick: int | None = None
+        self.readmitted: dict[int, int] = {}
+        """Lost agents whose liveliness came back (a frozen process resumed) -> the tick."""
+        self.death_causes: dict[int, str] = {}
+        """Why an agent is expected to vanish (an injected fault, world/faults.py) -> the cause."""
+        self.hooks = None
+        """world/faults.py FaultRunner: faults applied tick by tick (None: no faults)."""
+        self._strangers: set[int] = set()
+        self.muted = False
+        """True while a fault restarts the router or the world's session: liveliness changes then
+        update ``alive`` only (nobody is recorded as lost)."""
         from agent.config import config_hash
         from world.to_agent import agent_config
 
@@ -89,12 +99,23 @@ class WorldServer:
     def _on_alive(self, key: str, alive: bool) -> None:
         j = proto.alive_id(key)
         if j is not None and j in self._known:
-            if not alive and j in self.alive and self._tick is not None:
+            if self.muted:
+                pass
+            elif not alive and j in self.alive and self._tick is not None:
                 self.lost.setdefault(j, self._tick)
-                log.warning("agent %d lost at tick %d (its liveliness token is gone: crashed, or its link is "
-                            "down for longer than its lease); the others go on without it", j, self._tick)
+                why = self.death_causes.get(j, "its liveliness token is gone: crashed, killed, or its link is down "
+                                               "for longer than its lease")
+                log.warning("agent %d lost at tick %d, t = %.3f s (%s); the others go on without it", j, self._tick,
+                            self._tick * self.sc.sim.dt_s, why)
+            elif alive and j in self.lost and j not in self.alive and self._tick is not None:
+                self.readmitted[j] = self._tick
+                log.warning("agent %d is back at tick %d (lost at tick %d): re-admitted", j, self._tick, self.lost[j])
             (self.alive.add if alive else self.alive.discard)(j)
             self._wake.set()
+        elif j is not None and alive and j not in self._strangers:
+            self._strangers.add(j)
+            log.warning("an agent with id %d joined run %r, but this world's swarm has n = %d (ids 0..%d): it runs "
+                        "another scenario or swarm.n; it is ignored", j, self.run_id, self.n, self.n - 1)
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         msg = proto.decode("cmd", payload, self.drops, known_ids=self._known)
@@ -253,8 +274,12 @@ class WorldServer:
                 record(res, k, t, q, p, paths, groups=groups.copy(), predators=pred, law=self._law_reports)
                 self._publish_truth(k, t, q, p, paths, pred)
             self._tick = tick0 + k
+            if self.hooks is not None:
+                await self.hooks.before_tick(self, tick0 + k, t)
             live = sorted(self.alive)
             obs = sensors.observe(q, p, t)
+            if self.hooks is not None:
+                obs = self.hooks.observation(obs, t)
             self._publish_obs(tick0 + k, t, obs, centers, radii, live, episode)
             u = np.zeros((n, dim))
             if sc.sim.clock == "lockstep":
@@ -309,6 +334,28 @@ class WorldServer:
         await self._wait(lambda: all(self._stats_seen.get(j, 0) > seen.get(j, 0) or j not in self.alive
                                      for j in expected), timeout_s)
 
+    def deaths(self) -> list[dict[str, object]]:
+        """Every agent lost during the run: {id, t_s, cause} (and readmitted_t_s if it came back)."""
+        dt = self.sc.sim.dt_s
+        out = []
+        for j, tick in sorted(self.lost.items(), key=lambda kv: (kv[1], kv[0])):
+            d: dict[str, object] = {"id": j, "t_s": round(tick * dt, 9),
+                                    "cause": self.death_causes.get(j, "liveliness lost (not an injected fault)")}
+            if j in self.readmitted:
+                d["readmitted_t_s"] = round(self.readmitted[j] * dt, 9)
+            out.append(d)
+        return out
+
+    def death_summary(self) -> str:
+        """One line on who died during the run ("" if nobody did)."""
+        if not self.lost:
+            return ""
+        gone = [d for d in self.deaths() if "readmitted_t_s" not in d]
+        back = len(self.lost) - len(gone)
+        head = ", ".join(f"agent {d['id']} at t = {d['t_s']:.3f} s" for d in gone[:10])
+        return (f"{len(gone)} of {self.n} agents died during the run" + (f": {head}" if head else "")
+                + (" ..." if len(gone) > 10 else "") + (f"; {back} lost and re-admitted" if back else ""))
+
     def message_counts(self) -> dict[str, object]:
         sent: dict[str, int] = {}
         received: dict[str, int] = {}
@@ -328,6 +375,7 @@ class WorldServer:
             "stats_from_agents": len(self.stats),
             "law_final": {j: dict(st.law) for j, st in sorted(self.stats.items()) if st.law},
             **({"lost_agents": {str(j): t for j, t in sorted(self.lost.items())}} if self.lost else {}),
+            "deaths": self.deaths(),
             **self._partition_counts(),
         }
 
@@ -347,29 +395,44 @@ class WorldServer:
 
 async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Progress | None = None,
                       startup_timeout_s: float | None = None, check: Callable[[], None] | None = None,
-                      observers: list | None = None, config=None) -> RunResult:
+                      observers: list | None = None, config=None, connect_timeout_s: float = 0.0) -> RunResult:
     async def one_run(world: WorldServer) -> RunResult:
         return await world.run()
 
-    return await serve(connect, sc, run, one_run, progress, startup_timeout_s, check, observers, config)
+    return await serve(connect, sc, run, one_run, progress, startup_timeout_s, check, observers, config,
+                       connect_timeout_s=connect_timeout_s)
 
 
 async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[WorldServer], Awaitable[Any]],
                 progress: Progress | None = None, startup_timeout_s: float | None = None,
-                check: Callable[[], None] | None = None, observers: list | None = None, config=None) -> Any:
+                check: Callable[[], None] | None = None, observers: list | None = None, config=None,
+                hooks=None, connect_timeout_s: float = 0.0) -> Any:
     """Open a session, wait for the agents, run ``body(world)``, stop the agents; a RunResult
     returned by the body gets the run's message counts in ``extra``. ``config``: a prepared Zenoh
-    config (TLS, lease); default: a plain client of ``connect``."""
-    async with Transport(config if config is not None else make_config("client", connect)) as tr:
+    config (TLS, lease); default: a plain client of ``connect``. ``hooks``: a FaultRunner
+    (world/faults.py). ``connect_timeout_s``: retry reaching the router this long (agent/connect.py)."""
+    from agent.connect import connected
+
+    async with connected(config if config is not None else make_config("client", connect), connect,
+                         connect_timeout_s, lambda m: print(m, file=sys.stderr, flush=True), "swarm-world") as tr:
         world = WorldServer(tr, sc, run, progress, observers=observers)
+        world.hooks = hooks
         world.start()
         try:
             await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
             res = await body(world)
         finally:
+            if hooks is not None:
+                hooks.finish(world)
+            if summary := world.death_summary():
+                log.warning("%s", summary)
             await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
         if isinstance(res, RunResult):
             res.extra.update(world.message_counts())
+            if hooks is not None or world.lost:
+                from world.faults import fault_results
+
+                res.extra["faults"] = fault_results(res, world, hooks)
             skipped = res.extra["dropped"].get("obs:overflow", 0)
             if sc.sim.clock == "realtime" and skipped > 0.05 * sc.swarm.n * sc.sim.steps:
                 log.warning("realtime: the agents skipped %d of %d observations: the %g Hz clock outruns them "
@@ -398,10 +461,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
     ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
     ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
+    ap.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                    help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
     args = ap.parse_args(argv)
     from zenoh import ZError
 
+    from agent.connect import ConnectTimeout
     from agent.transport import TlsError, tls_files
+    from world.partial import Capture, interruption_reason, sigterm_as_sigint, write_partial
+
+    if not logging.getLogger().handlers:  # warnings (an agent lost, the end summary) as one stderr line each
+        logging.basicConfig(level=logging.WARNING, format="swarm-world: %(message)s")
 
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
@@ -412,19 +482,37 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 2
     print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
+    capture = Capture()
+
+    def partial(exc: BaseException) -> None:
+        if args.out and capture.res is not None:
+            from pathlib import Path
+
+            reason = interruption_reason(exc, capture)
+            doc = write_partial(capture, Path(args.out), reason, sc, "processes")
+            if doc is not None:
+                print(f"swarm-world: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in "
+                      f"{args.out} (metrics.json \"complete\": false)", file=sys.stderr)
+
     try:
         every = max(1, sc.sim.steps // 20)
         progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
                                                                flush=True)) if args.progress else None
-        res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig))
-    except StartupError as exc:  # HandshakeError included
+        with sigterm_as_sigint(capture):
+            res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig, observers=[capture],
+                                          connect_timeout_s=max(0.0, args.connect_timeout)))
+    except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
         return 1
     except ZError as exc:  # the router refused us (TLS) or is not there
         print(f"swarm-world: error: cannot connect to {' '.join(connect)}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as exc:
+        partial(exc)
+        return 143 if capture.signal == "SIGTERM" else 130
+    except Exception as exc:  # a world error: keep what was done, then fail loudly
+        partial(exc)
+        raise
     if args.out:
         from pathlib import Path
 

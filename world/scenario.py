@@ -42,6 +42,7 @@ __all__ = [
     "Radio",
     "RadioPartition",
     "Field",
+    "Fault",
 ]
 
 
@@ -258,6 +259,28 @@ class Process(_S):
     """Lockstep: a neighbour still missing after recovery for this long is dropped."""
     recovery_after_s: Pos = 1.0
     """Lockstep: ask a silent neighbour's history queryable after this long."""
+    lease_ms: Annotated[int, msgspec.Meta(ge=500)] | None = None
+    """Zenoh link lease of the agent processes [ms] (None: Zenoh's 10000): a hung (frozen) agent
+    is noticed as gone after this long."""
+
+
+class Fault(_S):
+    """One ``[[faults]]`` entry: something that goes wrong at ``at_s`` (simulated time) in a
+    processes-engine run (world/faults.py; docs/scenarios.md). Faults act on OS processes: the
+    launcher gives the agents of each kill or freeze fault processes of their own."""
+
+    kind: Literal["kill", "freeze", "radio_cut", "restart_world", "restart_router"]
+    at_s: NonNeg
+    ids: list[int] = msgspec.field(default_factory=list)
+    """kill, freeze: these agents (or give ``fraction``)."""
+    fraction: Annotated[float, msgspec.Meta(gt=0, le=1)] | None = None
+    """kill, freeze: instead of ids, round(fraction n) agents drawn from the scenario's seed."""
+    signal: Literal["KILL", "TERM"] = "KILL"
+    """kill: SIGKILL (kill -9: no goodbye) or SIGTERM (the agent stops cleanly)."""
+    duration_s: Pos | None = None
+    """freeze (SIGSTOP ... SIGCONT), radio_cut: how long [s, simulated time]."""
+    groups: list[list[int]] = msgspec.field(default_factory=list)
+    """radio_cut: no link between agents of different groups (agents in none form one more group)."""
 
 
 class Scenario(_S):
@@ -281,6 +304,8 @@ class Scenario(_S):
     sensing: Sensing = msgspec.field(default_factory=Sensing)
     metrics: Metrics = msgspec.field(default_factory=Metrics)
     process: Process = msgspec.field(default_factory=Process)
+    faults: list[Fault] = msgspec.field(default_factory=list)
+    """Processes engine: faults injected during the run (world/faults.py)."""
 
     @property
     def r_m(self) -> float:
@@ -358,6 +383,45 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
     _validate_predators(sc)
     _validate_field(sc)
+    _validate_faults(sc)
+
+
+_FAULT_NEEDS = {"kill": "ids", "freeze": "ids", "radio_cut": "groups"}
+
+
+def _validate_faults(sc: Scenario) -> None:
+    """``[[faults]]``: who, when, for how long; each error names the entry and the key."""
+    n, end_s = sc.swarm.n, sc.sim.steps * sc.sim.dt_s
+    for idx, f in enumerate(sc.faults):
+        key = f"faults[{idx}]"
+        if f.at_s >= end_s:
+            raise ScenarioError(f"{key}.at_s: {f.at_s:g} s is not before the run's end "
+                                f"(sim.steps * sim.dt_s = {end_s:g} s)")
+        ids = [i for g in f.groups for i in g] if f.kind == "radio_cut" else list(f.ids)
+        bad = [i for i in ids if not 0 <= i < n]
+        if bad:
+            raise ScenarioError(f"{key}.{_FAULT_NEEDS[f.kind]}: ids {bad[:5]} outside 0..{n - 1} (swarm.n = {n})")
+        if f.kind in ("kill", "freeze"):
+            if bool(f.ids) == (f.fraction is not None):
+                raise ScenarioError(f"{key}: kind {f.kind!r} needs exactly one of ids or fraction")
+            if f.fraction is not None and round(f.fraction * n) < 1:
+                raise ScenarioError(f"{key}.fraction: {f.fraction:g} of {n} agents is none; raise it")
+        elif f.ids or f.fraction is not None:
+            raise ScenarioError(f"{key}.ids: kind {f.kind!r} takes no ids or fraction")
+        if f.kind in ("freeze", "radio_cut") and f.duration_s is None:
+            raise ScenarioError(f"{key}.duration_s: kind {f.kind!r} needs a duration [s]")
+        if f.kind not in ("freeze", "radio_cut") and f.duration_s is not None:
+            raise ScenarioError(f"{key}.duration_s: kind {f.kind!r} takes no duration")
+        if f.kind == "radio_cut":
+            if not f.groups or len(set(ids)) != len(ids):
+                raise ScenarioError(f"{key}.groups: give one or more disjoint lists of agent ids")
+            if sc.sim.clock != "lockstep":
+                raise ScenarioError(f"{key}.kind: radio_cut edits the world's link sets: lockstep only "
+                                    "(realtime: use [[radio.partitions]])")
+        elif f.groups:
+            raise ScenarioError(f"{key}.groups: only kind 'radio_cut' takes groups")
+        if f.kind != "kill" and f.signal != "KILL":
+            raise ScenarioError(f"{key}.signal: only kind 'kill' takes a signal")
 
 
 def _validate_field(sc: Scenario) -> None:

@@ -1,0 +1,147 @@
+"""`swarm-agent` and `swarm-world` as a user starts them by hand (real processes, loopback):
+no router yet, a world that is not there yet, an agent killed mid-run, a swarm of another size."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from world.launch import free_port
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+
+SMALL = ["--set", "swarm.box_max_m=[16.0, 16.0]", "--set", "sim.record_every=20"]
+
+
+class _Proc:
+    """A child process whose stderr is collected as it comes."""
+
+    def __init__(self, *cmd: str) -> None:
+        self.pr = subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   stdin=subprocess.DEVNULL)
+        self.err = b""
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        while chunk := self.pr.stderr.read1(4096):
+            self.err += chunk
+
+    @property
+    def text(self) -> str:
+        return self.err.decode(errors="replace")
+
+    def wait_for(self, needle: str, timeout_s: float = 90.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while needle not in self.text:
+            assert self.pr.poll() is None or needle in self.text, f"ended without {needle!r}: {self.text[-1500:]}"
+            assert time.monotonic() < deadline, f"no {needle!r} within {timeout_s} s: {self.text[-1500:]}"
+            time.sleep(0.1)
+
+    def finish(self, timeout_s: float = 60.0) -> int:
+        try:
+            self.pr.wait(timeout=timeout_s)
+        finally:
+            if self.pr.poll() is None:
+                self.pr.kill()
+                self.pr.wait()
+        self._t.join(5)
+        return self.pr.returncode
+
+
+def _agent(*args: str) -> _Proc:
+    return _Proc(sys.executable, "-m", "agent.cli", *args)
+
+
+def _world(*args: str) -> _Proc:
+    return _Proc(sys.executable, "-m", "world.process", *args)
+
+
+@pytest.mark.parametrize("tool", ["agent", "world"])
+def test_no_router_is_one_line_then_a_clear_error_after_the_timeout(tool):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    t0 = time.monotonic()
+    p = (_agent("--id", "0", "--scenario", "ch2_sine", "--connect", ep, "--connect-timeout", "2") if tool == "agent"
+         else _world("--scenario", "ch2_sine", "--connect", ep, "--connect-timeout", "2"))
+    rc = p.finish()
+    took = time.monotonic() - t0
+    assert rc == 1, p.text
+    assert "Traceback" not in p.text
+    lines = [ln for ln in p.text.splitlines() if ln.strip()]
+    retry = [ln for ln in lines if "retrying for up to 2 s" in ln]
+    errors = [ln for ln in lines if ": error:" in ln]
+    assert len(retry) == 1 and len(errors) == 1, p.text
+    assert f"no Zenoh router accepted this session on {ep} within 2 s" in errors[0]
+    assert "swarm-router" in errors[0]  # says what to do
+    assert took >= 2.0
+
+
+def test_agent_waits_for_the_router_then_says_what_it_waits_for():
+    from world.router import Router
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    p = _agent("--ids", "0-1", "--scenario", "ch2_sine", "--set", "swarm.n=2", "--connect", ep, "--run", "lab",
+               "--connect-timeout", "60")
+    p.wait_for("no router on")
+    time.sleep(1.0)
+    with Router([ep]):
+        p.wait_for("waiting for the world on run 'lab'")
+        assert "connected to " + ep in p.text
+        assert "its first observation on swarm/lab/agent/0/obs" in p.text  # what exactly it waits for
+        p.pr.send_signal(signal.SIGTERM)
+        assert p.finish() == 0, p.text
+    assert "Traceback" not in p.text
+
+
+def test_world_names_an_agent_killed_mid_run_and_reports_it(router, tmp_path):
+    run, out = "kill9", tmp_path / "out"
+    sc = ["--scenario", "ch2_sine", "--set", "swarm.n=8", *SMALL, "--set", "sim.steps=20000"]
+    world = _world(*sc, "--connect", router, "--run", run, "--out", str(out), "--progress")
+    keep = _agent("--ids", "0-3", *sc[:2], *sc[2:], "--connect", router, "--run", run)
+    doomed = _agent("--ids", "4-7", *sc[:2], *sc[2:], "--connect", router, "--run", run)
+    try:
+        world.wait_for("swarm-world: tick 1000/20000", timeout_s=150)
+        doomed.pr.send_signal(signal.SIGKILL)
+        world.wait_for("agent 7 lost at tick", timeout_s=20)  # as soon as it happens, naming it
+        # The world goes on without them; stop it (SIGINT) and keep what was done.
+        world.pr.send_signal(signal.SIGINT)
+        assert world.finish() == 130, world.text
+    finally:
+        for p in (world, keep, doomed):
+            if p.pr.poll() is None:
+                p.pr.kill()
+        keep.finish()
+        doomed.finish()
+    for j in range(4, 8):
+        assert f"agent {j} lost at tick" in world.text
+    assert "4 of 8 agents died during the run: agent 4 at t = " in world.text
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["complete"] is False and doc["reason"] == "interrupted (SIGINT)"
+
+
+def test_agents_of_another_swarm_size_are_refused(router):
+    run = "mismatch"
+    stranger = _agent("--ids", "4-4", "--scenario", "ch2_sine", "--set", "swarm.n=30", *SMALL, "--connect", router,
+                      "--run", run)
+    stranger.wait_for("waiting for the world on run 'mismatch'")
+    world = _world("--scenario", "ch2_sine", "--set", "swarm.n=4", *SMALL, "--set", "sim.steps=50",
+                   "--connect", router, "--run", run)
+    agents = _agent("--ids", "0-3", "--scenario", "ch2_sine", "--set", "swarm.n=30", *SMALL, "--connect", router,
+                    "--run", run)
+    try:
+        assert world.finish(120) == 1, world.text
+        assert agents.finish(30) == 3, agents.text
+    finally:
+        stranger.pr.send_signal(signal.SIGTERM)
+        stranger.finish(30)
+    assert "do not run what this world runs: agent config hash" in world.text
+    assert "same scenario with the same --set overrides" in world.text
+    assert "an agent with id 4 joined run 'mismatch', but this world's swarm has n = 4" in world.text
+    assert "swarm-agent: error: agent 0: agent config hash" in agents.text
+    assert "Traceback" not in world.text + agents.text
