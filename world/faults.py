@@ -189,12 +189,12 @@ class FaultRunner:
                 self._cuts.pop(ev.idx, None)
         elif f.kind == "restart_world":
             log.warning("%s: the world's Zenoh session closes and reopens", what)
-            await self._restart(world, what, self._reopen_world)
+            await self._restart(world, what, self._reopen_world, went_down=False)
         elif f.kind == "restart_router":
             if self.router is None:
                 raise RuntimeError(f"{what}: this run has no router of its own to restart")
             log.warning("%s: the router closes and reopens on %s", what, self.router.endpoint)
-            await self._restart(world, what, self._reopen_router)
+            await self._restart(world, what, self._reopen_router, went_down=True)
         if not (f.kind == "freeze" and ev.action == "start") and not (f.kind == "radio_cut" and ev.action == "start"):
             self.last_fault_t_s = t_s
         self.applied.append(rec)
@@ -209,17 +209,24 @@ class FaultRunner:
         world.tr.open()
         world.start()
 
-    async def _restart(self, world, what: str, reopen) -> None:
+    async def _restart(self, world, what: str, reopen, went_down: bool) -> None:
         """Reopen (router or world session) with the world's liveliness bookkeeping muted, then
-        wait until every agent alive before is seen again; a clear error if some never are."""
+        wait until every agent alive before is seen again (``went_down``: seen gone first, as a
+        router restart drops every token); a clear error if some never are."""
         before = set(world.alive)
-        world.muted = True
+        seen: dict[int, list[bool]] = {}
+        world.muted = seen
+
+        def all_back() -> bool:
+            return all(seen.get(j) and seen[j][-1] and (not went_down or False in seen[j]) for j in before)
+
         t0 = time.monotonic()
         try:
             reopen(world)
-            back = await world._wait(lambda: before <= world.alive, RECONNECT_TIMEOUT_S)
+            back = await world._wait(all_back, RECONNECT_TIMEOUT_S)
         finally:
-            world.muted = False
+            world.muted = None
+        world.alive = {j for j in world.alive if not seen.get(j) or seen[j][-1]}
         if not back:
             missing = sorted(before - world.alive)
             raise RuntimeError(f"{what}: agents {missing[:20]}{' ...' if len(missing) > 20 else ''} did not "

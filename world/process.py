@@ -86,9 +86,9 @@ class WorldServer:
         self.hooks = None
         """world/faults.py FaultRunner: faults applied tick by tick (None: no faults)."""
         self._strangers: set[int] = set()
-        self.muted = False
-        """True while a fault restarts the router or the world's session: liveliness changes then
-        update ``alive`` only (nobody is recorded as lost)."""
+        self.muted: dict[int, list[bool]] | None = None
+        """While a fault restarts the router or the world's session: each agent's liveliness changes
+        (True: up), which then update ``alive`` only (nobody is recorded as lost)."""
         from agent.config import config_hash
         from world.to_agent import agent_config
 
@@ -99,8 +99,8 @@ class WorldServer:
     def _on_alive(self, key: str, alive: bool) -> None:
         j = proto.alive_id(key)
         if j is not None and j in self._known:
-            if self.muted:
-                pass
+            if self.muted is not None:
+                self.muted.setdefault(j, []).append(alive)
             elif not alive and j in self.alive and self._tick is not None:
                 self.lost.setdefault(j, self._tick)
                 why = self.death_causes.get(j, "its liveliness token is gone: crashed, killed, or its link is down "
