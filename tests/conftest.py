@@ -54,3 +54,46 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class ChildProc:
+    """A child process (real, as a user starts it) whose stderr is collected as it comes."""
+
+    def __init__(self, *cmd: str) -> None:
+        import subprocess
+        import threading
+
+        self.pr = subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   stdin=subprocess.DEVNULL)
+        self.err = b""
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        while chunk := self.pr.stderr.read1(4096):
+            self.err += chunk
+
+    @property
+    def text(self) -> str:
+        return self.err.decode(errors="replace")
+
+    def wait_for(self, needle: str, timeout_s: float = 90.0) -> None:
+        """Until ``needle`` is on stderr; fails if the process ends or the time runs out first."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while needle not in self.text:
+            assert self.pr.poll() is None or needle in self.text, f"ended without {needle!r}: {self.text[-1500:]}"
+            assert time.monotonic() < deadline, f"no {needle!r} within {timeout_s} s: {self.text[-1500:]}"
+            time.sleep(0.1)
+
+    def finish(self, timeout_s: float = 60.0) -> int:
+        """Wait for the exit (killing it after ``timeout_s``); the exit code."""
+        try:
+            self.pr.wait(timeout=timeout_s)
+        finally:
+            if self.pr.poll() is None:
+                self.pr.kill()
+                self.pr.wait()
+        self._reader.join(5)
+        return self.pr.returncode

@@ -277,6 +277,9 @@ class WorldServer:
             if self.hooks is not None:
                 await self.hooks.before_tick(self, tick0 + k, t)
             live = sorted(self.alive)
+            if not live:
+                raise RuntimeError(f"every agent is gone at tick {tick0 + k} (t = {t:.3f} s): "
+                                   f"{self.death_summary() or 'none is alive'}")
             obs = sensors.observe(q, p, t)
             if self.hooks is not None:
                 obs = self.hooks.observation(obs, t)
@@ -403,6 +406,15 @@ async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Prog
                        connect_timeout_s=connect_timeout_s)
 
 
+def _add_counts(res: RunResult, world: WorldServer, hooks) -> None:
+    """The run's message counts and deaths (and the faults table) into ``res.extra``."""
+    res.extra.update(world.message_counts())
+    if hooks is not None or world.lost:
+        from world.faults import fault_results
+
+        res.extra["faults"] = fault_results(res, world, hooks)
+
+
 async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[WorldServer], Awaitable[Any]],
                 progress: Progress | None = None, startup_timeout_s: float | None = None,
                 check: Callable[[], None] | None = None, observers: list | None = None, config=None,
@@ -418,21 +430,24 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
         world = WorldServer(tr, sc, run, progress, observers=observers)
         world.hooks = hooks
         world.start()
+        res = failed = None
         try:
             await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
             res = await body(world)
+        except BaseException as exc:
+            failed = exc
+            raise
         finally:
             if hooks is not None:
                 hooks.finish(world)
             if summary := world.death_summary():
                 log.warning("%s", summary)
             await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
+            for partial in [o.res for o in observers or [] if failed is not None
+                            and isinstance(getattr(o, "res", None), RunResult)]:
+                _add_counts(partial, world, hooks)  # an interrupted run's partial result (world/partial.py)
         if isinstance(res, RunResult):
-            res.extra.update(world.message_counts())
-            if hooks is not None or world.lost:
-                from world.faults import fault_results
-
-                res.extra["faults"] = fault_results(res, world, hooks)
+            _add_counts(res, world, hooks)
             skipped = res.extra["dropped"].get("obs:overflow", 0)
             if sc.sim.clock == "realtime" and skipped > 0.05 * sc.swarm.n * sc.sim.steps:
                 log.warning("realtime: the agents skipped %d of %d observations: the %g Hz clock outruns them "

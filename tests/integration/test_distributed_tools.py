@@ -5,62 +5,24 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
 import sys
-import threading
 import time
 
 import pytest
 
-from world.launch import free_port
+from tests.conftest import ChildProc, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 SMALL = ["--set", "swarm.box_max_m=[16.0, 16.0]", "--set", "sim.record_every=20"]
 
 
-class _Proc:
-    """A child process whose stderr is collected as it comes."""
-
-    def __init__(self, *cmd: str) -> None:
-        self.pr = subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                   stdin=subprocess.DEVNULL)
-        self.err = b""
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self) -> None:
-        while chunk := self.pr.stderr.read1(4096):
-            self.err += chunk
-
-    @property
-    def text(self) -> str:
-        return self.err.decode(errors="replace")
-
-    def wait_for(self, needle: str, timeout_s: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while needle not in self.text:
-            assert self.pr.poll() is None or needle in self.text, f"ended without {needle!r}: {self.text[-1500:]}"
-            assert time.monotonic() < deadline, f"no {needle!r} within {timeout_s} s: {self.text[-1500:]}"
-            time.sleep(0.1)
-
-    def finish(self, timeout_s: float = 60.0) -> int:
-        try:
-            self.pr.wait(timeout=timeout_s)
-        finally:
-            if self.pr.poll() is None:
-                self.pr.kill()
-                self.pr.wait()
-        self._t.join(5)
-        return self.pr.returncode
+def _agent(*args: str) -> ChildProc:
+    return ChildProc(sys.executable, "-m", "agent.cli", *args)
 
 
-def _agent(*args: str) -> _Proc:
-    return _Proc(sys.executable, "-m", "agent.cli", *args)
-
-
-def _world(*args: str) -> _Proc:
-    return _Proc(sys.executable, "-m", "world.process", *args)
+def _world(*args: str) -> ChildProc:
+    return ChildProc(sys.executable, "-m", "world.process", *args)
 
 
 @pytest.mark.parametrize("tool", ["agent", "world"])

@@ -8,52 +8,38 @@ import csv
 import json
 import re
 import signal
-import subprocess
 import sys
-import threading
 import time
 
 import pytest
+
+from tests.conftest import ChildProc
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 STEP = re.compile(r"(\d+)/(\d+) \[")
 
 
-class _Swarm:
-    """`swarm run ...` as a child process whose stderr (the progress bar) is read as it comes."""
+class _Swarm(ChildProc):
+    """`swarm run ...` as a child process; its progress bar read from stderr as it comes."""
 
     def __init__(self, *args: str) -> None:
-        self.pr = subprocess.Popen([sys.executable, "-m", "world.cli", "run", *args], stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
-        self.err = b""
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        while chunk := self.pr.stderr.read1(4096):
-            self.err += chunk
+        super().__init__(sys.executable, "-m", "world.cli", "run", *args)
 
     def step(self) -> int:
-        found = STEP.findall(self.err.decode(errors="replace"))
+        found = STEP.findall(self.text)
         return int(found[-1][0]) if found else 0
 
     def wait_for_step(self, k: int, timeout_s: float = 150.0) -> None:
         deadline = time.monotonic() + timeout_s
         while self.step() < k:
-            assert self.pr.poll() is None, f"swarm run ended early: {self.err.decode()[-2000:]}"
-            assert time.monotonic() < deadline, f"no step {k} within {timeout_s} s: {self.err.decode()[-2000:]}"
+            assert self.pr.poll() is None, f"swarm run ended early: {self.text[-2000:]}"
+            assert time.monotonic() < deadline, f"no step {k} within {timeout_s} s: {self.text[-2000:]}"
             time.sleep(0.2)
 
     def stop(self, sig: signal.Signals, timeout_s: float = 60.0) -> tuple[int, str]:
         self.pr.send_signal(sig)
-        try:
-            self.pr.wait(timeout=timeout_s)
-        finally:
-            if self.pr.poll() is None:
-                self.pr.kill()
-        self._reader.join(5)
-        return self.pr.returncode, self.err.decode(errors="replace")
+        return self.finish(timeout_s), self.text
 
 
 def _check_partial(out, rc: int, err: str, want_rc: int, reason: str, min_steps: int, record_every: int) -> dict:
@@ -62,7 +48,7 @@ def _check_partial(out, rc: int, err: str, want_rc: int, reason: str, min_steps:
     assert len(lines) == 1, err[-2000:]
     assert reason in lines[0] and str(out) in lines[0]
     doc = json.loads((out / "metrics.json").read_text())
-    assert doc["complete"] is False and doc["reason"] == reason
+    assert doc["complete"] is False and doc["reason"].startswith(reason)
     assert doc["steps_done"] >= min_steps
     with (out / "timeseries.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -100,6 +86,21 @@ def test_complete_run_says_complete(tmp_path):
     out = tmp_path / "run"
     sw = _Swarm("ch2_sine", "--set", "sim.steps=200", "--set", "swarm.n=10", "--out", str(out), "--no-plots",
                 "--quiet")
-    assert sw.pr.wait(timeout=120) == 0
+    assert sw.finish(120) == 0, sw.text
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["complete"] is True and "reason" not in doc and "steps_done" not in doc
+
+
+def test_a_run_whose_agents_all_die_fails_with_partial_results_and_the_deaths(tmp_path):
+    out = tmp_path / "run"
+    sw = _Swarm("ch2_sine", "--engine", "processes", "--set", "sim.steps=400", "--set", "swarm.n=4",
+                "--set", "swarm.box_max_m=[16.0, 16.0]", "--agents-per-process", "2", "--set",
+                'faults=[{kind = "kill", at_s = 0.1, fraction = 1.0}]', "--out", str(out), "--no-plots", "--quiet")
+    code = sw.finish(180)
+    reason = "every agent is gone at tick 50 (t = 0.100 s): 4 of 4 agents died during the run"
+    doc = _check_partial(out, code, sw.text, 1, "", 50, 10)
+    assert doc["reason"].startswith(reason)
+    assert f"swarm: error: {reason}" in sw.text
+    assert [d["id"] for d in doc["deaths"]] == [0, 1, 2, 3]
+    assert all("SIGKILL" in d["cause"] for d in doc["deaths"])
+    assert doc["faults"]["survivors"] == 0
