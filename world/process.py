@@ -525,7 +525,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         partial(exc)
         return 143 if capture.signal == "SIGTERM" else 130
-    except Exception as exc:  # a world error: keep what was done, then fail loudly
+    except RuntimeError as exc:  # a world error (e.g. every agent gone, a restart fault that failed)
+        partial(exc)
+        print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug: keep what was done, then fail loudly
         partial(exc)
         raise
     if args.out:
