@@ -1,6 +1,7 @@
 """The batch engine: every agent in one process, the same law code as the nodes.
 
-Neighbour search with scipy's cKDTree (world/radio.py). Each tick runs the tick plan
+Neighbour search with a compiled cell list (world/radio.py); the laws' kernels compiled
+(agent/control/kernel.py: the same bits as the nodes' interpreted run). Each tick runs the tick plan
 (agent/tick.py) once with every agent as a row, and answers its exchanges by indexing: every
 agent's message reaches exactly the agents whose link set holds it (``answer_batch``).
 """
@@ -13,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from agent.control import kernel
 from agent.control.decide import DecideConfig
 from agent.exchange import DelayedStates, answer_batch
 from agent.partition.runtime import PartitionConfig, Partitioner
@@ -193,6 +195,7 @@ def run_batch(sc: Scenario, progress: Progress | None = None, record_steps: bool
     The agents' final state is ``RunResult.rows``.
     """
     start = time.perf_counter()
+    kernel.compile()  # the laws' kernels as machine code (agent/control/kernel.py; cached after the first run)
     cfg = cfg or decide_config(sc)
     paths = target_paths(sc)
     sensors = Sensors(sc, paths, episode=episode)

@@ -21,8 +21,7 @@ only) is applied by the receiving agents to neighbour states (agent/core/delay.p
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
-
+from agent.control import kernel
 from agent.control.flocking import Edges
 from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split, build_radio_model
 
@@ -32,15 +31,140 @@ __all__ = ["link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_
 
 
 def link_edges(q: np.ndarray, range_m: float) -> Edges:
-    """Directed edges (i, j), i != j, ||q_i - q_j|| <= range, sorted by (i, j)."""
-    pairs = cKDTree(q).query_pairs(range_m, output_type="ndarray")
-    if pairs.size == 0:
+    """Directed edges (i, j), i != j, ||q_i - q_j||^2 <= range^2, sorted by (i, j).
+
+    A cell list of side ``range_m`` in a compiled kernel (``_cell_edges``): the 3^dim cells
+    around each agent, neighbours of a row emitted in id order, so no sort of the whole edge
+    list (the cKDTree + lexsort this replaced cost ~2/3 of a batch tick at N = 120)."""
+    q = kernel.f64(q)
+    if len(q) < 2 or not range_m > 0.0:
         empty = np.zeros(0, dtype=np.intp)
         return Edges(empty, empty.copy())
-    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp)
-    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp)
-    order = np.lexsort((j, i))
-    return Edges(i[order], j[order])
+    i, j = _cell_edges_kernel()(q, float(range_m))
+    return Edges(i, j)
+
+
+_CELLS_MAX = 1 << 20
+"""Cell coordinates are clipped here (per axis): far-out or non-finite agents share the last
+cell, which keeps the result exact (two agents within range stay in adjacent cells) and the
+cell keys inside int64."""
+
+
+def _cell_edges(q, r):
+    """The directed edges within ``r`` by a cell list, rows in order, each row's neighbours by id."""
+    n, dim = q.shape
+    r2 = r * r
+    lo = np.empty(dim)
+    for k in range(dim):
+        lo[k] = q[0, k]
+        for a in range(n):
+            if q[a, k] < lo[k]:
+                lo[k] = q[a, k]
+    # integer cell coordinates from 1, so that every agent's 3^dim cells lie inside [0, span)
+    cell = np.empty((n, dim), np.int64)
+    span = np.full(dim, 3, np.int64)
+    for a in range(n):
+        for k in range(dim):
+            c = (q[a, k] - lo[k]) / r
+            c = float(_CELLS_MAX) if not c < _CELLS_MAX else (np.floor(c) if c >= 0.0 else 0.0)
+            cell[a, k] = np.int64(c) + 1
+            span[k] = max(span[k], cell[a, k] + 2)
+    key = np.zeros(n, np.int64)
+    for a in range(n):
+        for k in range(dim):
+            key[a] = key[a] * span[k] + cell[a, k]
+    n_off = 3 ** dim
+    delta = np.zeros(n_off, np.int64)  # key offsets of the 3^dim cells around a cell
+    for off in range(n_off):
+        rest = off
+        for k in range(dim):
+            delta[off] = delta[off] * span[k] + (rest % 3) - 1
+            rest //= 3
+    n_cells = np.int64(1)
+    for k in range(dim):
+        n_cells *= span[k]
+    dense = n_cells <= 8 * n + 4096
+    if dense:  # counting sort: first[c] .. first[c + 1] are cell c's agents, in id order
+        first = np.zeros(n_cells + 1, np.int64)
+        for a in range(n):
+            first[key[a] + 1] += 1
+        for c in range(n_cells):
+            first[c + 1] += first[c]
+        order = np.empty(n, np.int64)
+        put = first[:-1].copy()
+        for a in range(n):
+            order[put[key[a]]] = a
+            put[key[a]] += 1
+        sorted_key = key[:0]
+    else:  # sparse cells: agents sorted by cell key, a cell found by bisection
+        first = key[:0]
+        order = np.argsort(key, kind="mergesort")
+        sorted_key = key[order]
+    cap = 16 * n + 16
+    ej = np.empty(cap, np.intp)
+    row_end = np.zeros(n + 1, np.int64)
+    fill = 0
+    for a in range(n):
+        row = fill
+        for off in range(n_off):
+            nk = key[a] + delta[off]
+            if dense:
+                start, stop = first[nk], first[nk + 1]
+            else:
+                start, stop = _bisect(sorted_key, nk), _bisect(sorted_key, nk + 1)
+            for t in range(start, stop):
+                b = order[t]
+                if b == a:
+                    continue
+                d2 = 0.0
+                for k in range(dim):
+                    z = q[b, k] - q[a, k]
+                    d2 += z * z
+                if d2 <= r2:
+                    if fill == cap:
+                        cap *= 2
+                        grown = np.empty(cap, np.intp)
+                        grown[:fill] = ej[:fill]
+                        ej = grown
+                    # insertion into the row, kept sorted by id
+                    at = fill
+                    while at > row and ej[at - 1] > b:
+                        ej[at] = ej[at - 1]
+                        at -= 1
+                    ej[at] = b
+                    fill += 1
+        row_end[a + 1] = fill
+    ei = np.empty(fill, np.intp)
+    for a in range(n):
+        ei[row_end[a]:row_end[a + 1]] = a
+    return ei, ej[:fill].copy()
+
+
+def _bisect(a, x):
+    """The first index of sorted ``a`` whose value is >= x."""
+    lo, hi = 0, len(a)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+_compiled_cell_edges = None
+
+
+def _cell_edges_kernel():
+    """``_cell_edges`` compiled (numba, cache=True), built on first use."""
+    global _compiled_cell_edges
+    if _compiled_cell_edges is None:
+        import numba
+
+        jit = numba.njit(cache=True, fastmath=False, nogil=True)
+        globals()["_bisect"] = jit(_bisect)
+        _compiled_cell_edges = jit(_cell_edges)
+    return _compiled_cell_edges
 
 
 def neighbour_lists(edges: Edges, n: int) -> list[list[int]]:

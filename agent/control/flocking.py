@@ -8,9 +8,12 @@ same code:
 * a distributed node passes ``[self, neighbours sorted by id]``, ``n_out = 1`` and the
   edges ``(0, 1), (0, 2), ...``.
 
-Pairwise terms are computed per edge and summed per row with ``np.bincount`` (a
-sequential sum in edge order), so both engines add the same floats in the same order.
-Obstacle terms are accumulated obstacle by obstacle for the same reason.
+Pairwise terms are computed per edge and summed per row sequentially in edge order, so both
+engines add the same floats in the same order; obstacle terms are accumulated obstacle by
+obstacle for the same reason. The alpha, beta and local-CoM terms and the three laws run in
+compiled kernels (agent/control/kernel.py), the one implementation both engines call; the
+numpy primitives (agent/control/primitives.py) are the same maths, for the other laws and as
+the kernels' reference in the tests.
 """
 
 from __future__ import annotations
@@ -22,17 +25,9 @@ from typing import Annotated, Any, Callable
 import msgspec
 import numpy as np
 
+from agent.control import kernel
 from agent.control.law import LawBase, Needs
-
-from agent.control.primitives import (
-    bump,
-    beta_agents,
-    phi_alpha,
-    phi_beta,
-    sigma_grad,
-    sigma_norm,
-    sigma_norm_scalar,
-)
+from agent.control.primitives import sigma_norm_scalar
 
 __all__ = [
     "FlockingParams",
@@ -174,6 +169,11 @@ class FlockingParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
             return self
         return FlockingParams(**{**gains_of(self), **fill})
 
+    @cached_property
+    def kernel_gains(self) -> np.record:
+        """The resolved gains as the kernels' record (agent/control/kernel.py ``GAINS``)."""
+        return kernel.gains_record(self.resolved)
+
 
 def gains_of(obj: object) -> dict[str, object]:
     """The FlockingParams fields of ``obj`` (e.g. a scenario's [control] table), by name."""
@@ -215,36 +215,19 @@ def alpha_neighbours(q: np.ndarray, e: Edges, prm: FlockingParams) -> Edges:
     return Edges(e.i[mask], e.j[mask])
 
 
+_ids, _f64 = kernel.ids, kernel.f64
+
+
 def alpha_term(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> np.ndarray:
     """f_i^alpha (2.22): gradient term plus velocity consensus over alpha-neighbours."""
-    prm = prm.resolved
-    z, mask = _alpha_edges(q, e, prm)
-    sn = sigma_norm(z, prm.eps)
-    grad = phi_alpha(sn, prm.r_alpha, prm.d_alpha, prm.h_alpha, prm.a, prm.b)[:, None] * sigma_grad(z, prm.eps)
-    a_ij = bump(sn / prm.r_alpha, prm.h_alpha)
-    cons = a_ij[:, None] * (p[e.j] - p[e.i])
-    per_edge = prm.c1_alpha * grad + prm.c2_alpha * cons
-    per_edge[~mask] = 0.0
-    return row_sum(e.i, per_edge, n_out)
+    return kernel.alpha_rows(_f64(q), _f64(p), _ids(e.i), _ids(e.j), n_out, prm.kernel_gains)
 
 
 def beta_term(
     q: np.ndarray, p: np.ndarray, centers: np.ndarray, radii: np.ndarray, prm: FlockingParams
 ) -> np.ndarray:
     """f_i^beta (2.30) over circular/spherical obstacles, accumulated obstacle by obstacle."""
-    prm = prm.resolved
-    acc = np.zeros_like(q)
-    for center, radius in zip(centers, radii):
-        q_hat, p_hat = beta_agents(q, p, center, float(radius))
-        z = q_hat - q
-        dist = np.sqrt(np.einsum("ik,ik->i", z, z))
-        sn = sigma_norm(z, prm.eps)
-        rep = phi_beta(sn, prm.d_beta, prm.h_beta)[:, None] * sigma_grad(z, prm.eps)
-        b_ik = bump(sn / prm.d_beta, prm.h_beta)
-        term = prm.c1_beta * rep + prm.c2_beta * b_ik[:, None] * (p_hat - p)
-        term[dist > prm.r_prime_m] = 0.0
-        acc = acc + term
-    return acc
+    return kernel.beta_rows(_f64(q), _f64(p), _f64(centers), _f64(radii), prm.kernel_gains)
 
 
 def tracking_term(
@@ -258,12 +241,7 @@ def tracking_term(
 
 def local_com(q: np.ndarray, p: np.ndarray, e: Edges, n_out: int, prm: FlockingParams) -> tuple[np.ndarray, np.ndarray]:
     """CoM of N_i^alpha u {i} (2.44): own state plus alpha-neighbours within r."""
-    _, mask = _alpha_edges(q, e, prm)
-    w = mask.astype(float)[:, None]
-    count = 1.0 + np.bincount(e.i, weights=mask.astype(float), minlength=n_out)[:n_out]
-    q_sum = q[:n_out] + row_sum(e.i, q[e.j] * w, n_out)
-    p_sum = p[:n_out] + row_sum(e.i, p[e.j] * w, n_out)
-    return q_sum / count[:, None], p_sum / count[:, None]
+    return kernel.com_rows(_f64(q), _f64(p), _ids(e.i), _ids(e.j), n_out, prm.r_m)
 
 
 @dataclass(frozen=True)
@@ -310,42 +288,29 @@ Law = LawBase
 
 
 class _FlockingLaw(LawBase):
-    def __init__(self, name: str, global_com: bool, extra: Callable[[LawInputs, FlockingParams], np.ndarray] | None,
-                 equation: str) -> None:
-        self.name, self.extra, self.equation = name, extra, equation
-        self.needs = Needs(global_com=global_com)
+    """u = alpha + beta + own tracking + the law's CoM feedback (one kernel call)."""
+
+    def __init__(self, name: str, mode: int, equation: str) -> None:
+        self.name, self.mode, self.equation = name, mode, equation
+        self.needs = Needs(global_com=mode == kernel.SINGLE_COM)
 
     def __call__(self, x: LawInputs, prm: FlockingParams) -> np.ndarray:
-        prm = prm.resolved
-        n = x.n_out
-        qo, po = x.q[:n], x.p[:n]
-        u = alpha_term(x.q, x.p, x.edges, n, prm)
-        u = u + beta_term(qo, po, x.obstacle_centers, x.obstacle_radii, prm)
-        u = u + tracking_term(qo, po, x.target_q, x.target_p, x.target_known, prm.c1_mt, prm.c2_mt)
-        if self.extra is not None:
-            u = u + self.extra(x, prm)
-        return u
+        if self.mode == kernel.SINGLE_COM:
+            if x.global_com is None:
+                raise ValueError("single_com needs the global CoM (all-to-all channel)")
+            q_bar, p_bar = (_f64(np.asarray(v)) for v in x.global_com)
+        else:
+            q_bar = p_bar = _NO_COM
+        e = x.edges
+        return kernel.flock_rows(_f64(x.q), _f64(x.p), _ids(e.i), _ids(e.j), x.n_out, _f64(x.target_q),
+                                 _f64(x.target_p), np.asarray(x.target_known, dtype=bool), _f64(x.obstacle_centers),
+                                 _f64(x.obstacle_radii), prm.kernel_gains, self.mode, q_bar, p_bar)
 
 
-def _single_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
-    prm = prm.resolved
-    if x.global_com is None:
-        raise ValueError("single_com needs the global CoM (all-to-all channel)")
-    q_bar, p_bar = x.global_com
-    n = x.n_out
-    q_b = np.broadcast_to(q_bar, (n, q_bar.shape[-1]))
-    p_b = np.broadcast_to(p_bar, (n, p_bar.shape[-1]))
-    return tracking_term(q_b, p_b, x.target_q, x.target_p, x.target_known, prm.c1_sc, prm.c2_sc)
-
-
-def _multi_com_extra(x: LawInputs, prm: FlockingParams) -> np.ndarray:
-    prm = prm.resolved
-    q_c, p_c = local_com(x.q, x.p, x.edges, x.n_out, prm)
-    return tracking_term(q_c, p_c, x.target_q, x.target_p, x.target_known, prm.c1_mc, prm.c2_mc)
-
+_NO_COM = np.zeros(0)
 
 LAWS: dict[str, LawBase] = {
-    "no_com": _FlockingLaw("no_com", False, None, "2.38"),
-    "single_com": _FlockingLaw("single_com", True, _single_com_extra, "2.42"),
-    "multi_com": _FlockingLaw("multi_com", False, _multi_com_extra, "2.43"),
+    "no_com": _FlockingLaw("no_com", kernel.NO_COM, "2.38"),
+    "single_com": _FlockingLaw("single_com", kernel.SINGLE_COM, "2.42"),
+    "multi_com": _FlockingLaw("multi_com", kernel.MULTI_COM, "2.43"),
 }

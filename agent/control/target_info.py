@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.control import kernel
 from agent.control.flocking import Edges
 
 __all__ = ["TargetBeliefs", "relay_update", "NO_STAMP"]
@@ -78,20 +79,12 @@ def relay_update(sent: TargetBeliefs, edges: Edges, n_out: int, want: np.ndarray
     ``want[i]`` is the target row i tracks: only estimates of that target count (none:
     all count). With ``relay=False`` a row keeps only its own estimate.
     """
-    e_i, e_j = (edges.i, edges.j) if relay else (edges.i[:0], edges.j[:0])
-    cand_row = np.concatenate([np.arange(n_out), e_i])
-    cand_src = np.concatenate([np.arange(n_out), e_j])
-    stamp = sent.stamp[cand_src].copy()
-    source = sent.source[cand_src]
-    if want is not None:
-        stamp[sent.target[cand_src] != want[cand_row]] = NO_STAMP
-    # Best candidate per row: max stamp, then min source id, then own row first.
-    order = np.lexsort((source, -stamp, cand_row))
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = cand_row[order][1:] != cand_row[order][:-1]
-    best = cand_src[order[first]]
+    use_want = want is not None
+    w = kernel.i64(want) if use_want else np.zeros(n_out, dtype=np.int64)
+    best = kernel.relay_best(kernel.i64(sent.stamp), kernel.i64(sent.source), kernel.i64(sent.target), w, use_want,
+                             kernel.ids(edges.i), kernel.ids(edges.j), n_out, relay)
     out = sent.take(best)
-    if want is not None:
-        out.forget(out.target != want)
-        out.target = np.asarray(want, dtype=np.int64).copy()
+    if use_want:
+        out.forget(out.target != w)
+        out.target = w.copy()
     return out

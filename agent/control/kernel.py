@@ -1,0 +1,356 @@
+"""Kernels of the Chapter 2 flocking laws: the one implementation both engines call.
+
+The batch engine passes every agent as a row and the radio's edge list; a node passes
+``[self, neighbours by id]`` and the star edges (agent/control/flocking.py). Both reach these
+kernels through the same functions (``alpha_term``, ``beta_term``, ``local_com``, the No-CoM /
+Single-CoM / Multi-CoM laws and target relaying), so both engines add the same floats in the
+same order:
+
+* a row's pairwise sum runs over its edges in edge order (neighbours by id), starting at 0.0,
+  as ``np.bincount`` summed (what these kernels replaced);
+* obstacle terms are added obstacle by obstacle; a law's terms are added in the order alpha,
+  beta, own tracking, then the law's CoM feedback;
+* each term is the formula of agent/control/primitives.py, operation by operation (those numpy
+  functions stay the maths' reference: tests/unit/test_kernel.py). The one difference: a
+  squared norm is summed over the axes in order (numpy's einsum pairs the axes of a 3-D vector
+  differently, a last-bit difference in 3-D).
+
+The kernels are plain scalar loops over numpy arrays, run two ways from the same source:
+
+* **compiled** (``compile()``): numba machine code with IEEE semantics (no ``fastmath``: no
+  reassociation, no fused multiply-add) and ``cache=True``, so a process pays the compilation
+  once per installation (``__pycache__``). The batch engine and the world compile on start;
+* **interpreted** (the default): the same functions run by CPython on numpy float64 scalars, the
+  same IEEE double operations in the same order, so the results are the same bits (asserted by
+  tests/unit/test_kernel.py on random swarms and end to end by tests/integration/
+  test_equivalence.py: the batch engine compiled, the nodes interpreted). A node decides one
+  row over ~10 edges a tick: interpreted that is tens of microseconds, and a node process does
+  not pay numba's import and start-up (~0.5 s to 2 s per process, measured in docs/benchmarks.md).
+
+numba is a hard dependency: ``compile()`` imports it and fails loudly when it is missing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["GAINS", "gains_record", "f64", "i64", "ids", "alpha_rows", "beta_rows", "com_rows", "flock_rows", "relay_best", "compile",
+           "is_compiled", "NO_COM", "MULTI_COM", "SINGLE_COM"]
+
+GAINS = np.dtype([(name, np.float64) for name in (
+    "eps", "r_m", "r_alpha", "d_alpha", "h_alpha", "a", "b", "phi_c", "c1_alpha", "c2_alpha",
+    "d_beta", "h_beta", "r_prime_m", "c1_beta", "c2_beta", "c1_mt", "c2_mt", "c1_sc", "c2_sc", "c1_mc", "c2_mc")])
+"""The resolved gains as one numpy record (one fast argument for the kernels)."""
+
+NO_COM, MULTI_COM, SINGLE_COM = 0, 1, 2
+"""``flock_rows`` modes: the law's feedback after alpha + beta + own tracking."""
+
+
+def gains_record(prm) -> np.record:
+    """The GAINS record of resolved FlockingParams ``prm`` (attribute access in both modes)."""
+    out = np.zeros(1, dtype=GAINS)
+    for name in GAINS.names:
+        out[name] = abs(prm.a - prm.b) / np.sqrt(4.0 * prm.a * prm.b) if name == "phi_c" else getattr(prm, name)
+    return np.rec.array(out)[0]
+
+
+def _bump(z, h):
+    """rho_h (2.27), as primitives.bump."""
+    if z >= 0.0 and z < h:
+        return 1.0
+    if z >= h and z <= 1.0:
+        return 0.5 * (1.0 + math.cos(math.pi * (z - h) / (1.0 - h)))
+    return 0.0
+
+
+def _sigma_1(z):
+    return z / math.sqrt(1.0 + z * z)
+
+
+def _div(a, b):
+    """a / b for a divisor b >= +0 (a square root), with IEEE results at b = 0 in both modes."""
+    if b == 0.0:
+        return math.nan if a != a or a == 0.0 else math.copysign(math.inf, a)
+    return a / b
+
+
+def _zeros(n, dim):
+    """(n, dim) zeros (interpreted: nested lists; compiled: replaced by an array)."""
+    return [[0.0] * dim for _ in range(n)]
+
+
+def _zeros_compiled(n, dim):
+    return np.zeros((n, dim))
+
+
+def _edge_alpha(q, p, i, j, g, acc):
+    """Add edge (i, j)'s alpha term (2.22) to ``acc[i]`` when ||q_j - q_i|| <= r."""
+    qi, qj, pi, pj, out = q[i], q[j], p[i], p[j], acc[i]
+    dim = len(qi)
+    sq = 0.0
+    for k in range(dim):
+        z = qj[k] - qi[k]
+        sq += z * z
+    if math.sqrt(sq) > g.r_m:
+        return
+    s = math.sqrt(1.0 + g.eps * sq)
+    sn = (s - 1.0) / g.eps                                   # sigma-norm (2.24)
+    rho = _bump(sn / g.r_alpha, g.h_alpha)
+    phi = 0.5 * ((g.a + g.b) * _sigma_1(sn - g.d_alpha + g.phi_c) + (g.a - g.b))
+    phi_alpha = rho * phi                                    # (2.25)
+    for k in range(dim):
+        grad = phi_alpha * ((qj[k] - qi[k]) / s)             # phi_alpha n_ij (2.28)
+        cons = rho * (pj[k] - pi[k])                         # a_ij (p_j - p_i)
+        out[k] += g.c1_alpha * grad + g.c2_alpha * cons
+
+
+def _alpha_rows(q, p, ei, ej, n_out, g):
+    """f^alpha (2.22) of rows 0..n_out-1 over the directed edges (ei, ej)."""
+    out = _zeros(n_out, len(q[0]))
+    for e in range(len(ei)):
+        _edge_alpha(q, p, ei[e], ej[e], g, out)
+    return out
+
+
+def _obstacle_beta(qi, pi, y, radius, g, out):
+    """Add obstacle (y, radius)'s beta term (2.30) at the agent (qi, pi) to ``out`` within r'."""
+    dim = len(qi)
+    d2 = 0.0
+    for k in range(dim):
+        d = qi[k] - y[k]
+        d2 += d * d
+    dist = math.sqrt(d2)
+    mu = _div(radius, dist)
+    pn = 0.0                                                 # a_k . p (2.35)
+    for k in range(dim):
+        pn += _div(qi[k] - y[k], dist) * pi[k]
+    zz = 0.0
+    for k in range(dim):
+        z = (mu * qi[k] + (1.0 - mu) * y[k]) - qi[k]         # q_hat - q
+        zz += z * z
+    if math.sqrt(zz) > g.r_prime_m:
+        return
+    s = math.sqrt(1.0 + g.eps * zz)
+    sn = (s - 1.0) / g.eps
+    rho = _bump(sn / g.d_beta, g.h_beta)
+    phi_beta = rho * (_sigma_1(sn - g.d_beta) - 1.0)         # (2.34)
+    for k in range(dim):
+        z = (mu * qi[k] + (1.0 - mu) * y[k]) - qi[k]
+        p_hat = mu * (pi[k] - _div(qi[k] - y[k], dist) * pn)
+        out[k] = out[k] + (g.c1_beta * (phi_beta * (z / s)) + g.c2_beta * rho * (p_hat - pi[k]))
+
+
+def _beta_rows(q, p, centers, radii, n_out, g):
+    """f^beta (2.30) of rows 0..n_out-1, obstacle by obstacle."""
+    out = _zeros(n_out, len(q[0]))
+    for row in range(n_out):
+        for o in range(len(radii)):
+            _obstacle_beta(q[row], p[row], centers[o], radii[o], g, out[row])
+    return out
+
+
+def _com_rows(q, p, ei, ej, n_out, r_m):
+    """(q_c, p_c): the CoM of N_i^alpha and i (2.44) of rows 0..n_out-1."""
+    dim = len(q[0])
+    qs, ps = _zeros(n_out, dim), _zeros(n_out, dim)
+    count = _zeros(1, n_out)[0]
+    for e in range(len(ei)):
+        i, j = ei[e], ej[e]
+        qi, qj, pj = q[i], q[j], p[j]
+        sq = 0.0
+        for k in range(dim):
+            z = qj[k] - qi[k]
+            sq += z * z
+        if math.sqrt(sq) <= r_m:
+            count[i] += 1.0
+            qsi, psi = qs[i], ps[i]
+            for k in range(dim):
+                qsi[k] += qj[k]
+                psi[k] += pj[k]
+    for i in range(n_out):
+        c = 1.0 + count[i]
+        qi, pi, qsi, psi = q[i], p[i], qs[i], ps[i]
+        for k in range(dim):
+            qsi[k] = (qi[k] + qsi[k]) / c
+            psi[k] = (pi[k] + psi[k]) / c
+    return qs, ps
+
+
+def _track(q, p, q_t, p_t, c1, c2):
+    """-c1 (q - q_t) - c2 (p - p_t) for one coordinate."""
+    return -c1 * (q - q_t) - c2 * (p - p_t)
+
+
+def _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar):
+    """The command of No-CoM (2.38), Multi-CoM (2.43) or Single-CoM (2.42) for rows 0..n_out-1:
+    ((alpha + beta) + own tracking) + the law's CoM feedback."""
+    dim = len(q[0])
+    u = _alpha_rows(q, p, ei, ej, n_out, g)
+    beta = _beta_rows(q, p, centers, radii, n_out, g)
+    if mode == MULTI_COM:
+        q_c, p_c = _com_rows(q, p, ei, ej, n_out, g.r_m)
+    else:
+        q_c, p_c = u, u  # unused
+    for i in range(n_out):
+        ui, bi, tqi, tpi, qi, pi = u[i], beta[i], t_q[i], t_p[i], q[i], p[i]
+        for k in range(dim):
+            v = ui[k] + bi[k]
+            v = v + (_track(qi[k], pi[k], tqi[k], tpi[k], g.c1_mt, g.c2_mt) if known[i] else 0.0)
+            if mode == MULTI_COM:
+                v = v + (_track(q_c[i][k], p_c[i][k], tqi[k], tpi[k], g.c1_mc, g.c2_mc) if known[i] else 0.0)
+            elif mode == SINGLE_COM:
+                v = v + (_track(q_bar[k], p_bar[k], tqi[k], tpi[k], g.c1_sc, g.c2_sc) if known[i] else 0.0)
+            ui[k] = v
+    return u
+
+
+def _relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay, best, best_stamp):
+    """Fill ``best[i]`` with the view row of row i's freshest estimate among its own and
+    (``relay``) its neighbours': largest stamp (an estimate of another target than ``want[i]``
+    counts as none, when ``use_want``), then smallest source id, then the earliest candidate (own
+    row first, then edges in order): the order ``np.lexsort`` gave (agent/control/target_info.py)."""
+    for i in range(n_out):
+        best[i] = i
+        best_stamp[i] = -1 if use_want and target[i] != want[i] else stamp[i]
+    if relay:
+        for e in range(len(ei)):
+            i, j = ei[e], ej[e]
+            s = -1 if use_want and target[j] != want[i] else stamp[j]
+            if s > best_stamp[i] or (s == best_stamp[i] and source[j] < source[best[i]]):
+                best[i] = j
+                best_stamp[i] = s
+
+
+# ---------------------------------------------------------------- entry points (both modes)
+
+
+def f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array (itself when it is one): one compiled signature."""
+    return a if a.dtype == np.float64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.float64)
+
+
+def i64(a: np.ndarray) -> np.ndarray:
+    return a if a.dtype == np.int64 and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.int64)
+
+
+def ids(a: np.ndarray) -> np.ndarray:
+    return a if a.dtype == np.intp and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.intp)
+
+
+def _lists(*arrays):
+    return [a.tolist() for a in arrays]
+
+
+def _array(rows, n_out, dim):
+    return np.array(rows, dtype=np.float64).reshape(n_out, dim)
+
+
+def alpha_rows(q, p, ei, ej, n_out, g):
+    """f^alpha (2.22) of rows 0..n_out-1: (n_out, dim). Arrays float64 / intp, ``g`` a GAINS record."""
+    if _compiled:
+        return _alpha_rows(q, p, ei, ej, n_out, g)
+    return _array(_alpha_rows(*_lists(q, p, ei, ej), n_out, _floats(g)), n_out, q.shape[1])
+
+
+def beta_rows(q, p, centers, radii, g):
+    """f^beta (2.30) of every row of (q, p): (n, dim)."""
+    n = len(q)
+    if _compiled:
+        return _beta_rows(q, p, centers, radii, n, g)
+    return _array(_beta_rows(*_lists(q, p, centers, radii), n, _floats(g)), n, q.shape[1])
+
+
+def com_rows(q, p, ei, ej, n_out, r_m):
+    """(q_c, p_c) of rows 0..n_out-1, (n_out, dim) each."""
+    if _compiled:
+        return _com_rows(q, p, ei, ej, n_out, r_m)
+    q_c, p_c = _com_rows(*_lists(q, p, ei, ej), n_out, r_m)
+    return _array(q_c, n_out, q.shape[1]), _array(p_c, n_out, q.shape[1])
+
+
+def flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar):
+    """u (n_out, dim) of No-CoM, Multi-CoM or Single-CoM (``mode``); q_bar, p_bar: the global CoM
+    (Single-CoM) or any (dim,) arrays."""
+    if _compiled:
+        return _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar)
+    return _array(_flock_rows(*_lists(q, p, ei, ej), n_out, *_lists(t_q, t_p, known, centers, radii), _floats(g),
+                              mode, *_lists(q_bar, p_bar)), n_out, q.shape[1])
+
+
+def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
+    """(n_out,) intp: per row, the view row whose estimate it adopts (``_relay_best``)."""
+    best = np.empty(n_out, dtype=np.intp)
+    if _compiled:
+        _relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay, best, np.empty(n_out, np.int64))
+        return best
+    out = [0] * n_out
+    _relay_best(*_lists(stamp, source, target, want), use_want, *_lists(ei, ej), n_out, relay, out, [0] * n_out)
+    best[:] = out
+    return best
+
+
+class _Floats:
+    """A GAINS record as Python floats (interpreted mode: attribute access without numpy scalars)."""
+
+    def __init__(self, g: np.record) -> None:
+        for name in GAINS.names:
+            setattr(self, name, float(g[name]))
+
+
+_FLOATS: dict[bytes, _Floats] = {}
+
+
+def _floats(g: np.record) -> _Floats:
+    key = g.tobytes()
+    out = _FLOATS.get(key)
+    if out is None:
+        out = _FLOATS[key] = _Floats(g)
+    return out
+
+
+_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_alpha", "_alpha_rows", "_obstacle_beta", "_beta_rows",
+            "_com_rows", "_track", "_flock_rows", "_relay_best")
+"""Every kernel, callees before callers (a compiled caller binds the compiled callee)."""
+
+_compiled = False
+
+
+def is_compiled() -> bool:
+    """Whether this process runs the compiled kernels."""
+    return _compiled
+
+
+def compile() -> None:
+    """Switch this process to the compiled kernels (idempotent): compiles them, or loads them from
+    numba's cache, with the argument types the laws use. Raises ImportError without numba."""
+    global _compiled
+    if _compiled:
+        return
+    import numba
+
+    module = globals()
+    for name in _KERNELS:
+        py = _zeros_compiled if name == "_zeros" else module[name]
+        module[name] = numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(py)
+    _compiled = True
+    q = np.zeros((2, 2))
+    q[1, 0] = 1.0
+    ei, ej = np.array([0, 1], dtype=np.intp), np.array([1, 0], dtype=np.intp)
+    g = gains_record(_WarmGains())
+    known = np.ones(2, dtype=np.bool_)
+    centers, radii = np.full((1, 2), 5.0), np.ones(1)
+    flock_rows(q, q, ei, ej, 2, q, q, known, centers, radii, g, MULTI_COM, q[0], q[0])
+    alpha_rows(q, q, ei, ej, 2, g)
+    beta_rows(q, q, centers, radii, g)
+    com_rows(q, q, ei, ej, 2, 2.0)
+    stamps = np.zeros(2, dtype=np.int64)
+    relay_best(stamps, stamps, stamps, stamps, True, ei, ej, 2, True)
+
+
+class _WarmGains:
+    """Gains for compiling (any finite values)."""
+
+    def __getattr__(self, name: str) -> float:
+        return 1.0 if name not in ("h_alpha", "h_beta") else 0.5
