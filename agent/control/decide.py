@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.control import kernel
 from agent.control.flocking import FlockingParams
 from agent.control.target_info import TargetBeliefs
 
@@ -85,24 +86,12 @@ def pre_exchange(tick: int, ids: np.ndarray, beliefs: TargetBeliefs, group: np.n
     row tracks the lowest-index target it senses now, else keeps the one it tracked. It sends
     its own measurement of that target if it has one, else its last belief about it.
     """
-    n = len(ids)
-    m = sensed.mask.shape[1] if sensed.mask.ndim == 2 else 0
-    group = group.copy()
-    if m:
-        any_sensed = sensed.mask.any(axis=1)
-        first = np.argmax(sensed.mask, axis=1)
-        auto = ~assigned & any_sensed
-        group[auto] = first[auto]
+    group = kernel.i64(group).copy()
     sent = beliefs.copy()
-    stale = sent.target != group
-    sent.forget(stale)
-    sent.target = group.copy()
-    if m:
-        rows = np.arange(n)
-        g = np.clip(group, 0, m - 1)
-        own = (group >= 0) & sensed.mask[rows, g]
-        sent.pos_m[own] = sensed.pos_m[rows[own], g[own]]
-        sent.vel_mps[own] = sensed.vel_mps[rows[own], g[own]]
-        sent.stamp[own] = tick
-        sent.source[own] = ids[own]
+    mask = sensed.mask if sensed.mask.ndim == 2 else np.zeros((len(group), 0), dtype=bool)
+    sent.stamp, sent.source = kernel.i64(sent.stamp), kernel.i64(sent.source)
+    sent.target = kernel.i64(sent.target)
+    kernel.pre_exchange_rows(int(tick), kernel.i64(ids), np.ascontiguousarray(mask, dtype=bool),
+                             kernel.f64(sensed.pos_m), kernel.f64(sensed.vel_mps), np.ascontiguousarray(assigned, dtype=bool),
+                             group, sent.pos_m, sent.vel_mps, sent.stamp, sent.source, sent.target)
     return sent, group

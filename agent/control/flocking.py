@@ -170,8 +170,8 @@ class FlockingParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
         return FlockingParams(**{**gains_of(self), **fill})
 
     @cached_property
-    def kernel_gains(self) -> np.record:
-        """The resolved gains as the kernels' record (agent/control/kernel.py ``GAINS``)."""
+    def kernel_gains(self) -> np.ndarray:
+        """The resolved gains as the kernels' (1,) record array (agent/control/kernel.py ``GAINS``)."""
         return kernel.gains_record(self.resolved)
 
 

@@ -33,11 +33,14 @@ numba is a hard dependency: ``compile()`` imports it and fails loudly when it is
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["GAINS", "gains_record", "f64", "i64", "ids", "alpha_rows", "beta_rows", "com_rows", "flock_rows", "relay_best", "compile",
-           "is_compiled", "NO_COM", "MULTI_COM", "SINGLE_COM"]
+__all__ = ["GAINS", "gains_record", "f64", "i64", "ids", "alpha_rows", "beta_rows", "com_rows", "flock_rows", "relay_best", "pre_exchange_rows", "compile",
+           "is_compiled", "interpreted", "NO_COM", "MULTI_COM", "SINGLE_COM"]
 
 GAINS = np.dtype([(name, np.float64) for name in (
     "eps", "r_m", "r_alpha", "d_alpha", "h_alpha", "a", "b", "phi_c", "c1_alpha", "c2_alpha",
@@ -48,12 +51,13 @@ NO_COM, MULTI_COM, SINGLE_COM = 0, 1, 2
 """``flock_rows`` modes: the law's feedback after alpha + beta + own tracking."""
 
 
-def gains_record(prm) -> np.record:
-    """The GAINS record of resolved FlockingParams ``prm`` (attribute access in both modes)."""
+def gains_record(prm) -> np.ndarray:
+    """The (1,) GAINS array of resolved FlockingParams ``prm`` (a kernel reads ``gains[0].eps``;
+    an array, not a record scalar, because numba types arrays fast)."""
     out = np.zeros(1, dtype=GAINS)
     for name in GAINS.names:
         out[name] = abs(prm.a - prm.b) / np.sqrt(4.0 * prm.a * prm.b) if name == "phi_c" else getattr(prm, name)
-    return np.rec.array(out)[0]
+    return out
 
 
 def _bump(z, h):
@@ -85,29 +89,39 @@ def _zeros_compiled(n, dim):
     return np.zeros((n, dim))
 
 
-def _edge_alpha(q, p, i, j, g, acc):
-    """Add edge (i, j)'s alpha term (2.22) to ``acc[i]`` when ||q_j - q_i|| <= r."""
-    qi, qj, pi, pj, out = q[i], q[j], p[i], p[j], acc[i]
-    dim = len(qi)
+def _edge_sq(qi, qj):
+    """||q_j - q_i||^2, the axes summed in order."""
     sq = 0.0
-    for k in range(dim):
+    for k in range(len(qi)):
         z = qj[k] - qi[k]
         sq += z * z
-    if math.sqrt(sq) > g.r_m:
-        return
+    return sq
+
+
+def _alpha_add(qi, qj, pi, pj, sq, g, out):
+    """Add the alpha term (2.22) of an edge with ||q_j - q_i||^2 = sq (within r) to ``out``."""
     s = math.sqrt(1.0 + g.eps * sq)
     sn = (s - 1.0) / g.eps                                   # sigma-norm (2.24)
     rho = _bump(sn / g.r_alpha, g.h_alpha)
     phi = 0.5 * ((g.a + g.b) * _sigma_1(sn - g.d_alpha + g.phi_c) + (g.a - g.b))
     phi_alpha = rho * phi                                    # (2.25)
-    for k in range(dim):
+    for k in range(len(qi)):
         grad = phi_alpha * ((qj[k] - qi[k]) / s)             # phi_alpha n_ij (2.28)
         cons = rho * (pj[k] - pi[k])                         # a_ij (p_j - p_i)
         out[k] += g.c1_alpha * grad + g.c2_alpha * cons
 
 
-def _alpha_rows(q, p, ei, ej, n_out, g):
+def _edge_alpha(q, p, i, j, g, acc):
+    """Add edge (i, j)'s alpha term to ``acc[i]`` when ||q_j - q_i|| <= r."""
+    qi, qj = q[i], q[j]
+    sq = _edge_sq(qi, qj)
+    if math.sqrt(sq) <= g.r_m:
+        _alpha_add(qi, qj, p[i], p[j], sq, g, acc[i])
+
+
+def _alpha_rows(q, p, ei, ej, n_out, gains):
     """f^alpha (2.22) of rows 0..n_out-1 over the directed edges (ei, ej)."""
+    g = gains[0]
     out = _zeros(n_out, len(q[0]))
     for e in range(len(ei)):
         _edge_alpha(q, p, ei[e], ej[e], g, out)
@@ -142,8 +156,9 @@ def _obstacle_beta(qi, pi, y, radius, g, out):
         out[k] = out[k] + (g.c1_beta * (phi_beta * (z / s)) + g.c2_beta * rho * (p_hat - pi[k]))
 
 
-def _beta_rows(q, p, centers, radii, n_out, g):
+def _beta_rows(q, p, centers, radii, n_out, gains):
     """f^beta (2.30) of rows 0..n_out-1, obstacle by obstacle."""
+    g = gains[0]
     out = _zeros(n_out, len(q[0]))
     for row in range(n_out):
         for o in range(len(radii)):
@@ -158,24 +173,27 @@ def _com_rows(q, p, ei, ej, n_out, r_m):
     count = _zeros(1, n_out)[0]
     for e in range(len(ei)):
         i, j = ei[e], ej[e]
-        qi, qj, pj = q[i], q[j], p[j]
-        sq = 0.0
-        for k in range(dim):
-            z = qj[k] - qi[k]
-            sq += z * z
-        if math.sqrt(sq) <= r_m:
+        if math.sqrt(_edge_sq(q[i], q[j])) <= r_m:
+            _com_add(q[j], p[j], qs[i], ps[i])
             count[i] += 1.0
-            qsi, psi = qs[i], ps[i]
-            for k in range(dim):
-                qsi[k] += qj[k]
-                psi[k] += pj[k]
+    _com_divide(q, p, n_out, count, qs, ps)
+    return qs, ps
+
+
+def _com_add(qj, pj, qsi, psi):
+    for k in range(len(qj)):
+        qsi[k] += qj[k]
+        psi[k] += pj[k]
+
+
+def _com_divide(q, p, n_out, count, qs, ps):
+    """qs[i] <- (q_i + qs[i]) / (1 + count[i]), the same for ps."""
     for i in range(n_out):
         c = 1.0 + count[i]
         qi, pi, qsi, psi = q[i], p[i], qs[i], ps[i]
-        for k in range(dim):
+        for k in range(len(qi)):
             qsi[k] = (qi[k] + qsi[k]) / c
             psi[k] = (pi[k] + psi[k]) / c
-    return qs, ps
 
 
 def _track(q, p, q_t, p_t, c1, c2):
@@ -183,16 +201,27 @@ def _track(q, p, q_t, p_t, c1, c2):
     return -c1 * (q - q_t) - c2 * (p - p_t)
 
 
-def _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar):
+def _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, gains, mode, q_bar, p_bar):
     """The command of No-CoM (2.38), Multi-CoM (2.43) or Single-CoM (2.42) for rows 0..n_out-1:
     ((alpha + beta) + own tracking) + the law's CoM feedback."""
+    g = gains[0]
     dim = len(q[0])
-    u = _alpha_rows(q, p, ei, ej, n_out, g)
-    beta = _beta_rows(q, p, centers, radii, n_out, g)
-    if mode == MULTI_COM:
-        q_c, p_c = _com_rows(q, p, ei, ej, n_out, g.r_m)
-    else:
-        q_c, p_c = u, u  # unused
+    multi = mode == MULTI_COM
+    u = _zeros(n_out, dim)
+    q_c, p_c = _zeros(n_out if multi else 0, dim), _zeros(n_out if multi else 0, dim)
+    count = _zeros(1, n_out)[0]
+    for e in range(len(ei)):  # alpha terms and (Multi-CoM) the local CoM sums in one pass
+        i, j = ei[e], ej[e]
+        qi, qj = q[i], q[j]
+        sq = _edge_sq(qi, qj)
+        if math.sqrt(sq) <= g.r_m:
+            _alpha_add(qi, qj, p[i], p[j], sq, g, u[i])
+            if multi:
+                _com_add(qj, p[j], q_c[i], p_c[i])
+                count[i] += 1.0
+    if multi:
+        _com_divide(q, p, n_out, count, q_c, p_c)
+    beta = _beta_rows(q, p, centers, radii, n_out, gains)
     for i in range(n_out):
         ui, bi, tqi, tpi, qi, pi = u[i], beta[i], t_q[i], t_p[i], q[i], p[i]
         for k in range(dim):
@@ -223,6 +252,31 @@ def _relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay, bes
                 best_stamp[i] = s
 
 
+def _pre_exchange(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target):
+    """In place on copies (``agent.control.decide.pre_exchange``): each row's tracked target
+    ``group`` and the estimate it sends (``s_*``)."""
+    n = len(group)
+    m = len(mask[0]) if n else 0
+    for i in range(n):
+        if m and not assigned[i]:
+            for k in range(m):
+                if mask[i][k]:
+                    group[i] = k
+                    break
+        if s_target[i] != group[i]:
+            s_stamp[i] = -1
+            s_source[i] = -1
+        s_target[i] = group[i]
+        if m and group[i] >= 0:
+            k = min(group[i], m - 1)
+            if mask[i][k]:
+                for d in range(len(s_pos[i])):
+                    s_pos[i][d] = pos[i][k][d]
+                    s_vel[i][d] = vel[i][k][d]
+                s_stamp[i] = tick
+                s_source[i] = ids[i]
+
+
 # ---------------------------------------------------------------- entry points (both modes)
 
 
@@ -248,9 +302,9 @@ def _array(rows, n_out, dim):
 
 
 def alpha_rows(q, p, ei, ej, n_out, g):
-    """f^alpha (2.22) of rows 0..n_out-1: (n_out, dim). Arrays float64 / intp, ``g`` a GAINS record."""
+    """f^alpha (2.22) of rows 0..n_out-1: (n_out, dim). Arrays float64 / intp, ``g`` (1,) GAINS."""
     if _compiled:
-        return _alpha_rows(q, p, ei, ej, n_out, g)
+        return _C["_alpha_rows"](q, p, ei, ej, n_out, g)
     return _array(_alpha_rows(*_lists(q, p, ei, ej), n_out, _floats(g)), n_out, q.shape[1])
 
 
@@ -258,14 +312,14 @@ def beta_rows(q, p, centers, radii, g):
     """f^beta (2.30) of every row of (q, p): (n, dim)."""
     n = len(q)
     if _compiled:
-        return _beta_rows(q, p, centers, radii, n, g)
+        return _C["_beta_rows"](q, p, centers, radii, n, g)
     return _array(_beta_rows(*_lists(q, p, centers, radii), n, _floats(g)), n, q.shape[1])
 
 
 def com_rows(q, p, ei, ej, n_out, r_m):
     """(q_c, p_c) of rows 0..n_out-1, (n_out, dim) each."""
     if _compiled:
-        return _com_rows(q, p, ei, ej, n_out, r_m)
+        return _C["_com_rows"](q, p, ei, ej, n_out, r_m)
     q_c, p_c = _com_rows(*_lists(q, p, ei, ej), n_out, r_m)
     return _array(q_c, n_out, q.shape[1]), _array(p_c, n_out, q.shape[1])
 
@@ -274,7 +328,7 @@ def flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_
     """u (n_out, dim) of No-CoM, Multi-CoM or Single-CoM (``mode``); q_bar, p_bar: the global CoM
     (Single-CoM) or any (dim,) arrays."""
     if _compiled:
-        return _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar)
+        return _C["_flock_rows"](q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar)
     return _array(_flock_rows(*_lists(q, p, ei, ej), n_out, *_lists(t_q, t_p, known, centers, radii), _floats(g),
                               mode, *_lists(q_bar, p_bar)), n_out, q.shape[1])
 
@@ -283,7 +337,7 @@ def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
     """(n_out,) intp: per row, the view row whose estimate it adopts (``_relay_best``)."""
     best = np.empty(n_out, dtype=np.intp)
     if _compiled:
-        _relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay, best, np.empty(n_out, np.int64))
+        _C["_relay_best"](stamp, source, target, want, use_want, ei, ej, n_out, relay, best, np.empty(n_out, np.int64))
         return best
     out = [0] * n_out
     _relay_best(*_lists(stamp, source, target, want), use_want, *_lists(ei, ej), n_out, relay, out, [0] * n_out)
@@ -291,30 +345,39 @@ def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
     return best
 
 
+def pre_exchange_rows(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target):
+    """Fill ``group`` and the sent estimate ``s_*`` in place (arrays; selection only, no arithmetic)."""
+    (_C["_pre_exchange"] if _compiled else _pre_exchange)(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target)
+
+
 class _Floats:
     """A GAINS record as Python floats (interpreted mode: attribute access without numpy scalars)."""
 
-    def __init__(self, g: np.record) -> None:
+    def __init__(self, g: np.void) -> None:
         for name in GAINS.names:
             setattr(self, name, float(g[name]))
 
 
-_FLOATS: dict[bytes, _Floats] = {}
+_FLOATS: dict[bytes, list[_Floats]] = {}
 
 
-def _floats(g: np.record) -> _Floats:
-    key = g.tobytes()
+def _floats(gains: np.ndarray) -> list[_Floats]:
+    """``gains`` for the interpreted kernels: ``[_Floats]`` (read as ``gains[0].eps`` as well)."""
+    key = gains.tobytes()
     out = _FLOATS.get(key)
     if out is None:
-        out = _FLOATS[key] = _Floats(g)
+        out = _FLOATS[key] = [_Floats(gains[0])]
     return out
 
 
-_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_alpha", "_alpha_rows", "_obstacle_beta", "_beta_rows",
-            "_com_rows", "_track", "_flock_rows", "_relay_best")
+_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_sq", "_alpha_add", "_edge_alpha", "_alpha_rows",
+            "_obstacle_beta", "_beta_rows", "_com_add", "_com_divide", "_com_rows", "_track", "_flock_rows",
+            "_relay_best", "_pre_exchange")
 """Every kernel, callees before callers (a compiled caller binds the compiled callee)."""
 
 _compiled = False
+_C: dict = {}
+"""The compiled kernels by name, once ``compile()`` ran (the interpreted ones stay this module's)."""
 
 
 def is_compiled() -> bool:
@@ -322,18 +385,32 @@ def is_compiled() -> bool:
     return _compiled
 
 
+@contextmanager
+def interpreted() -> Iterator[None]:
+    """Run the kernels interpreted inside the block (tests compare the two modes)."""
+    global _compiled
+    was, _compiled = _compiled, False
+    try:
+        yield
+    finally:
+        _compiled = was
+
+
 def compile() -> None:
     """Switch this process to the compiled kernels (idempotent): compiles them, or loads them from
     numba's cache, with the argument types the laws use. Raises ImportError without numba."""
     global _compiled
-    if _compiled:
+    if _C:
+        _compiled = True
         return
     import numba
 
-    module = globals()
+    jit = numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
+    ns = dict(globals())  # the compiled kernels call each other through their own namespace
     for name in _KERNELS:
-        py = _zeros_compiled if name == "_zeros" else module[name]
-        module[name] = numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(py)
+        f = _zeros_compiled if name == "_zeros" else globals()[name]
+        ns[name] = jit(types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__))
+    _C.update({name: ns[name] for name in _KERNELS})
     _compiled = True
     q = np.zeros((2, 2))
     q[1, 0] = 1.0
@@ -347,6 +424,9 @@ def compile() -> None:
     com_rows(q, q, ei, ej, 2, 2.0)
     stamps = np.zeros(2, dtype=np.int64)
     relay_best(stamps, stamps, stamps, stamps, True, ei, ej, 2, True)
+    sensed = np.zeros((2, 1), dtype=np.bool_)
+    pre_exchange_rows(0, stamps, sensed, np.zeros((2, 1, 2)), np.zeros((2, 1, 2)), sensed[:, 0].copy(), stamps.copy(),
+                      q.copy(), q.copy(), stamps.copy(), stamps.copy(), stamps.copy())
 
 
 class _WarmGains:
