@@ -379,7 +379,10 @@ def main(argv: list[str] | None = None) -> int:
                             "localhost and 127.0.0.1 are always in)")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
-    bench.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/bench-<time>.json)")
+    bench.add_argument("--out", type=Path, default=None, help="JSON file; the table (.md) and the plot (.png) "
+                       "are written beside it (default bench/results/bench-<time>.json)")
+    bench.add_argument("--only", action="append", default=None, metavar="PART",
+                       help="run only this part of the suite (repeatable; e.g. batch, runtime)")
     args = ap.parse_args(argv)
 
     try:
@@ -403,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "bench":
             from bench.suite import main as bench_main
 
-            return bench_main(quick=args.quick, out=args.out)
+            return bench_main(quick=args.quick, out=args.out, only=args.only)
         if args.verb == "report":
             return _report(args)
         if args.verb == "learn":

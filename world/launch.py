@@ -23,6 +23,7 @@ import msgspec
 
 from world.batch import RunResult
 from world.process import StartupError, serve
+from world.radio import warm_link_edges
 from world.router import Router
 from world.scenario import Scenario
 from world.to_agent import agent_config
@@ -91,6 +92,7 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
     A RunResult returned by the body gets the start-up figures in ``extra``."""
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
+    warm_link_edges()  # the world's compiled neighbour search, before the agents wait on it
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run = f"{sc.name}-{secrets.token_hex(3)}"

@@ -25,7 +25,7 @@ from agent.control import kernel
 from agent.control.flocking import Edges
 from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split, build_radio_model
 
-__all__ = ["link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG", "Split"]
+__all__ = ["link_edges", "warm_link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG", "Split"]
 # RadioModel, Split, MessageLoss and LOSS_TAG live in agent/core/radio.py (a node needs them
 # without world/); they are re-exported here for the world's callers.
 
@@ -100,6 +100,10 @@ def _cell_edges(q, r):
         first = key[:0]
         order = np.argsort(key, kind="mergesort")
         sorted_key = key[order]
+    qs = np.empty((n, dim))  # positions in cell order: a cell's candidates are contiguous in memory
+    for t in range(n):
+        for k in range(dim):
+            qs[t, k] = q[order[t], k]
     cap = 16 * n + 16
     ej = np.empty(cap, np.intp)
     row_end = np.zeros(n + 1, np.int64)
@@ -118,7 +122,7 @@ def _cell_edges(q, r):
                     continue
                 d2 = 0.0
                 for k in range(dim):
-                    z = q[b, k] - q[a, k]
+                    z = qs[t, k] - q[a, k]
                     d2 += z * z
                 if d2 <= r2:
                     if fill == cap:
@@ -153,6 +157,11 @@ def _bisect(a, x):
 
 
 _compiled_cell_edges = None
+
+
+def warm_link_edges() -> None:
+    """Compile the neighbour search (or load it from numba's cache) now rather than at the first tick."""
+    link_edges(np.array([[0.0, 0.0], [1.0, 0.0]]), 2.0)
 
 
 def _cell_edges_kernel():

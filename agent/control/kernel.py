@@ -80,69 +80,84 @@ def _div(a, b):
     return a / b
 
 
-def _zeros(n, dim):
-    """(n, dim) zeros (interpreted: nested lists; compiled: replaced by an array)."""
-    return [[0.0] * dim for _ in range(n)]
+def _zeros(n):
+    """n zeros (interpreted: a list; compiled: replaced by an array)."""
+    return [0.0] * n
 
 
-def _zeros_compiled(n, dim):
-    return np.zeros((n, dim))
+def _zeros_compiled(n):
+    return np.zeros(n)
 
 
-def _edge_sq(qi, qj):
-    """||q_j - q_i||^2, the axes summed in order."""
+# The kernels read flat row-major arrays: q[i * dim + k] is coordinate k of row i (a compiled
+# kernel then never makes a row view; an interpreted one reads a flat list of Python floats).
+
+
+def _edge_sq(q, a, b, dim):
+    """||q_b - q_a||^2 of flat rows starting at a and b, the axes summed in order."""
     sq = 0.0
-    for k in range(len(qi)):
-        z = qj[k] - qi[k]
+    for k in range(dim):
+        z = q[b + k] - q[a + k]
         sq += z * z
     return sq
 
 
-def _alpha_add(qi, qj, pi, pj, sq, g, out):
-    """Add the alpha term (2.22) of an edge with ||q_j - q_i||^2 = sq (within r) to ``out``."""
+def _alpha_pair(q, p, a, b, dim, sq, g, t):
+    """Write the alpha term (2.22) of the edge from flat row a to flat row b, ||q_b - q_a||^2 = sq
+    (within r), into ``t``. Swapping the rows negates every operand's sign and nothing else, so the
+    reverse edge's term is exactly ``-t`` (IEEE rounding is symmetric)."""
     s = math.sqrt(1.0 + g.eps * sq)
     sn = (s - 1.0) / g.eps                                   # sigma-norm (2.24)
     rho = _bump(sn / g.r_alpha, g.h_alpha)
     phi = 0.5 * ((g.a + g.b) * _sigma_1(sn - g.d_alpha + g.phi_c) + (g.a - g.b))
     phi_alpha = rho * phi                                    # (2.25)
-    for k in range(len(qi)):
-        grad = phi_alpha * ((qj[k] - qi[k]) / s)             # phi_alpha n_ij (2.28)
-        cons = rho * (pj[k] - pi[k])                         # a_ij (p_j - p_i)
-        out[k] += g.c1_alpha * grad + g.c2_alpha * cons
+    for k in range(dim):
+        grad = phi_alpha * ((q[b + k] - q[a + k]) / s)       # phi_alpha n_ij (2.28)
+        cons = rho * (p[b + k] - p[a + k])                   # a_ij (p_j - p_i)
+        t[k] = g.c1_alpha * grad + g.c2_alpha * cons
 
 
-def _edge_alpha(q, p, i, j, g, acc):
-    """Add edge (i, j)'s alpha term to ``acc[i]`` when ||q_j - q_i|| <= r."""
-    qi, qj = q[i], q[j]
-    sq = _edge_sq(qi, qj)
-    if math.sqrt(sq) <= g.r_m:
-        _alpha_add(qi, qj, p[i], p[j], sq, g, acc[i])
+def _find(a, lo, hi, x):
+    """Index of ``x`` in sorted ``a[lo:hi]``, or -1."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < len(a) and a[lo] == x else -1
 
 
-def _alpha_rows(q, p, ei, ej, n_out, gains):
-    """f^alpha (2.22) of rows 0..n_out-1 over the directed edges (ei, ej)."""
+def _alpha_rows(q, p, ei, ej, n_out, dim, gains):
+    """f^alpha (2.22) of rows 0..n_out-1 over the directed edges (ei, ej), flat."""
     g = gains[0]
-    out = _zeros(n_out, len(q[0]))
+    out = _zeros(n_out * dim)
+    t = _zeros(dim)
     for e in range(len(ei)):
-        _edge_alpha(q, p, ei[e], ej[e], g, out)
+        a, b = ei[e] * dim, ej[e] * dim
+        sq = _edge_sq(q, a, b, dim)
+        if math.sqrt(sq) <= g.r_m:
+            _alpha_pair(q, p, a, b, dim, sq, g, t)
+            for k in range(dim):
+                out[a + k] += t[k]
     return out
 
 
-def _obstacle_beta(qi, pi, y, radius, g, out):
-    """Add obstacle (y, radius)'s beta term (2.30) at the agent (qi, pi) to ``out`` within r'."""
-    dim = len(qi)
+def _obstacle_beta(q, p, a, dim, y, c, radius, g, out):
+    """Add obstacle (flat centre row c of ``y``, radius)'s beta term (2.30) at flat row a to
+    ``out[a:a + dim]``, within r'."""
     d2 = 0.0
     for k in range(dim):
-        d = qi[k] - y[k]
+        d = q[a + k] - y[c + k]
         d2 += d * d
     dist = math.sqrt(d2)
     mu = _div(radius, dist)
     pn = 0.0                                                 # a_k . p (2.35)
     for k in range(dim):
-        pn += _div(qi[k] - y[k], dist) * pi[k]
+        pn += _div(q[a + k] - y[c + k], dist) * p[a + k]
     zz = 0.0
     for k in range(dim):
-        z = (mu * qi[k] + (1.0 - mu) * y[k]) - qi[k]         # q_hat - q
+        z = (mu * q[a + k] + (1.0 - mu) * y[c + k]) - q[a + k]  # q_hat - q
         zz += z * z
     if math.sqrt(zz) > g.r_prime_m:
         return
@@ -151,49 +166,43 @@ def _obstacle_beta(qi, pi, y, radius, g, out):
     rho = _bump(sn / g.d_beta, g.h_beta)
     phi_beta = rho * (_sigma_1(sn - g.d_beta) - 1.0)         # (2.34)
     for k in range(dim):
-        z = (mu * qi[k] + (1.0 - mu) * y[k]) - qi[k]
-        p_hat = mu * (pi[k] - _div(qi[k] - y[k], dist) * pn)
-        out[k] = out[k] + (g.c1_beta * (phi_beta * (z / s)) + g.c2_beta * rho * (p_hat - pi[k]))
+        z = (mu * q[a + k] + (1.0 - mu) * y[c + k]) - q[a + k]
+        p_hat = mu * (p[a + k] - _div(q[a + k] - y[c + k], dist) * pn)
+        out[a + k] = out[a + k] + (g.c1_beta * (phi_beta * (z / s)) + g.c2_beta * rho * (p_hat - p[a + k]))
 
 
-def _beta_rows(q, p, centers, radii, n_out, gains):
-    """f^beta (2.30) of rows 0..n_out-1, obstacle by obstacle."""
+def _beta_rows(q, p, centers, radii, n_out, dim, gains):
+    """f^beta (2.30) of rows 0..n_out-1, obstacle by obstacle, flat."""
     g = gains[0]
-    out = _zeros(n_out, len(q[0]))
+    out = _zeros(n_out * dim)
     for row in range(n_out):
         for o in range(len(radii)):
-            _obstacle_beta(q[row], p[row], centers[o], radii[o], g, out[row])
+            _obstacle_beta(q, p, row * dim, dim, centers, o * dim, radii[o], g, out)
     return out
 
 
-def _com_rows(q, p, ei, ej, n_out, r_m):
-    """(q_c, p_c): the CoM of N_i^alpha and i (2.44) of rows 0..n_out-1."""
-    dim = len(q[0])
-    qs, ps = _zeros(n_out, dim), _zeros(n_out, dim)
-    count = _zeros(1, n_out)[0]
-    for e in range(len(ei)):
-        i, j = ei[e], ej[e]
-        if math.sqrt(_edge_sq(q[i], q[j])) <= r_m:
-            _com_add(q[j], p[j], qs[i], ps[i])
-            count[i] += 1.0
-    _com_divide(q, p, n_out, count, qs, ps)
-    return qs, ps
-
-
-def _com_add(qj, pj, qsi, psi):
-    for k in range(len(qj)):
-        qsi[k] += qj[k]
-        psi[k] += pj[k]
-
-
-def _com_divide(q, p, n_out, count, qs, ps):
+def _com_divide(q, p, n_out, dim, count, qs, ps):
     """qs[i] <- (q_i + qs[i]) / (1 + count[i]), the same for ps."""
     for i in range(n_out):
         c = 1.0 + count[i]
-        qi, pi, qsi, psi = q[i], p[i], qs[i], ps[i]
-        for k in range(len(qi)):
-            qsi[k] = (qi[k] + qsi[k]) / c
-            psi[k] = (pi[k] + psi[k]) / c
+        for k in range(i * dim, (i + 1) * dim):
+            qs[k] = (q[k] + qs[k]) / c
+            ps[k] = (p[k] + ps[k]) / c
+
+
+def _com_rows(q, p, ei, ej, n_out, dim, r_m):
+    """(q_c, p_c): the CoM of N_i^alpha and i (2.44) of rows 0..n_out-1, flat."""
+    qs, ps = _zeros(n_out * dim), _zeros(n_out * dim)
+    count = _zeros(n_out)
+    for e in range(len(ei)):
+        a, b = ei[e] * dim, ej[e] * dim
+        if math.sqrt(_edge_sq(q, a, b, dim)) <= r_m:
+            for k in range(dim):
+                qs[a + k] += q[b + k]
+                ps[a + k] += p[b + k]
+            count[ei[e]] += 1.0
+    _com_divide(q, p, n_out, dim, count, qs, ps)
+    return qs, ps
 
 
 def _track(q, p, q_t, p_t, c1, c2):
@@ -201,37 +210,62 @@ def _track(q, p, q_t, p_t, c1, c2):
     return -c1 * (q - q_t) - c2 * (p - p_t)
 
 
-def _flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, gains, mode, q_bar, p_bar):
-    """The command of No-CoM (2.38), Multi-CoM (2.43) or Single-CoM (2.42) for rows 0..n_out-1:
-    ((alpha + beta) + own tracking) + the law's CoM feedback."""
+def _flock_rows(q, p, ei, ej, n_out, dim, t_q, t_p, known, centers, radii, gains, mode, q_bar, p_bar):
+    """The command of No-CoM (2.38), Multi-CoM (2.43) or Single-CoM (2.42) for rows 0..n_out-1,
+    flat: ((alpha + beta) + own tracking) + the law's CoM feedback."""
     g = gains[0]
-    dim = len(q[0])
     multi = mode == MULTI_COM
-    u = _zeros(n_out, dim)
-    q_c, p_c = _zeros(n_out if multi else 0, dim), _zeros(n_out if multi else 0, dim)
-    count = _zeros(1, n_out)[0]
-    for e in range(len(ei)):  # alpha terms and (Multi-CoM) the local CoM sums in one pass
-        i, j = ei[e], ej[e]
-        qi, qj = q[i], q[j]
-        sq = _edge_sq(qi, qj)
-        if math.sqrt(sq) <= g.r_m:
-            _alpha_add(qi, qj, p[i], p[j], sq, g, u[i])
-            if multi:
-                _com_add(qj, p[j], q_c[i], p_c[i])
-                count[i] += 1.0
-    if multi:
-        _com_divide(q, p, n_out, count, q_c, p_c)
-    beta = _beta_rows(q, p, centers, radii, n_out, gains)
+    u = _zeros(n_out * dim)
+    q_c, p_c = _zeros(n_out * dim if multi else 0), _zeros(n_out * dim if multi else 0)
+    count = _zeros(n_out)
+    n_e = len(ei)
+    # Rows' edge ranges (edges sorted by (i, j)): an edge (i, j) whose reverse (j, i) is also a
+    # controlled row's edge computes the pair once and hands the reverse -t (the same bits).
+    first = _zeros(n_out + 1)
+    for e in range(n_e):
+        first[ei[e] + 1] = e + 1
     for i in range(n_out):
-        ui, bi, tqi, tpi, qi, pi = u[i], beta[i], t_q[i], t_p[i], q[i], p[i]
-        for k in range(dim):
-            v = ui[k] + bi[k]
-            v = v + (_track(qi[k], pi[k], tqi[k], tpi[k], g.c1_mt, g.c2_mt) if known[i] else 0.0)
+        first[i + 1] = max(first[i + 1], first[i])
+    handed = _zeros(n_e * dim)
+    has = _zeros(n_e)
+    t = _zeros(dim)
+    for e in range(n_e):  # alpha terms and (Multi-CoM) the local CoM sums in one pass
+        i, j = ei[e], ej[e]
+        a, b = i * dim, j * dim
+        if has[e] != 0.0:
+            for k in range(dim):
+                u[a + k] += handed[e * dim + k]
+        else:
+            sq = _edge_sq(q, a, b, dim)
+            if math.sqrt(sq) > g.r_m:
+                continue
+            _alpha_pair(q, p, a, b, dim, sq, g, t)
+            for k in range(dim):
+                u[a + k] += t[k]
+            if i < j < n_out:
+                back = _find(ej, int(first[j]), int(first[j + 1]), i)
+                if back >= 0:
+                    for k in range(dim):
+                        handed[back * dim + k] = -t[k]
+                    has[back] = 1.0
+        if multi:
+            for k in range(dim):
+                q_c[a + k] += q[b + k]
+                p_c[a + k] += p[b + k]
+            count[i] += 1.0
+    if multi:
+        _com_divide(q, p, n_out, dim, count, q_c, p_c)
+    beta = _beta_rows(q, p, centers, radii, n_out, dim, gains)
+    for i in range(n_out):
+        for x in range(i * dim, (i + 1) * dim):
+            v = u[x] + beta[x]
+            v = v + (_track(q[x], p[x], t_q[x], t_p[x], g.c1_mt, g.c2_mt) if known[i] else 0.0)
             if mode == MULTI_COM:
-                v = v + (_track(q_c[i][k], p_c[i][k], tqi[k], tpi[k], g.c1_mc, g.c2_mc) if known[i] else 0.0)
+                v = v + (_track(q_c[x], p_c[x], t_q[x], t_p[x], g.c1_mc, g.c2_mc) if known[i] else 0.0)
             elif mode == SINGLE_COM:
-                v = v + (_track(q_bar[k], p_bar[k], tqi[k], tpi[k], g.c1_sc, g.c2_sc) if known[i] else 0.0)
-            ui[k] = v
+                k = x - i * dim
+                v = v + (_track(q_bar[k], p_bar[k], t_q[x], t_p[x], g.c1_sc, g.c2_sc) if known[i] else 0.0)
+            u[x] = v
     return u
 
 
@@ -293,44 +327,57 @@ def ids(a: np.ndarray) -> np.ndarray:
     return a if a.dtype == np.intp and a.flags.c_contiguous else np.ascontiguousarray(a, dtype=np.intp)
 
 
-def _lists(*arrays):
-    return [a.tolist() for a in arrays]
+def _flat(*arrays):
+    """Each array as a flat list of Python scalars (the interpreted kernels' input)."""
+    return [a.ravel().tolist() for a in arrays]
 
 
-def _array(rows, n_out, dim):
-    return np.array(rows, dtype=np.float64).reshape(n_out, dim)
+def _flat_in(*arrays):
+    """Each array flat, as a view when it is C-contiguous (the compiled kernels' input)."""
+    return [a.reshape(-1) for a in arrays]
+
+
+def _array(flat, n_out, dim):
+    return np.asarray(flat, dtype=np.float64).reshape(n_out, dim)
 
 
 def alpha_rows(q, p, ei, ej, n_out, g):
     """f^alpha (2.22) of rows 0..n_out-1: (n_out, dim). Arrays float64 / intp, ``g`` (1,) GAINS."""
+    dim = q.shape[1]
     if _compiled:
-        return _C["_alpha_rows"](q, p, ei, ej, n_out, g)
-    return _array(_alpha_rows(*_lists(q, p, ei, ej), n_out, _floats(g)), n_out, q.shape[1])
+        return _array(_C["_alpha_rows"](*_flat_in(q, p), ei, ej, n_out, dim, g), n_out, dim)
+    return _array(_alpha_rows(*_flat(q, p, ei, ej), n_out, dim, _floats(g)), n_out, dim)
 
 
 def beta_rows(q, p, centers, radii, g):
     """f^beta (2.30) of every row of (q, p): (n, dim)."""
-    n = len(q)
+    n, dim = q.shape
     if _compiled:
-        return _C["_beta_rows"](q, p, centers, radii, n, g)
-    return _array(_beta_rows(*_lists(q, p, centers, radii), n, _floats(g)), n, q.shape[1])
+        return _array(_C["_beta_rows"](*_flat_in(q, p, centers), radii, n, dim, g), n, dim)
+    return _array(_beta_rows(*_flat(q, p, centers, radii), n, dim, _floats(g)), n, dim)
 
 
 def com_rows(q, p, ei, ej, n_out, r_m):
     """(q_c, p_c) of rows 0..n_out-1, (n_out, dim) each."""
+    dim = q.shape[1]
     if _compiled:
-        return _C["_com_rows"](q, p, ei, ej, n_out, r_m)
-    q_c, p_c = _com_rows(*_lists(q, p, ei, ej), n_out, r_m)
-    return _array(q_c, n_out, q.shape[1]), _array(p_c, n_out, q.shape[1])
+        q_c, p_c = _C["_com_rows"](*_flat_in(q, p), ei, ej, n_out, dim, r_m)
+    else:
+        q_c, p_c = _com_rows(*_flat(q, p, ei, ej), n_out, dim, r_m)
+    return _array(q_c, n_out, dim), _array(p_c, n_out, dim)
 
 
 def flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar):
     """u (n_out, dim) of No-CoM, Multi-CoM or Single-CoM (``mode``); q_bar, p_bar: the global CoM
     (Single-CoM) or any (dim,) arrays."""
+    dim = q.shape[1]
     if _compiled:
-        return _C["_flock_rows"](q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar)
-    return _array(_flock_rows(*_lists(q, p, ei, ej), n_out, *_lists(t_q, t_p, known, centers, radii), _floats(g),
-                              mode, *_lists(q_bar, p_bar)), n_out, q.shape[1])
+        u = _C["_flock_rows"](*_flat_in(q, p), ei, ej, n_out, dim, *_flat_in(t_q, t_p), known,
+                              _flat_in(centers)[0], radii, g, mode, q_bar, p_bar)
+    else:
+        u = _flock_rows(*_flat(q, p, ei, ej), n_out, dim, *_flat(t_q, t_p, known, centers, radii), _floats(g), mode,
+                        *_flat(q_bar, p_bar))
+    return _array(u, n_out, dim)
 
 
 def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
@@ -340,7 +387,7 @@ def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
         _C["_relay_best"](stamp, source, target, want, use_want, ei, ej, n_out, relay, best, np.empty(n_out, np.int64))
         return best
     out = [0] * n_out
-    _relay_best(*_lists(stamp, source, target, want), use_want, *_lists(ei, ej), n_out, relay, out, [0] * n_out)
+    _relay_best(*_flat(stamp, source, target, want), use_want, *_flat(ei, ej), n_out, relay, out, [0] * n_out)
     best[:] = out
     return best
 
@@ -370,9 +417,9 @@ def _floats(gains: np.ndarray) -> list[_Floats]:
     return out
 
 
-_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_sq", "_alpha_add", "_edge_alpha", "_alpha_rows",
-            "_obstacle_beta", "_beta_rows", "_com_add", "_com_divide", "_com_rows", "_track", "_flock_rows",
-            "_relay_best", "_pre_exchange")
+_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_sq", "_alpha_pair", "_find", "_alpha_rows",
+            "_obstacle_beta", "_beta_rows", "_com_divide", "_com_rows", "_track", "_flock_rows", "_relay_best",
+            "_pre_exchange")
 """Every kernel, callees before callers (a compiled caller binds the compiled callee)."""
 
 _compiled = False
