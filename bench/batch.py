@@ -59,8 +59,9 @@ def measure(n: int, steps: int, law: str, reps: int) -> dict:
 def first_run_s() -> float:
     """Seconds a fresh process spends on its first (2-step, N = 20) batch run: numba's start-up and
     loading the cached kernels (the first run after installing also compiles them)."""
-    code = ("import time; t = time.perf_counter(); from bench.batch import scenario; from world.batch import run_batch; "
-            "run_batch(scenario(20, 2, 'multi_com'), record_steps=False); print(time.perf_counter() - t)")
+    code = ("import time; t = time.perf_counter(); from bench.batch import scenario; "
+            "from world.batch import run_batch; run_batch(scenario(20, 2, 'multi_com'), record_steps=False); "
+            "print(time.perf_counter() - t)")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache if empty
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])

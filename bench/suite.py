@@ -145,7 +145,8 @@ def table(doc: dict) -> str:
     for r in doc["rows"]:
         ref = "" if r["reference"] is None and not r["reference_key"] else \
             f"{_fmt(r['reference'])} ({r['reference_name'] or r['reference_key']})"
-        goal = "" if r["goal"] is None else f"{r['goal']} {'met' if r['met'] else 'NOT met' if r['met'] is False else '?'}"
+        verdict = "met" if r["met"] else "NOT met" if r["met"] is False else "?"
+        goal = "" if r["goal"] is None else f"{r['goal']} {verdict}"
         lines.append(f"| {r['figure']} | {_fmt(r['value'])} {r['unit']} | {ref} | {_fmt(r['ratio'])} | {goal} |")
     return "\n".join(lines) + "\n"
 

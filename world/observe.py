@@ -110,8 +110,8 @@ class Sensors:
             if self.sc.targets[k].sensed_by == "informed":
                 hit &= self._informed_mask(k, q, tr[0])
             mask[:, k] = hit
-            tq[hit, k] = tr[0]
-            tp[hit, k] = tr[1]
+            tq[:, k] = np.where(hit[:, None], tr[0], 0.0)  # (not tq[hit, k] = ...: boolean indexing is slow)
+            tp[:, k] = np.where(hit[:, None], tr[1], 0.0)
         q_hat, p_hat = q.copy(), p.copy()
         if self.noise is not None:
             eq, ep = self.noise.own(tick)

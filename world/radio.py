@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import numpy as np
 from agent.control import kernel
+from agent.control.kernel import lower_bound
 from agent.control.flocking import Edges
 from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split, build_radio_model
 
-__all__ = ["link_edges", "warm_link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG", "Split"]
+__all__ = ["link_edges", "warm_link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG",
+           "Split"]
 # RadioModel, Split, MessageLoss and LOSS_TAG live in agent/core/radio.py (a node needs them
 # without world/); they are re-exported here for the world's callers.
 
@@ -104,56 +106,62 @@ def _cell_edges(q, r):
     for t in range(n):
         for k in range(dim):
             qs[t, k] = q[order[t], k]
-    cap = 16 * n + 16
-    ej = np.empty(cap, np.intp)
-    row_end = np.zeros(n + 1, np.int64)
-    fill = 0
+    # Each pair once: an agent's own cell (partners of larger id) and the half of its neighbour
+    # cells that come after it (key offset > 0; the other half find it).
+    cap = 8 * n + 16
+    pa = np.empty(cap, np.intp)
+    pb = np.empty(cap, np.intp)
+    deg = np.zeros(n + 1, np.int64)
+    n_pairs = 0
     for a in range(n):
-        row = fill
         for off in range(n_off):
+            if delta[off] < 0:
+                continue
             nk = key[a] + delta[off]
             if dense:
                 start, stop = first[nk], first[nk + 1]
             else:
-                start, stop = _bisect(sorted_key, nk), _bisect(sorted_key, nk + 1)
+                start, stop = lower_bound(sorted_key, 0, n, nk), lower_bound(sorted_key, 0, n, nk + 1)
             for t in range(start, stop):
                 b = order[t]
-                if b == a:
+                if delta[off] == 0 and b <= a:
                     continue
                 d2 = 0.0
                 for k in range(dim):
                     z = qs[t, k] - q[a, k]
                     d2 += z * z
                 if d2 <= r2:
-                    if fill == cap:
+                    if n_pairs == cap:
                         cap *= 2
-                        grown = np.empty(cap, np.intp)
-                        grown[:fill] = ej[:fill]
-                        ej = grown
-                    # insertion into the row, kept sorted by id
-                    at = fill
-                    while at > row and ej[at - 1] > b:
-                        ej[at] = ej[at - 1]
-                        at -= 1
-                    ej[at] = b
-                    fill += 1
-        row_end[a + 1] = fill
-    ei = np.empty(fill, np.intp)
+                        grown_a, grown_b = np.empty(cap, np.intp), np.empty(cap, np.intp)
+                        grown_a[:n_pairs], grown_b[:n_pairs] = pa[:n_pairs], pb[:n_pairs]
+                        pa, pb = grown_a, grown_b
+                    pa[n_pairs], pb[n_pairs] = a, b
+                    n_pairs += 1
+                    deg[a + 1] += 1
+                    deg[b + 1] += 1
     for a in range(n):
-        ei[row_end[a]:row_end[a + 1]] = a
-    return ei, ej[:fill].copy()
-
-
-def _bisect(a, x):
-    """The first index of sorted ``a`` whose value is >= x."""
-    lo, hi = 0, len(a)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+        deg[a + 1] += deg[a]
+    ej = np.empty(deg[n], np.intp)
+    ei = np.empty(deg[n], np.intp)
+    put = deg[:n].copy()
+    for e in range(n_pairs):
+        a, b = pa[e], pb[e]
+        ej[put[a]] = b
+        put[a] += 1
+        ej[put[b]] = a
+        put[b] += 1
+    for a in range(n):  # each row's neighbours by id (insertion sort: rows are short)
+        lo, hi = deg[a], deg[a + 1]
+        ei[lo:hi] = a
+        for x in range(lo + 1, hi):
+            v = ej[x]
+            y = x
+            while y > lo and ej[y - 1] > v:
+                ej[y] = ej[y - 1]
+                y -= 1
+            ej[y] = v
+    return ei, ej
 
 
 _compiled_cell_edges = None
@@ -171,7 +179,7 @@ def _cell_edges_kernel():
         import numba
 
         jit = numba.njit(cache=True, fastmath=False, nogil=True)
-        globals()["_bisect"] = jit(_bisect)
+        globals()["lower_bound"] = jit(lower_bound)
         _compiled_cell_edges = jit(_cell_edges)
     return _compiled_cell_edges
 

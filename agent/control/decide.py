@@ -92,6 +92,7 @@ def pre_exchange(tick: int, ids: np.ndarray, beliefs: TargetBeliefs, group: np.n
     sent.stamp, sent.source = kernel.i64(sent.stamp), kernel.i64(sent.source)
     sent.target = kernel.i64(sent.target)
     kernel.pre_exchange_rows(int(tick), kernel.i64(ids), np.ascontiguousarray(mask, dtype=bool),
-                             kernel.f64(sensed.pos_m), kernel.f64(sensed.vel_mps), np.ascontiguousarray(assigned, dtype=bool),
-                             group, sent.pos_m, sent.vel_mps, sent.stamp, sent.source, sent.target)
+                             kernel.f64(sensed.pos_m), kernel.f64(sensed.vel_mps),
+                             np.ascontiguousarray(assigned, dtype=bool), group, sent.pos_m, sent.vel_mps, sent.stamp,
+                             sent.source, sent.target)
     return sent, group

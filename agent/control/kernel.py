@@ -39,8 +39,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["GAINS", "gains_record", "f64", "i64", "ids", "alpha_rows", "beta_rows", "com_rows", "flock_rows", "relay_best", "pre_exchange_rows", "compile",
-           "is_compiled", "interpreted", "NO_COM", "MULTI_COM", "SINGLE_COM"]
+__all__ = ["GAINS", "gains_record", "lower_bound", "f64", "i64", "ids", "alpha_rows", "beta_rows", "com_rows",
+           "flock_rows", "relay_best", "pre_exchange_rows", "compile", "is_compiled", "interpreted", "NO_COM",
+           "MULTI_COM", "SINGLE_COM"]
 
 GAINS = np.dtype([(name, np.float64) for name in (
     "eps", "r_m", "r_alpha", "d_alpha", "h_alpha", "a", "b", "phi_c", "c1_alpha", "c2_alpha",
@@ -117,15 +118,21 @@ def _alpha_pair(q, p, a, b, dim, sq, g, t):
         t[k] = g.c1_alpha * grad + g.c2_alpha * cons
 
 
-def _find(a, lo, hi, x):
-    """Index of ``x`` in sorted ``a[lo:hi]``, or -1."""
+def lower_bound(a, lo, hi, x):
+    """The first index in ``lo..hi`` of sorted ``a[lo:hi]`` whose value is >= x (hi: none)."""
     while lo < hi:
         mid = (lo + hi) // 2
         if a[mid] < x:
             lo = mid + 1
         else:
             hi = mid
-    return lo if lo < len(a) and a[lo] == x else -1
+    return lo
+
+
+def _find(a, lo, hi, x):
+    """Index of ``x`` in sorted ``a[lo:hi]``, or -1."""
+    at = lower_bound(a, lo, hi, x)
+    return at if at < hi and a[at] == x else -1
 
 
 def _alpha_rows(q, p, ei, ej, n_out, dim, gains):
@@ -394,7 +401,8 @@ def relay_best(stamp, source, target, want, use_want, ei, ej, n_out, relay):
 
 def pre_exchange_rows(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target):
     """Fill ``group`` and the sent estimate ``s_*`` in place (arrays; selection only, no arithmetic)."""
-    (_C["_pre_exchange"] if _compiled else _pre_exchange)(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target)
+    run = _C["_pre_exchange"] if _compiled else _pre_exchange
+    run(tick, ids, mask, pos, vel, assigned, group, s_pos, s_vel, s_stamp, s_source, s_target)
 
 
 class _Floats:
@@ -417,7 +425,7 @@ def _floats(gains: np.ndarray) -> list[_Floats]:
     return out
 
 
-_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_sq", "_alpha_pair", "_find", "_alpha_rows",
+_KERNELS = ("_bump", "_sigma_1", "_div", "_zeros", "_edge_sq", "_alpha_pair", "lower_bound", "_find", "_alpha_rows",
             "_obstacle_beta", "_beta_rows", "_com_divide", "_com_rows", "_track", "_flock_rows", "_relay_best",
             "_pre_exchange")
 """Every kernel, callees before callers (a compiled caller binds the compiled callee)."""
