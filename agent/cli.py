@@ -17,7 +17,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-__all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP"]
+__all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP", "COMPILE_FROM_ACTORS"]
+
+COMPILE_FROM_ACTORS = 8
+"""A process with this many node actors or more runs the compiled kernels (agent/control/kernel.py)."""
 
 ENTRY_POINT_GROUP = "swarmsense.agent_config"
 """Entry point group of the scenario -> AgentConfig converters (name ``scenario``)."""
@@ -138,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # ConfigError, ScenarioError, a bad --ids, --q-table or --tls
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
+
+    if len(ids) >= COMPILE_FROM_ACTORS:
+        from agent.control import kernel
+
+        kernel.compile()  # many actors share numba's start-up; a lone node runs the kernels interpreted (same bits)
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()

@@ -21,6 +21,7 @@ from typing import Callable
 
 import msgspec
 
+from agent.control import kernel
 from world.batch import RunResult
 from world.process import StartupError, serve
 from world.radio import warm_link_edges
@@ -93,6 +94,7 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
     warm_link_edges()  # the world's compiled neighbour search, before the agents wait on it
+    kernel.compile()  # fills numba's cache before packed agent processes load from it (agent/cli.py)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run = f"{sc.name}-{secrets.token_hex(3)}"
