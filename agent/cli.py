@@ -17,10 +17,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-__all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP", "COMPILE_FROM_ACTORS"]
-
-COMPILE_FROM_ACTORS = 8
-"""A process with this many node actors or more runs the compiled kernels (agent/control/kernel.py)."""
+__all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "swarmsense.agent_config"
 """Entry point group of the scenario -> AgentConfig converters (name ``scenario``)."""
@@ -85,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--id", type=int, help="this node's agent id")
     g.add_argument("--ids", help="several node actors in this process, e.g. 0-9 (launcher use)")
+    ap.add_argument("--compiled-kernels", action="store_true",
+                    help="run the law kernels compiled with numba, not interpreted (the same results; pays "
+                         "numba's start-up once, worth it for many actors in one process)")
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                     help="Zenoh router/peer to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
@@ -142,10 +142,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-agent: error: {exc}", file=sys.stderr)
         return 2
 
-    if len(ids) >= COMPILE_FROM_ACTORS:
+    if args.compiled_kernels:
         from agent.control import kernel
 
-        kernel.compile()  # many actors share numba's start-up; a lone node runs the kernels interpreted (same bits)
+        kernel.compile()  # numba's start-up (~1 s a process) for ~30x faster law kernels (the same bits)
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()

@@ -75,17 +75,14 @@ def test_processes_engine_runs_the_papers_120_agents():
     assert np.abs(run_batch(sc).final_q - proc.final_q).max() < TOL_M
 
 
-@pytest.mark.parametrize("per", [1, 10])
-def test_interpreted_and_compiled_nodes_give_the_batch_engines_bits(per):
-    """The batch engine runs the kernels compiled; a node process with fewer than
-    COMPILE_FROM_ACTORS actors runs them interpreted (one agent per process here), a fuller one
-    compiled: both reproduce the batch engine to the last bit (agent/control/kernel.py)."""
-    from agent.cli import COMPILE_FROM_ACTORS
-
-    assert (per >= COMPILE_FROM_ACTORS) == (per == 10)
+@pytest.mark.parametrize("per, args", [(1, []), (5, ["--compiled-kernels"])])
+def test_interpreted_and_compiled_nodes_give_the_batch_engines_bits(per, args):
+    """The batch engine runs the kernels compiled; nodes run them interpreted (by default: one
+    agent per process here) or compiled (``swarm-agent --compiled-kernels``): both reproduce the
+    batch engine to the last bit (agent/control/kernel.py)."""
     sc = load_scenario("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=40",
                                     "sim.record_every=20", "control.law='multi_com'"])
-    proc = run_processes(sc, agents_per_process=per)
+    proc = run_processes(sc, agents_per_process=per, extra_agent_args=args)
     batch = run_batch(sc)
     assert np.array_equal(batch.final_q, proc.final_q)
     assert np.array_equal(batch.final_p, proc.final_p)
