@@ -44,7 +44,8 @@ class Row:
     """Unique in a run, ``part/what/n=...``: other rows name it as their ``reference_key``."""
     figure: str
     """What the table says, e.g. ``batch, agent-steps/s, N = 120 (Multi-CoM)``."""
-    value: float
+    value: float | None
+    """None: not measured this run (e.g. the mocap bridge saw no frame)."""
     unit: str
     reference: float | None = None
     """The reference's value measured alongside (None: see ``reference_key``, or none)."""
@@ -97,15 +98,26 @@ def resolve(rows: list[Row]) -> None:
             ref = by_key[r.reference_key].value
             r.reference = ref
             r.reference_name = r.reference_name or by_key[r.reference_key].figure
-        r.ratio = round(r.value / ref, 3) if ref else None
+        r.ratio = round(r.value / ref, 3) if ref and r.value is not None else None
         if r.goal is not None:
             x = r.ratio if (r.reference is not None or r.reference_key is not None) else r.value
             r.met = None if x is None else _check(r.goal, x)
 
 
+def _part_rows(name: str, module, quick: bool, log: Log, errors: dict[str, str]) -> list[Row]:
+    """A part's rows; a part that fails is logged and reported (``errors``), the others still run."""
+    try:
+        return module.rows(quick, log)
+    except Exception as exc:  # noqa: BLE001 - one broken part must not lose the others' figures
+        errors[name] = f"{type(exc).__name__}: {exc}"
+        log(f"  part {name} failed: {errors[name]}")
+        return []
+
+
 def run_suite(quick: bool = False, only: list[str] | None = None, log: Log = print) -> dict:
     rows: list[Row] = []
     seconds: dict[str, float] = {}
+    errors: dict[str, str] = {}
     chosen = parts()
     unknown = sorted(set(only or []) - {name for name, _ in chosen})
     if unknown:
@@ -115,18 +127,19 @@ def run_suite(quick: bool = False, only: list[str] | None = None, log: Log = pri
             continue
         log(f"[{name}]")
         t0 = time.perf_counter()
-        got = module.rows(quick, log)
+        got = _part_rows(name, module, quick, log, errors)
         seconds[name] = round(time.perf_counter() - t0, 1)
         keys = {r.key for r in rows}
         for r in got:
             if r.key in keys:
                 raise ValueError(f"bench part {name}: row key {r.key!r} used twice")
+            keys.add(r.key)
         rows += got
     resolve(rows)
     return {"suite": "swarm bench", "quick": quick, "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "python": sys.version.split()[0], "machine": platform.machine(), "cpus": os.cpu_count(),
             "load_average": [round(x, 2) for x in os.getloadavg()], "seconds_per_part": seconds,
-            "rows": [asdict(r) for r in rows]}
+            "errors": errors, "rows": [asdict(r) for r in rows]}
 
 
 def _fmt(x: float | None) -> str:
@@ -143,8 +156,9 @@ def table(doc: dict) -> str:
     """The rows as a Markdown table: figure, value, reference, ratio, goal."""
     lines = ["| figure | swarmsense | reference (same run) | ratio | goal |", "|---|---|---|---|---|"]
     for r in doc["rows"]:
+        name = r["reference_name"] or r["reference_key"]
         ref = "" if r["reference"] is None and not r["reference_key"] else \
-            f"{_fmt(r['reference'])} ({r['reference_name'] or r['reference_key']})"
+            _fmt(r["reference"]) + (f" ({name})" if name else "")
         verdict = "met" if r["met"] else "NOT met" if r["met"] is False else "?"
         goal = "" if r["goal"] is None else f"{r['goal']} {verdict}"
         lines.append(f"| {r['figure']} | {_fmt(r['value'])} {r['unit']} | {ref} | {_fmt(r['ratio'])} | {goal} |")
@@ -199,4 +213,6 @@ def main(quick: bool = False, out: Path | None = None, only: list[str] | None = 
     print(text, end="")
     drew = plot(doc, out.with_suffix(".png"))
     print(f"written {out}, {out.with_suffix('.md')}" + (f", {out.with_suffix('.png')}" if drew else ""))
-    return 0
+    for name, error in doc["errors"].items():
+        print(f"swarm bench: part {name} failed: {error}", file=sys.stderr)
+    return 1 if doc["errors"] else 0
