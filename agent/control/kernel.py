@@ -15,17 +15,20 @@ same order:
   squared norm is summed over the axes in order (numpy's einsum pairs the axes of a 3-D vector
   differently, a last-bit difference in 3-D).
 
-The kernels are plain scalar loops over numpy arrays, run two ways from the same source:
+The kernels are plain scalar loops over flat row-major arrays (coordinate k of row i at
+``i * dim + k``), run two ways from the same source:
 
 * **compiled** (``compile()``): numba machine code with IEEE semantics (no ``fastmath``: no
   reassociation, no fused multiply-add) and ``cache=True``, so a process pays the compilation
-  once per installation (``__pycache__``). The batch engine and the world compile on start;
-* **interpreted** (the default): the same functions run by CPython on numpy float64 scalars, the
-  same IEEE double operations in the same order, so the results are the same bits (asserted by
-  tests/unit/test_kernel.py on random swarms and end to end by tests/integration/
-  test_equivalence.py: the batch engine compiled, the nodes interpreted). A node decides one
-  row over ~10 edges a tick: interpreted that is tens of microseconds, and a node process does
-  not pay numba's import and start-up (~0.5 s to 2 s per process, measured in docs/benchmarks.md).
+  once per installation (``__pycache__``; ~20 CPU s) and afterwards numba's start-up and the
+  cache load (~1 CPU s). The batch engine compiles on start; so does a node process started with
+  ``swarm-agent --compiled-kernels``;
+* **interpreted** (the nodes' default): the same functions run by CPython on flat lists of Python
+  floats, the same IEEE double operations in the same order, so the results are the same bits
+  (asserted by tests/unit/test_kernel.py on random swarms and end to end by
+  tests/integration/test_equivalence.py: the batch engine compiled, the nodes interpreted). A
+  node decides one row over ~10 edges a tick, tens of microseconds interpreted (faster than the
+  small-array numpy it replaced), and a node process does not pay numba's start-up.
 
 numba is a hard dependency: ``compile()`` imports it and fails loudly when it is missing.
 """
