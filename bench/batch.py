@@ -57,11 +57,11 @@ def measure(n: int, steps: int, law: str, reps: int) -> dict:
 
 
 def first_run_s() -> float:
-    """Seconds a fresh process spends on its first (2-step, N = 20) batch run: numba's start-up and
-    loading the cached kernels (the first run after installing also compiles them)."""
-    code = ("import time; t = time.perf_counter(); from bench.batch import scenario; "
+    """CPU seconds a fresh process spends on its first (2-step, N = 20) batch run, imports included:
+    numba's start-up and loading the cached kernels (the first run after installing also compiles)."""
+    code = ("import time; from bench.batch import scenario; "
             "from world.batch import run_batch; run_batch(scenario(20, 2, 'multi_com'), record_steps=False); "
-            "print(time.perf_counter() - t)")
+            "print(time.process_time())")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache if empty
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -87,8 +87,11 @@ def rows(quick: bool, log: Log) -> list[Row]:
     big = next(r for r in out if r.key == "batch/multi_com/n=10000")
     out.append(Row("batch/multi_com/n=10000/absolute", "batch, agent-steps/s, N = 10,000 (Multi-CoM), absolute",
                    big.value, "agent-steps/s", goal=">= 1000000"))
+    cpu = big.extra["n"] * big.extra["steps"] / big.extra["engine_cpu_s"]
+    out.append(Row("batch/multi_com/n=10000/per_cpu_s", "batch, agent-steps per CPU second, N = 10,000 (Multi-CoM)",
+                   cpu, "agent-steps/CPU s", goal=">= 1000000"))
     first = first_run_s()
-    log(f"  first batch run of a fresh process (kernels from numba's cache): {first:.2f} s")
-    out.append(Row("batch/first_run_s", "batch, first run of a fresh process (numba start-up, cached kernels)",
-                   first, "s"))
+    log(f"  first batch run of a fresh process (kernels from numba's cache): {first:.2f} CPU s")
+    out.append(Row("batch/first_run_cpu_s", "batch, first run of a fresh process (imports, numba start-up, cached "
+                   "kernels)", first, "CPU s"))
     return out

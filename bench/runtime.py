@@ -157,12 +157,18 @@ def _bridge_rows(n: int, seconds: float, log: Log) -> list[Row]:
                 b["latency_p99_ms_max"], "ms")]
 
 
-def rows(quick: bool, log: Log) -> list[Row]:
-    out = _processes_rows(quick, log)
-    out.append(_learn_row(1 if quick else 3, log))
-    out += _mocap_rows(2.0 if quick else 5.0, log)
+def _apps_rows(quick: bool, log: Log) -> list[Row]:
+    out = [_learn_row(1 if quick else 3, log)]
     for n in ([20] if quick else [20, 50]):
         out.append(_mapping_row(n, 20 if quick else 50, 5, "batch", log))
     out.append(_mapping_row(20, 10 if quick else 30, 5, "processes", log))
-    out += _bridge_rows(3 if quick else 10, 8.0 if quick else 20.0, log)
     return out
+
+
+PARTS = {
+    "processes": _processes_rows,
+    "apps": _apps_rows,
+    "mocap": lambda quick, log: _mocap_rows(2.0 if quick else 5.0, log),
+    "mavlink": lambda quick, log: _bridge_rows(3 if quick else 10, 8.0 if quick else 20.0, log),
+}
+"""The parts of this module (``swarm bench --only runtime.processes`` ...)."""

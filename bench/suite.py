@@ -1,9 +1,10 @@
 """`swarm bench`: runtime throughput of both engines, as ratios measured side by side in one run.
 
 Every module of the ``bench`` package that defines ``rows(quick, log) -> list[Row]`` is a part of
-the suite (``ORDER`` sets its place, default 50): bench/batch.py (the batch engine against the
-plain numpy reference, bench/reference.py), bench/runtime.py (the processes engine, learning,
-mapping, bridges), and whatever module is added next: a new part needs no edit here.
+the suite, and a module's ``PARTS`` dict {name: rows function} adds several (``module.name``);
+``ORDER`` sets their place (default 50): bench/batch.py (the batch engine against the plain
+numpy reference, bench/reference.py), bench/runtime.py (``runtime.processes``, ``.apps``,
+``.mocap``, ``.mavlink``), and whatever module is added next: a new part needs no edit here.
 
 A ``Row`` is one figure. Its ratio is its value over a reference: a value measured alongside
 (``reference``) or another row of the same run named by ``reference_key`` (so a processes row can
@@ -75,8 +76,10 @@ def _check(goal: str, x: float) -> bool:
     return bool(_OPS[op](x, float(bound)))
 
 
-def parts() -> list[tuple[str, object]]:
-    """(name, module) of every part of the suite, in ``ORDER``."""
+def parts() -> list[tuple[str, Callable[[bool, Log], list[Row]]]]:
+    """(name, rows function) of every part of the suite, in ``ORDER``: a module's ``rows`` is the
+    part named after the module; a module's ``PARTS`` dict names several (``module.key``), each
+    run and reported on its own (one failing does not lose the others' figures)."""
     import bench
 
     found = []
@@ -84,9 +87,16 @@ def parts() -> list[tuple[str, object]]:
         if info.name == "suite":
             continue
         module = importlib.import_module(f"bench.{info.name}")
+        order = getattr(module, "ORDER", 50)
         if callable(getattr(module, "rows", None)):
-            found.append((getattr(module, "ORDER", 50), info.name, module))
-    return [(name, module) for _, name, module in sorted(found, key=lambda t: (t[0], t[1]))]
+            found.append((order, info.name, module.rows))
+        for sub, fn in getattr(module, "PARTS", {}).items():
+            found.append((order, f"{info.name}.{sub}", fn))
+    return [(name, fn) for _, name, fn in sorted(found, key=lambda t: t[0])]
+
+
+def _chosen(name: str, only: list[str] | None) -> bool:
+    return not only or any(name == o or name.startswith(o + ".") for o in only)
 
 
 def resolve(rows: list[Row]) -> None:
@@ -104,10 +114,10 @@ def resolve(rows: list[Row]) -> None:
             r.met = None if x is None else _check(r.goal, x)
 
 
-def _part_rows(name: str, module, quick: bool, log: Log, errors: dict[str, str]) -> list[Row]:
+def _part_rows(name: str, fn, quick: bool, log: Log, errors: dict[str, str]) -> list[Row]:
     """A part's rows; a part that fails is logged and reported (``errors``), the others still run."""
     try:
-        return module.rows(quick, log)
+        return fn(quick, log)
     except Exception as exc:  # noqa: BLE001 - one broken part must not lose the others' figures
         errors[name] = f"{type(exc).__name__}: {exc}"
         log(f"  part {name} failed: {errors[name]}")
@@ -119,15 +129,15 @@ def run_suite(quick: bool = False, only: list[str] | None = None, log: Log = pri
     seconds: dict[str, float] = {}
     errors: dict[str, str] = {}
     chosen = parts()
-    unknown = sorted(set(only or []) - {name for name, _ in chosen})
+    unknown = sorted(o for o in (only or []) if not any(_chosen(name, [o]) for name, _ in chosen))
     if unknown:
         raise ValueError(f"--only: no bench part {', '.join(unknown)} (parts: {', '.join(n for n, _ in chosen)})")
-    for name, module in chosen:
-        if only and name not in only:
+    for name, fn in chosen:
+        if not _chosen(name, only):
             continue
         log(f"[{name}]")
         t0 = time.perf_counter()
-        got = _part_rows(name, module, quick, log, errors)
+        got = _part_rows(name, fn, quick, log, errors)
         seconds[name] = round(time.perf_counter() - t0, 1)
         keys = {r.key for r in rows}
         for r in got:

@@ -6,7 +6,6 @@ No timing here: the figures are made up; what is tested is what the suite does w
 from __future__ import annotations
 
 import json
-import types
 from dataclasses import asdict
 
 import pytest
@@ -17,7 +16,8 @@ from bench.suite import Row
 
 def test_every_bench_module_with_rows_is_a_part_in_order():
     names = [name for name, _ in suite.parts()]
-    assert names[:2] == ["batch", "runtime"]  # ORDER 10, 20
+    assert names[0] == "batch"  # ORDER 10
+    assert {"runtime.processes", "runtime.apps", "runtime.mocap", "runtime.mavlink"} <= set(names)
     assert "reference" not in names and "mocap" not in names  # helpers without rows()
 
 
@@ -47,7 +47,7 @@ def _fake_part(rows, boom=False):
         if boom:
             raise RuntimeError("no router")
         return rows
-    return types.SimpleNamespace(rows=run)
+    return run
 
 
 def test_a_failing_part_is_reported_and_the_others_kept(monkeypatch):
@@ -58,6 +58,9 @@ def test_a_failing_part_is_reported_and_the_others_kept(monkeypatch):
     assert [r["key"] for r in doc["rows"]] == ["a/n=10"] and doc["rows"][0]["ratio"] == 0.5
     with pytest.raises(ValueError, match="no bench part nope"):
         suite.run_suite(only=["nope"], log=lambda _m: None)
+    monkeypatch.setattr(suite, "parts", lambda: [("x.one", good), ("x.two", _fake_part([], boom=True))])
+    assert suite.run_suite(only=["x.one"], log=lambda _m: None)["errors"] == {}
+    assert suite.run_suite(only=["x"], log=lambda _m: None)["errors"] == {"x.two": "RuntimeError: no router"}
 
 
 def test_duplicate_row_keys_are_refused(monkeypatch):
