@@ -175,7 +175,7 @@ class WorldServer:
                 self.cmd_missing += len(missing)
                 log.warning("tick %d: no cmd from %s by the deadline; they get u = 0", tick, missing)
                 return box
-            if elapsed >= s.recovery_after_s:
+            if elapsed >= s.recovery_after_s and tick >= 0:  # a handshake ack (tick < 0) has no history
                 for i in missing:
                     if i not in asked:
                         asked.add(i)
