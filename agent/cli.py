@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--id", type=int, help="this node's agent id")
     g.add_argument("--ids", help="several node actors in this process, e.g. 0-9 (launcher use)")
+    ap.add_argument("--compiled-kernels", action="store_true",
+                    help="run the law kernels compiled with numba, not interpreted (the same results; pays "
+                         "numba's start-up once, worth it for many actors in one process)")
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                     help="Zenoh router/peer to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
@@ -169,6 +172,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     say = (lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     who = f"agent {ids[0]}" if len(ids) == 1 else f"agents {args.ids}"
+
+    if args.compiled_kernels:
+        from agent.control import kernel
+
+        kernel.compile()  # numba's start-up (~1 s a process) for ~30x faster law kernels (the same bits)
 
     async def main_async() -> None:
         loop = asyncio.get_running_loop()
