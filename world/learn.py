@@ -238,6 +238,8 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
 
 
 def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
+    from world.provenance import provenance
+
     out.mkdir(parents=True, exist_ok=True)
     fields = list(EpisodeRow.__dataclass_fields__)
     with open(out / "episodes.csv", "w", newline="") as fh:
@@ -248,7 +250,7 @@ def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool
     sc = res.scenario
     meta = {"scenario": sc.name, "engine": res.engine, "method": method, "agents": sc.swarm.n,
             "steps_per_episode": sc.sim.steps, "dt": sc.sim.dt_s, "seed": sc.seed, "summary": summary(res.rows),
-            **res.extra}
+            "provenance": provenance(sc, res.engine, None), **res.extra}
     (out / "metrics.json").write_text(json.dumps(meta, indent=2) + "\n")
     if res.q is not None:
         qdir = out / "q"

@@ -10,6 +10,7 @@ from typing import Any
 
 from agent.control.registry import EQUATION
 from world.batch import RunResult
+from world.provenance import provenance
 
 __all__ = ["metrics_document", "write_outputs"]
 
@@ -39,7 +40,8 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
         "summary": res.recorder.summary(),
         "groups": [],
     }
-    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final", "cf_test_arrays")})
+    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final", "cf_test_arrays", "overrides")})
+    doc["provenance"] = provenance(sc, res.engine, res.extra.get("overrides"))  # world/provenance.py
     doc["summary"].update(res.extra.get("map_summary", {}))  # Chapter 6 keys (docs/metrics.md)
     informed = res.extra.get("informed")
     if informed:
