@@ -93,6 +93,12 @@ class LawConfig(FlockingParams, frozen=True, kw_only=True, forbid_unknown_fields
     """Potential-field gain (2.6), single-sensor law only."""
     p_max_mps: NonNeg | None = None
     """Speed cap ||p_mt^max|| of (2.9), single-sensor law only (None: no cap)."""
+    velocity_command: Literal["literal", "exact"] = "literal"
+    """Single-sensor law: how the commanded velocity p_r becomes an acceleration on the double
+    integrator. 'literal': u = (p_r - p) / dt, the velocity reaches p_r at the end of the step, so
+    the position moves with (p + p_r) / 2, half a step late. 'exact': u = 2 (p_r - p) / dt, the
+    position moves exactly p_r dt per step, as a velocity-commanded sensor would (the velocity
+    state then alternates around p_r; the law does not read it)."""
     schedule: list[SchedulePhase] = msgspec.field(default_factory=list)
     """Laws that run before ``law``, e.g. a rendezvous with no_com (Algorithm 3, option 2)."""
     extrapolate_states: bool = False
@@ -218,7 +224,7 @@ def decide_config(cfg: AgentConfig) -> DecideConfig:
     c = cfg.control
     return DecideConfig(law=c.law, params=c.params.resolved, dt_s=cfg.dt_s, lambda1=c.lambda1,
                         p_max_mps=c.p_max_mps, literal_target_speed_mps=c.literal_target_speed_mps,
-                        schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
+                        velocity_command=c.velocity_command, schedule=tuple((ph.until_s, ph.law) for ph in c.schedule),
                         relay=c.relay, belief_timeout_ticks=c.belief_timeout_ticks, seed=cfg.seed,
                         n_agents=cfg.n_agents, learning=cfg.learning, extrapolate_states=c.extrapolate_states,
                         delay_ticks=cfg.radio.delay_ticks, delay_jitter_ticks=cfg.radio.delay_jitter_ticks,

@@ -54,7 +54,8 @@ def group_summary(t_s: list[float], positions: list[np.ndarray], targets: list[l
                   r: float, theta_t: float, theta_f: float, split_index: int) -> list[dict]:
     """Per group, from the recorded step ``split_index`` (when the groups were formed):
     D_tt (sum over members of the path length until the group's CoM first gets within Theta_T of
-    its target), t_T (that time), t_F (first time the neighbour-distance variance <= Theta_F)."""
+    its target; also per member, ``travel_distance_mean``, and the CoM's own path length,
+    ``travel_distance_com``: Table 3.1 does not say which it means), t_T (that time), t_F (first time the neighbour-distance variance <= Theta_F)."""
     if not groups or split_index >= len(groups):
         return []
     out = []
@@ -63,22 +64,30 @@ def group_summary(t_s: list[float], positions: list[np.ndarray], targets: list[l
         members = np.flatnonzero(groups[split_index] == g)
         t0 = t_s[split_index]
         t_track = t_form = None
-        travel = 0.0
+        travel = travel_com = 0.0
         for k in range(split_index, len(t_s)):
             tg = targets[k][g] if g < len(targets[k]) else None
             q = positions[k][members]
             if k > split_index and t_track is None:
-                travel += float(np.linalg.norm(q - positions[k - 1][members], axis=1).sum())
+                prev = positions[k - 1][members]
+                travel += float(np.linalg.norm(q - prev, axis=1).sum())
+                travel_com += float(np.linalg.norm(q.mean(axis=0) - prev.mean(axis=0)))
             if tg is not None and t_track is None and np.linalg.norm(q.mean(axis=0) - np.asarray(tg)) <= theta_t:
                 t_track = t_s[k] - t0
             if t_form is None and formation_variance(q, r) <= theta_f:
                 t_form = t_s[k] - t0
         final_members = np.flatnonzero(final == g)
+        tg0 = targets[split_index][g] if g < len(targets[split_index]) else None
+        to_target = (float(np.linalg.norm(positions[split_index][members] - np.asarray(tg0), axis=1).sum())
+                     if tg0 is not None and len(members) else None)
         out.append({"id": int(g), "target": int(g), "size": int(len(members)), "members": members.tolist(),
                     "connectivity_at_split": connectivity(positions[split_index][members], r) if len(members) else None,
                     "connectivity_final": (connectivity(positions[-1][final_members], r)
                                            if len(final_members) else None),
                     "tracking_time_s": t_track, "formation_time_s": t_form,
                     "travel_distance": travel if t_track is not None else None,
+                    "travel_distance_mean": travel / len(members) if t_track is not None and len(members) else None,
+                    "travel_distance_com": travel_com if t_track is not None else None,
+                    "target_distance_sum": to_target,
                     "final_size": int(np.sum(final == g))})
     return out

@@ -166,6 +166,12 @@ class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
 
     range_m: Pos | None = None
     """Communication range [m]; None: equal to the interaction range r = k d."""
+    gate: Literal["true", "estimated"] = "true"
+    """Who is a neighbour under sensor noise. 'true' (default): a message arrives when the TRUE
+    distance is <= the range, and the agent keeps it when its ESTIMATED distance is <= r as well.
+    'estimated' (the dissertation's Figure 4.1): only the estimated distance gates; the radio
+    reaches r plus six standard deviations of the distance estimate's error (r + 2 sqrt(dim)
+    noise_bound_m for bounded noise), beyond which an estimate <= r does not occur."""
 
 
 class Sensing(MappingParams, forbid_unknown_fields=True, kw_only=True):
@@ -288,6 +294,11 @@ class Scenario(_S):
 
     @property
     def radio_range_m(self) -> float:
+        if self.radio.gate == "estimated":
+            sn = self.sensing
+            if sn.noise_model == "bounded":
+                return self.r_m + 2.0 * math.sqrt(self.sim.dim) * sn.noise_bound_m
+            return self.r_m + 6.0 * math.sqrt(2.0) * sn.noise_pos_sigma_m  # both positions noisy
         return self.radio.range_m if self.radio.range_m is not None else self.r_m
 
 
@@ -352,8 +363,10 @@ def _validate(sc: Scenario) -> None:
     _validate_noisy(sc)
     if sc.partition.method == "sggp" and sc.sim.clock == "realtime":
         raise ScenarioError("partition.method: sggp runs its rounds in lockstep only (sim.clock = 'lockstep')")
-    if not sc.sensing.belief_timeout_s > 0:
-        raise ScenarioError("sensing.belief_timeout_s: must be > 0 (inf: never forget)")
+    if sc.radio.gate == "estimated" and sc.radio.range_m is not None:
+        raise ScenarioError("radio.gate = 'estimated' sets the radio's reach itself: leave radio.range_m unset")
+    if not sc.sensing.belief_timeout_s >= 0:
+        raise ScenarioError("sensing.belief_timeout_s: must be >= 0 (0: only while sensed; inf: never forget)")
     if sc.control.law in registry.NEEDS_TARGET and not sc.targets:
         raise ScenarioError(f"targets: law {sc.control.law!r} needs at least one target")
     _validate_predators(sc)

@@ -40,7 +40,7 @@ def agent_config(sc: Scenario) -> AgentConfig:
         sensing=MappingParams(**{k: getattr(sc.sensing, k) for k in MappingParams.__struct_fields__}),
         grid=None if sc.field is None else Grid(min_m=tuple(sc.field.min_m), max_m=tuple(sc.field.max_m),
                                                 cells=tuple(sc.field.cells)),
-        clock=sc.sim.clock, comm_range_m=sc.radio.range_m,  # None: r = k d, as in the scenario
+        clock=sc.sim.clock, comm_range_m=sc.radio.range_m if sc.radio.gate == "true" else sc.radio_range_m,  # None: r = k d
         recovery_after_s=sc.process.recovery_after_s, round_deadline_s=sc.process.round_deadline_s,
         belief_every=sc.sim.record_every,
         radio=LinkLoss(loss=sc.radio.loss, loss_exponent=sc.radio.loss_exponent, partitions=list(sc.radio.partitions),

@@ -26,6 +26,8 @@ class DecideConfig:
     p_max_mps: float | None = None
     literal_target_speed_mps: float | None = None
     """Potential-field law, dissertation's literal set: use this |p_mt| instead of the real one."""
+    velocity_command: str = "literal"
+    """Potential-field law: 'literal' u = (p_r - p) / dt, 'exact' u = 2 (p_r - p) / dt (agent.config.LawConfig)."""
     schedule: tuple[tuple[float, str], ...] = ()
     """(until_s, law) phases before ``law`` takes over (e.g. a rendezvous with no_com first)."""
     relay: bool = True

@@ -2,7 +2,9 @@
 
 The sensor is velocity-commanded in the dissertation; on the double-integrator world
 (2.18) the law returns the acceleration that reaches the commanded velocity in one
-step, u = (p_r - p) / dt.
+step, u = (p_r - p) / dt (the position then moves with (p + p_r) / 2, half a step late);
+``control.velocity_command = "exact"`` returns u = 2 (p_r - p) / dt, which moves the
+position by exactly p_r dt.
 
 Heading branch: (2.10) takes the principal ``arcsin``, which puts theta_r within
 +-pi/2 of phi (the sensor always moves towards the target). (2.6) is equivalent to
@@ -55,10 +57,12 @@ def potential_field_velocity(
 def potential_field_accel(
     q: np.ndarray, p: np.ndarray, q_mt: np.ndarray, p_mt: np.ndarray, known: np.ndarray,
     lambda1: float, p_max: float | None, dt_s: float, target_speed: np.ndarray | None = None,
+    exact: bool = False,
 ) -> np.ndarray:
-    """Acceleration that realises (2.11)'s velocity in one step; zero where the target is unknown."""
+    """Acceleration that realises (2.11)'s velocity in one step; zero where the target is unknown.
+    ``exact``: the one that moves the position by p_r dt in the step (no half-step lag)."""
     p_r = potential_field_velocity(q, q_mt, p_mt, lambda1, p_max, target_speed)
-    u = (p_r - p) / dt_s
+    u = (2.0 if exact else 1.0) * (p_r - p) / dt_s
     u[~known] = 0.0
     return u
 
@@ -76,7 +80,7 @@ class _PotentialField(LawBase):
         if cfg.literal_target_speed_mps is not None:
             speed = np.full(n, cfg.literal_target_speed_mps)
         return potential_field_accel(x.q[:n], x.p[:n], x.target_q, x.target_p, x.target_known, cfg.lambda1,
-                                     cfg.p_max_mps, cfg.dt_s, speed)
+                                     cfg.p_max_mps, cfg.dt_s, speed, exact=cfg.velocity_command == "exact")
 
 
 POTENTIAL_FIELD_LAWS = {"potential_field": _PotentialField()}

@@ -160,3 +160,25 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     cfg = decide_config(sc)
     steps = sum(1 for k in range(0, sc.sim.steps, sc.sensing.measure_every) if cfg.law_at(k) == law)
     assert proc.extra["messages"]["sent"]["cf"] == sc.swarm.n * steps * rounds
+
+
+def test_estimated_radio_gate_is_identical_on_both_engines():
+    """radio.gate = 'estimated' (C4.1's Figure 4.1 baseline) widens the radio to r + 6 sqrt(2) sigma on
+    both engines; the agents' own estimated-distance gate does the rest: bit-identical, and not the
+    default gate's run (some pair beyond r by true distance is within r by its estimate)."""
+    name, overrides = registry.get_law("multi_com_cohesion").example
+    base = [*overrides, "control.law='no_com'"]
+    sc = load_scenario(name, [*base, "radio.gate='estimated'"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=8)
+    assert np.abs(batch.final_q - proc.final_q).max() == 0.0
+    assert proc.extra["deadline_drops"] == 0
+    assert np.abs(batch.final_q - run_batch(load_scenario(name, base)).final_q).max() > 1e-6
+
+
+def test_exact_velocity_command_is_identical_on_both_engines():
+    name, overrides = registry.get_law("potential_field").example
+    sc = load_scenario(name, [*overrides, "control.velocity_command='exact'"])
+    batch = run_batch(sc)
+    _assert_same(batch, run_processes(sc, agents_per_process=1))
+    assert np.abs(batch.final_q - run_batch(load_scenario(name, list(overrides))).final_q).max() > 1e-3
