@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Run", "RunSpec", "Verdict", "Claim", "CLAIMS", "register", "load_run", "find", "run_specs"]
+__all__ = ["Run", "RunSpec", "Verdict", "Claim", "CLAIMS", "register", "load_run", "find", "match_runs", "run_specs"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,21 @@ class RunSpec:
     """``--quick`` replacements (0 / empty: the same as the full run)."""
     full_only: bool = False
     """Skipped by ``--quick`` (e.g. the extra seeds of a claim checked over many seeds)."""
+    seeded: bool = True
+    """False: the run has no random state (the seed changes nothing): one run, whatever --seeds says."""
+
+    def resolve(self, quick: bool = False, seed: int | None = None):
+        """The Scenario this spec runs (``--quick`` form; at ``seed`` unless the overrides fix it)."""
+        from world.scenario import load_scenario
+
+        pinned = any(o.startswith("seed=") for o in self.overrides)
+        return load_scenario(self.scenario, [f"control.law={self.law!r}", *self.overrides,
+                                             *(self.quick_overrides if quick else ())],
+                             seed=None if pinned or seed is None else seed)
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.scenario, self.law, self.tag)
 
     @property
     def folder(self) -> str:
@@ -53,6 +68,16 @@ class Run:
     path: Path
     doc: dict
     series: dict[str, np.ndarray]
+    keys: set[tuple[str, str, str]] = field(default_factory=set)
+    """(scenario, law, tag) of every RunSpec whose resolved scenario this run ran (``match_runs``)."""
+    variant: str = ""
+    """'full' or 'quick': which form of its RunSpec the run matched."""
+    refused: str = ""
+    """Why no claim uses this run (its scenario differs from every claim's, or no provenance)."""
+
+    @property
+    def seed(self) -> int | None:
+        return self.doc.get("provenance", {}).get("seed", self.doc.get("seed"))
 
     @property
     def scenario(self) -> str:
@@ -69,11 +94,18 @@ class Run:
 
 @dataclass
 class Verdict:
+    """One check of a claim over the runs of one seed (or, ``Claim.per_seed = False``, over all)."""
+
     figure: str
     """Our numbers, in words."""
     holds: bool
     figures: list[Path] = field(default_factory=list)
     note: str = ""
+    parts: dict[str, bool] = field(default_factory=dict)
+    """Each part of the claim (and each baseline beaten) -> whether it holds: some but not all
+    holding makes the verdict 'partly'. The names go into the verdict's one-line reason."""
+    numbers: dict[str, float] = field(default_factory=dict)
+    """The headline numbers, averaged (with their spread) over the seeds in the report."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +114,11 @@ class Claim:
     text: str
     runs: tuple[RunSpec, ...]
     check: Callable[[list[Run], Path], Verdict | None]
+    theirs: str = ""
+    """The dissertation's figure for the claim, shown beside ours."""
+    per_seed: bool = True
+    """True: ``check`` judges one seed, the report calls it once per seed and counts "holds in k
+    of n". False: ``check`` itself covers every seed (Chapters 5 and 6)."""
 
 
 CLAIMS: dict[str, Claim] = {}
@@ -123,18 +160,47 @@ def load_run(path: Path) -> Run:
 
 
 def find(runs: list[Run], scenario: str, law: str | None = None, tag: str | None = None) -> Run | None:
-    """The last run of ``scenario`` (under ``law``; with ``tag``: the folder ending in it) in ``runs``.
-    Without a tag, runs from tagged folders are not matched."""
-    def tagged(r: Run, t: str) -> bool:
-        return r.path.name.endswith(f"-{t}")
-
-    hits = [r for r in runs if r.scenario == scenario and (law is None or r.law == law)
-            and (tagged(r, tag) if tag else not any(tagged(r, t) for t in _TAGS))]
+    """The last run in ``runs`` that ran the RunSpec (``scenario``, ``law``, ``tag``) (see ``match_runs``);
+    ``law`` None: any law."""
+    hits = [r for r in runs if any(k[0] == scenario and (law is None or k[1] == law) and k[2] == (tag or "")
+                                   for k in r.keys)]
     return hits[-1] if hits else None
 
 
-_TAGS = ("nodamp", "rs", "independent", "independent_maf", "cooperative_sum", "cooperative_literal",
-         "cooperative_average")
+def match_runs(runs: list[Run]) -> None:
+    """Tie each run to the RunSpecs it ran: its provenance ``config_hash`` must equal the hash of the
+    spec's resolved scenario (full or ``--quick`` form, at the run's seed). A run of a claim's
+    scenario and law whose hash differs (other overrides, another version of the file) is refused
+    with the reason in ``Run.refused``; so is a run without provenance (made before it was recorded)."""
+    from world.provenance import scenario_hash
+
+    cache: dict[tuple, str] = {}
+
+    def want(spec: RunSpec, quick: bool, seed: int | None) -> str:
+        k = (spec.key, spec.overrides, quick, seed)
+        if k not in cache:
+            cache[k] = scenario_hash(spec.resolve(quick, seed))
+        return cache[k]
+
+    specs = run_specs()
+    for r in runs:
+        mine = [s for s in specs if s.scenario == r.scenario and s.law == r.law]
+        if not mine:
+            continue
+        have = r.doc.get("provenance", {}).get("config_hash")
+        if not have:
+            r.refused = "no provenance in metrics.json (made before it was recorded): re-make the run"
+            continue
+        seed = None if r.doc.get("learning") else r.seed
+        for s in mine:
+            for quick in (False, True):
+                if want(s, quick, seed) == have:
+                    r.keys.add(s.key)
+                    r.variant = r.variant or ("quick" if quick and s.quick_overrides else "full")
+        if not r.keys:
+            ov = r.doc.get("provenance", {}).get("overrides")
+            r.refused = ("its scenario differs from every claim's run of " f"{r.scenario} under {r.law} (overrides: "
+                         + (" ".join(ov) if ov else "none recorded" if ov is None else "none") + ")")
 
 
 # --------------------------------------------------------------------------- figures
@@ -176,68 +242,125 @@ def _plot_series(runs: dict[str, Run], key: str, path: Path, title: str, ylabel:
 
 _C22_LAWS = ("no_com", "single_com", "multi_com")
 _LATTICE_D_M = 7.5
+_MATCHED = ("control.c1_mt=6.0", f"control.c2_mt={4.0 * math.sqrt(3.0)!r}")
+"""No-CoM with the total tracking gain of Multi-CoM / Single-CoM (c1_mt + c1_mc = 3 + 3, c2 = 2 sqrt 3
++ 2 sqrt 3): the fair baseline for the CoM terms (CLAIMS.md, Chapter 2 "Checked here")."""
+_MATCHED_TAG = "matched"
+
+
+def _beats(err: float | None, gap: float | None, err_b: float | None, gap_b: float | None) -> bool:
+    """A law beats a baseline: a smaller obstacle-window CoM error and at least as many agents past the gap."""
+    if err is None or err_b is None:
+        return False
+    return err < err_b and (gap is None or gap_b is None or gap >= gap_b)
+
+
+def _catch_up(run: Run) -> tuple[int | None, float]:
+    """(first recorded iteration from which the tracking error stays below 10 m, max error afterwards)."""
+    err, steps = run.series["com_error"], run.series["step"]
+    small = err < 10.0
+    settle = next((i for i in range(len(err)) if small[i:].all()), None)
+    return (None, math.nan) if settle is None else (int(steps[settle]), float(err[settle:].max()))
+
+
+def _floor(run: Run, from_iteration: int) -> float:
+    """Mean tracking error from ``from_iteration`` on (the error floor once caught up)."""
+    keep = run.series["step"] >= from_iteration
+    return float(np.mean(run.series["com_error"][keep]))
 
 
 def _c21(runs: list[Run], figdir: Path) -> Verdict | None:
     run = find(runs, "ch2_single_sensor")
     if run is None or "com_error" not in run.series:
         return None
-    err, steps, t = run.series["com_error"], run.series["step"], run.series["t"]
-    small = err < 10.0
-    # first recorded step from which the error stays below 10 m
-    settle = next((i for i in range(len(err)) if small[i:].all()), None)
-    fig = _plot_series({"potential field": run}, "com_error", figdir / "c2_1_tracking_error.png",
+    err, steps = run.series["com_error"], run.series["step"]
+    exact = find(runs, "ch2_single_sensor", "potential_field", "exact")
+    curves = {"potential field, literal (u = (p_r - p) / dt)": run}
+    if exact is not None and "com_error" in exact.series:
+        curves["potential field, exact velocity command"] = exact
+    fig = _plot_series(curves, "com_error", figdir / "c2_1_tracking_error.png",
                        "C2.1 single sensor: tracking error", "error [m]", log=True, shade=None)
     at33 = float(err[np.argmin(abs(steps - 33))]) if len(err) else math.nan
-    if settle is None:
-        return Verdict(f"error never stays below 10 m (final {err[-1]:.1f} m)", False, [fig])
-    after = float(err[settle:].max())
-    holds = steps[settle] <= 50 and after < 10.0
-    return Verdict(f"error < 10 m for good from iteration {int(steps[settle])} (t = {t[settle]:.1f} s), "
-                   f"max afterwards {after:.1f} m; at iteration 33: {at33:.1f} m", bool(holds), [fig],
+    it, after = _catch_up(run)
+    if it is None:
+        return Verdict(f"error never stays below 10 m (final {err[-1]:.1f} m)", False, [fig],
+                       parts={"small and stays small": False, "after ~33 iterations": False})
+    parts = {"small (< 10 m) and stays small": after < 10.0, "after ~33 iterations (<= 36)": it <= 36}
+    text = (f"literal command: error < 10 m for good from iteration {it} (t = {run.series['t'][steps == it][0]:.1f} s), "
+            f"max afterwards {after:.1f} m, mean afterwards {_floor(run, it):.2f} m; at iteration 33: {at33:.1f} m")
+    numbers = {"catch-up iteration": it, "mean error afterwards [m]": _floor(run, it)}
+    if exact is not None and "com_error" in exact.series:
+        ie, ae = _catch_up(exact)
+        text += (f"; exact command (control.velocity_command = 'exact'): "
+                 + (f"from iteration {ie}, max afterwards {ae:.1f} m, mean afterwards {_floor(exact, ie):.2f} m"
+                    if ie is not None else "never below 10 m for good"))
+        numbers["catch-up iteration, exact"] = ie if ie is not None else math.nan
+        numbers["mean error afterwards, exact [m]"] = _floor(exact, ie) if ie is not None else math.nan
+    return Verdict(text, all(parts.values()), [fig],
                    "the velocity cap ||p_max|| = 77.8 m/s vs the target's 70 m/s sets the catch-up "
-                   "(~41 iterations at dt = 0.1 s, see ch2_single_sensor.toml)")
+                   "(~41 iterations at dt = 0.1 s, see ch2_single_sensor.toml); the literal command u = (p_r - p)/dt on "
+                   "a zero-order hold acts half a step late, which leaves the error floor; the exact command does not",
+                   parts=parts, numbers=numbers)
 
 
 def _c22(runs: list[Run], figdir: Path) -> Verdict | None:
-    parts, holds, figs, covered = [], True, [], False
+    parts: dict[str, bool] = {}
+    text, figs, numbers, covered = [], [], {}, False
+
+    def part(name: str, ok: bool) -> None:
+        parts[name] = parts.get(name, True) and bool(ok)
+
     for name in ("ch2_sine", "ch2_circle"):
         got = {law: find(runs, name, law) for law in _C22_LAWS}
         if any(r is None for r in got.values()):
             continue
         covered = True
+        matched = find(runs, name, "no_com", _MATCHED_TAG)
         s = {law: r.summary for law, r in got.items()}
         err = {law: s[law].get("com_error_obstacle_mean") for law in _C22_LAWS}
         gap = {law: s[law].get("past_gap_after_target") for law in _C22_LAWS}
+        short = name.removeprefix("ch2_")
         if None in err.values() or None in gap.values():
-            parts.append(f"{name}: obstacle window or gap crossing not reached")
-            holds = False
+            text.append(f"{name}: obstacle window or gap crossing not reached")
+            part("obstacle window reached", False)
             continue
-        ok_err = err["single_com"] < 0.7 * err["no_com"] and err["multi_com"] < 0.85 * err["no_com"]
-        ok_gap = gap["single_com"] > gap["no_com"] and gap["multi_com"] > gap["no_com"]
+        part("Single < 0.7 x No-CoM error", err["single_com"] < 0.7 * err["no_com"])
+        part("Multi < 0.85 x No-CoM error", err["multi_com"] < 0.85 * err["no_com"])
+        part("more agents past the gap", gap["single_com"] > gap["no_com"] and gap["multi_com"] > gap["no_com"])
         coll = {law: s[law].get("collisions") for law in _C22_LAWS}
         dev = {law: s[law].get("deviation_energy_final") for law in _C22_LAWS}
-        ok_safe = all(c == 0 for c in coll.values())
-        ok_lattice = all(d is not None and d < 0.01 * _LATTICE_D_M**2 for d in dev.values())
-        holds &= ok_err and ok_gap and ok_safe and ok_lattice
-        parts.append(
-            f"{name}: CoM error in the obstacle window No/Single/Multi "
-            f"{err['no_com']:.1f} / {err['single_com']:.1f} / {err['multi_com']:.1f} m; "
-            f"agents past the gap 1 s after the target {gap['no_com']} / {gap['single_com']} / {gap['multi_com']}; "
-            f"collisions {'/'.join(str(coll[k]) for k in _C22_LAWS)}; final lattice deviation energy "
-            f"{' / '.join(f'{dev[k]:.3f}' for k in _C22_LAWS)} m^2")
+        part("no collisions", all(c == 0 for c in coll.values()))
+        part("alpha-lattice", all(d is not None and d < 0.01 * _LATTICE_D_M**2 for d in dev.values()))
+        line = (f"{name}: CoM error in the obstacle window No/Single/Multi "
+                f"{err['no_com']:.1f} / {err['single_com']:.1f} / {err['multi_com']:.1f} m; "
+                f"agents past the gap 1 s after the target {gap['no_com']} / {gap['single_com']} / {gap['multi_com']}; "
+                f"collisions {'/'.join(str(coll[k]) for k in _C22_LAWS)}; final lattice deviation energy "
+                f"{' / '.join(f'{dev[k]:.3f}' for k in _C22_LAWS)} m^2")
+        numbers.update({f"{short} error No-CoM": err["no_com"], f"{short} Single": err["single_com"],
+                        f"{short} Multi": err["multi_com"]})
         labels = {"No-CoM (2.38)": got["no_com"], "Single-CoM (2.42)": got["single_com"],
                   "Multi-CoM (2.43)": got["multi_com"]}
+        if matched is not None:
+            em, gm = matched.summary.get("com_error_obstacle_mean"), matched.summary.get("past_gap_after_target")
+            part("Single beats gain-matched No-CoM", _beats(err["single_com"], gap["single_com"], em, gm))
+            part("Multi beats gain-matched No-CoM", _beats(err["multi_com"], gap["multi_com"], em, gm))
+            line += (f"; gain-matched No-CoM (c1_mt = 6, c2_mt = 4 sqrt 3): error {em:.1f} m, {gm} past the gap"
+                     if em is not None and gm is not None else "; gain-matched No-CoM: window not reached")
+            numbers[f"{short} matched No-CoM"] = em if em is not None else math.nan
+            labels["No-CoM, gain-matched"] = matched
+        text.append(line)
         figs.append(_plot_series(labels, "com_error", figdir / f"c2_2_{name}_com_error.png",
                                  f"C2.2 {name}: CoM-to-target error", "CoM error [m]"))
-        if all("past_gap" in r.series for r in got.values()):
+        if all("past_gap" in r.series for r in labels.values()):
             figs.append(_plot_series(labels, "past_gap", figdir / f"c2_2_{name}_past_gap.png",
                                      f"C2.2 {name}: agents past the gap", "agents", shade=None))
     if not covered:
         return None
-    return Verdict("; ".join(parts), bool(holds), figs,
+    return Verdict("; ".join(text), all(parts.values()), figs,
                    "'clearly smaller': Single < 0.7 x No-CoM and Multi < 0.85 x No-CoM; lattice: deviation "
-                   "energy < 0.01 d^2")
+                   "energy < 0.01 d^2; 'beats the gain-matched No-CoM': a smaller obstacle-window error and at least "
+                   "as many agents past the gap as No-CoM with c1_mt = 6, c2_mt = 4 sqrt 3 (the CoM laws' total gain)",
+                   parts=parts, numbers=numbers)
 
 
 def _c23(runs: list[Run], figdir: Path) -> Verdict | None:
@@ -253,21 +376,32 @@ def _c23(runs: list[Run], figdir: Path) -> Verdict | None:
     rate = float(-np.polyfit(t[:half][ok], np.log(err[:half][ok]), 1)[0]) if ok.sum() > 2 else math.nan
     fig = _plot_series({"Single-CoM (2.42)": run}, "com_error", figdir / "c2_3_free_space_com_error.png",
                        "C2.3 free space: CoM error (log scale)", "CoM error [m]", log=True, shade=None)
+    parts = {"converges (< 2% of the initial error)": ef < 0.02 * e0, "exponential (fitted rate > 0)": rate > 0}
     return Verdict(f"CoM error {e0:.1f} m -> {ef:.3f} m after {t[-1]:.1f} s ({ef / e0:.2%} of the initial); "
-                   f"fitted decay rate {rate:.2f} 1/s", bool(ef < 0.02 * e0), [fig])
+                   f"fitted decay rate {rate:.2f} 1/s", all(parts.values()), [fig], parts=parts,
+                   numbers={"final / initial error": ef / e0, "decay rate [1/s]": rate})
 
+
+_C21_EXACT = ("control.velocity_command='exact'",)
 
 register(Claim("C2.1", "Single sensor with the potential field (2.6)-(2.11), circle target, lambda1 = 9: the "
                "tracking error becomes small after ~33 iterations and stays small.",
-               (RunSpec("ch2_single_sensor", "potential_field"),), _c21))
+               (RunSpec("ch2_single_sensor", "potential_field", seeded=False),
+                RunSpec("ch2_single_sensor", "potential_field", _C21_EXACT, tag="exact", seeded=False)), _c21,
+               theirs="error small after ~33 iterations (Figures 2.2-2.3)"))
 register(Claim("C2.2", "120 agents, sine and circle targets, two obstacles with a narrow gap: the CoM-to-target "
                "error of Single-CoM (2.42) and Multi-CoM (2.43) is clearly smaller than No-CoM's (2.38) in "
                "the obstacle space, more agents pass the gap at the same time; all form an alpha-lattice, "
-               "no collisions.",
+               "no collisions. Baseline beside it: No-CoM with the same total tracking gain.",
                tuple(RunSpec(name, law, quick_overrides=("sim.record_every=20",))
-                     for name in ("ch2_sine", "ch2_circle") for law in _C22_LAWS), _c22))
+                     for name in ("ch2_sine", "ch2_circle") for law in _C22_LAWS)
+               + tuple(RunSpec(name, "no_com", _MATCHED, ("sim.record_every=20",), tag=_MATCHED_TAG)
+                       for name in ("ch2_sine", "ch2_circle")), _c22,
+               theirs="Single/Multi-CoM clearly smaller error than No-CoM near obstacles, more agents through the gap "
+                      "(Figures 2.6-2.7, no numbers)"))
 register(Claim("C2.3", "In free space the CoM of Single-CoM converges exponentially to the target (Theorem 2).",
-               (RunSpec("ch2_free_space", "single_com", quick_overrides=("sim.record_every=20",)),), _c23))
+               (RunSpec("ch2_free_space", "single_com", quick_overrides=("sim.record_every=20",)),), _c23,
+               theirs="exponential convergence (Theorem 2)"))
 
 
 # --------------------------------------------------------------------------- Chapter 3
@@ -278,50 +412,90 @@ def _c31(runs: list[Run], figdir: Path) -> Verdict | None:
     if base is None or mia is None:
         return None
     sb, sm = base.summary, mia.summary
-    keep = sm.get("connectivity_min_from") == 1.0
-    breaks = (sb.get("connectivity_min_from") or 1.0) < 1.0
+    parts = {"Algorithm 3 keeps C = 1": sm.get("connectivity_min_from") == 1.0,
+             "(3.1) breaks the network": (sb.get("connectivity_min_from") or 1.0) < 1.0}
+    numbers = {"min C (3.1)": sb.get("connectivity_min_from", math.nan),
+               "min C Algorithm 3": sm.get("connectivity_min_from", math.nan)}
     text = (f"after the rendezvous: (3.1) connected {sb.get('connected_fraction_from', 0):.0%} of the time "
             f"(min C = {sb.get('connectivity_min_from', 0):.2f}), Algorithm 3 {sm.get('connected_fraction_from', 0):.0%} "
             f"(min C = {sm.get('connectivity_min_from', 0):.2f})")
-    holds = keep and breaks
     note = "connectivity holds in a band of tracking gain (c1_t = 3 here; from c1_t = 5 Algorithm 3 also breaks, then reconnects)"
     if nodamp is not None and mia.doc.get("informed") and nodamp.doc.get("informed"):
         od, om = nodamp.doc["informed"]["overshoot_ratio"], mia.doc["informed"]["overshoot_ratio"]
         text += f"; informed agents' overshoot {od:.2f} x the initial distance without damping, {om:.2f} with it"
-        gone = om < 0.1
-        holds = holds and gone
+        parts["damping removes the overshoot (< 0.1 x)"] = om < 0.1
+        numbers.update({"overshoot, no damping": od, "overshoot, damping": om})
         note += "; the overshoot is not '(almost) gone' with the damping term (Algorithm 2 damps absolute velocity)"
     figs = [_plot_series({"(3.1)": base, "Algorithm 3": mia}, "connectivity", figdir / "c3_1_connectivity.png",
                          "C3.1: connectivity C(t), 2 of 50 informed", "C(t)", shade=None)]
-    return Verdict(text, bool(holds), figs, note)
+    return Verdict(text, all(parts.values()), figs, note, parts=parts, numbers=numbers)
+
+
+_C32_MATCHED = ("control.c1_mt=6.0",)
+"""The regular law with the adaptive law's boosted tracking gain c1_mt' = 2 c1_mt (its c2 = 2 sqrt 6)."""
 
 
 def _c32(runs: list[Run], figdir: Path) -> Verdict | None:
     ada, reg = find(runs, "ch3_adaptive", "adaptive"), find(runs, "ch3_adaptive", "no_com")
     if ada is None or reg is None:
         return None
+    matched = find(runs, "ch3_adaptive", "no_com", _MATCHED_TAG)
     sa, sr = ada.summary, reg.summary
-    holds = (sa["connectivity_final"] == 1.0 and sr["connectivity_final"] < 1.0
-             and sa["com_error_final"] < 0.3 * sr["com_error_final"])
+    parts = {"adaptive stays connected": sa["connectivity_final"] == 1.0,
+             "regular (2.38) fragments": sr["connectivity_final"] < 1.0,
+             "adaptive error < 0.3 x regular": sa["com_error_final"] < 0.3 * sr["com_error_final"]}
     shrink = ""
     if "d_alpha_min" in ada.series:
         d = ada.series["d_alpha_min"]
         shrink = f"; smallest d_i^alpha {np.nanmin(d):.2f} vs {np.nanmax(d):.2f} (sigma-norm units), recovered at the end"
-    figs = [_plot_series({"adaptive (3.12)": ada, "regular (2.38)": reg}, "com_error", figdir / "c3_2_com_error.png",
+    numbers = {"final C adaptive": sa["connectivity_final"], "final C regular": sr["connectivity_final"],
+               "final error adaptive [m]": sa["com_error_final"], "final error regular [m]": sr["com_error_final"]}
+    curves = {"adaptive (3.12)": ada, "regular (2.38)": reg}
+    extra = ""
+    if matched is not None:
+        sm = matched.summary
+        parts["adaptive beats the regular law at c1_mt' = 2 c1_mt"] = (
+            sa["connectivity_final"] >= sm["connectivity_final"] and sa["com_error_final"] < sm["com_error_final"])
+        numbers["final error regular, c1_mt = 6 [m]"] = sm["com_error_final"]
+        extra = (f"; regular law with the adaptive law's gain (c1_mt = 6): final C {sm['connectivity_final']:.2f}, "
+                 f"final error {sm['com_error_final']:.1f} m, {sm.get('past_gap_final')} past the gap")
+        curves["regular (2.38), c1_mt = 6"] = matched
+    figs = [_plot_series(curves, "com_error", figdir / "c3_2_com_error.png",
                          "C3.2: CoM error through an 18 m gap", "CoM error [m]")]
     return Verdict(f"final C = {sa['connectivity_final']:.2f} (adaptive) vs {sr['connectivity_final']:.2f} (regular); "
                    f"final CoM error {sa['com_error_final']:.1f} vs {sr['com_error_final']:.1f} m; agents past the gap "
-                   f"{sa.get('past_gap_final')} vs {sr.get('past_gap_final')}{shrink}", bool(holds), figs,
-                   "gap layout ours (18 m, ~2.6 d): with 12 m both laws leave agents stuck, with 24 m both pass")
+                   f"{sa.get('past_gap_final')} vs {sr.get('past_gap_final')}{shrink}{extra}", all(parts.values()), figs,
+                   "gap layout ours (18 m, ~2.6 d): with 12 m both laws leave agents stuck, with 24 m both pass. "
+                   "Where the adaptive law fragments (seed 21: final C 0.65, 135 m) it is the law as written, not a "
+                   "bug: agents squeezed into the gap drop below 3 alpha-neighbours and switch to the weak gains "
+                   "(3.7)-(3.8), half the cohesion (c1_alpha' = c1_alpha / 2, our choice of the unspecified value) and "
+                   "twice the tracking gain; the 15 agents through first race after the 130 m/s target while 35 stay "
+                   "jammed in front of the obstacles for ~1.2 s. With c1_alpha' = c1_alpha seed 21 passes whole "
+                   "(C 1.00, 13.8 m) but seeds 4 and 27 get worse (45 and 42 m), so no corrected variant is offered",
+                   parts=parts, numbers=numbers)
 
 
 def _group_line(doc: dict) -> str:
     def fmt(x: float | None, unit: str = " s") -> str:
         return "never" if x is None else f"{x:.2f}{unit}"
 
-    return "; ".join(f"G{g['id']}: n = {g['size']}, t_T = {fmt(g['tracking_time_s'])}, t_F = "
-                     f"{fmt(g['formation_time_s'])}, D_tt = {fmt(g['travel_distance'], '')}"
+    return "; ".join(f"G{g['id'] + 1}: n = {g['size']}, t_T = {fmt(g['tracking_time_s'])}, t_F = "
+                     f"{fmt(g['formation_time_s'])}, D_tt as summed path / per-agent path / CoM path / summed "
+                     f"distance to the target at the split = {fmt(g['travel_distance'], '')} / "
+                     f"{fmt(g.get('travel_distance_mean'), '')} / {fmt(g.get('travel_distance_com'), '')} / "
+                     f"{fmt(g.get('target_distance_sum'), ' m')}"
                      for g in doc.get("groups", []))
+
+
+_DTT_READINGS = (("travel_distance", "summed path"), ("travel_distance_mean", "per-agent path"),
+                 ("travel_distance_com", "CoM path"), ("target_distance_sum", "summed distance to target"))
+"""The readings of Table 3.1's D_tt (world/groups.py group_summary): each is reported, none is chosen."""
+
+
+def _dtt_total(doc: dict, key: str) -> float | None:
+    """D_SGGP^t = D_tt^G1 + D_tt^G2 under one reading (None if a group has no value)."""
+    vals = [g.get(key) for g in doc.get("groups", [])]
+    return float(sum(vals)) if vals and all(v is not None for v in vals) else None
 
 
 def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
@@ -334,106 +508,180 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
     formed = all(g["formation_time_s"] == 0.0 for g in gs)
     t_sggp = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or 0.0) for g in gs)
     t_rs = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or math.inf) for g in rs.doc.get("groups", []))
-    holds = exact and formed and t_sggp < t_rs
-    figs = [_plot_series({"SGGP G1": sg, "RS G1": rs}, "com_error_g1", figdir / "c3_3_group2_error.png",
+    parts = {"exactly n/2 by message passing": exact, "t_F = 0 for both groups": formed,
+             "SGGP faster than RS (sum of max(t_T, t_F))": t_sggp < t_rs}
+    totals = []
+    for key, what in _DTT_READINGS:
+        a, b = _dtt_total(sg.doc, key), _dtt_total(rs.doc, key)
+        if a is not None and b is not None and b > 0:
+            totals.append(f"{what} {a:.0f} vs {b:.0f} ("
+                          + (f"{1.0 - a / b:.0%} shorter)" if a <= b else f"{a / b - 1.0:.0%} longer)"))
+            parts[f"ours: total D_tt ({what}) SGGP < RS"] = a < b
+        else:
+            totals.append(f"{what}: {'RS gives none (it never tracks within the run)' if a is not None else 'none'}")
+    rs_dtt = "total D_tt SGGP vs RS (Table 3.1: 14311.6 vs 15378.7, 7% shorter): " + "; ".join(totals)
+    figs = [_plot_series({"SGGP": sg, "RS (one draw)": rs}, "com_error_g1", figdir / "c3_3_group2_error.png",
                          "C3.3: group 2's CoM error to target 2", "error [m]", shade=None)]
+    numbers = {f"G{g['id'] + 1} t_T [s]": g["tracking_time_s"] if g["tracking_time_s"] is not None else math.nan
+               for g in gs}
+    for key, what in _DTT_READINGS:  # Table 3.1's G1: 1185.6
+        numbers[f"G1 D_tt as {what}"] = gs[0].get(key) if gs and gs[0].get(key) is not None else math.nan
     return Verdict(f"SGGP ({part.get('rounds')} rounds, {part.get('messages')} messages): {_group_line(sg.doc)}; "
                    f"RS: {_group_line(rs.doc)}; sum of max(t_T, t_F): SGGP {t_sggp:.2f} s vs RS "
-                   f"{'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}", bool(holds), figs,
+                   f"{'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}; {rs_dtt}",
+                   all(v for k, v in parts.items() if not k.startswith("ours:")), figs,
                    "Theta_T = 40 m, Theta_F = 1 m^2 (ours); RS here is one draw (swarm run --repeat 50 "
                    "--repeat-key partition.rs_seed averages it): its random halves stay interleaved, held by the "
-                   "alpha cohesion, so Table 3.1's finite RS times do not reproduce")
+                   "alpha cohesion, so Table 3.1's finite RS times do not reproduce. D_tt four ways: the members' summed "
+                   "path (what Table 3.1's 1185.6 cannot be: 60 agents x ~36 m/s x 1.2 s > 2,600 m), per agent, the "
+                   "CoM's own path, and the members' summed distance to the target at the split (Table 3.1's wording: "
+                   "'the total travel distance between all sensors in the each group and its target')",
+                   parts=parts, numbers=numbers)
+
+
+def _window(run: Run, key: str) -> float:
+    near = run.series.get("near_obstacle")
+    vals = run.series.get(key)
+    return float(np.nanmean(vals[near > 0])) if vals is not None and near is not None and (near > 0).any() else math.nan
 
 
 def _c34(runs: list[Run], figdir: Path) -> Verdict | None:
     merge = find(runs, "ch3_sggp_merge", "no_com")
     multi, no = find(runs, "ch3_sggp_multi_com", "multi_com"), find(runs, "ch3_sggp_multi_com", "no_com")
+    matched = find(runs, "ch3_sggp_multi_com", "no_com", _MATCHED_TAG)
     if merge is None:
         return None
     final = [g["final_size"] for g in merge.doc.get("groups", [])]
     sm = merge.summary
-    holds = final[:1] == [sum(final)] and sm["connectivity_final"] == 1.0 and sm["com_error_final"] < 15.0
+    parts = {"groups merge, whole network tracks target 1": final[:1] == [sum(final)] and sm["connectivity_final"] == 1.0
+             and sm["com_error_final"] < 15.0}
     text = (f"after target 2 vanishes: final group sizes {final}, C = {sm['connectivity_final']:.2f}, "
             f"CoM error to target 1 {sm['com_error_final']:.1f} m")
+    numbers = {"merge: final CoM error [m]": sm["com_error_final"]}
     figs = []
     if multi is not None and no is not None:
-        def window(run: Run, key: str) -> float:
-            near = run.series.get("near_obstacle")
-            vals = run.series.get(key)
-            return float(np.nanmean(vals[near > 0])) if vals is not None and near is not None and (near > 0).any() else math.nan
-        wm = [window(multi, f"com_error_g{g}") for g in (0, 1)]
-        wn = [window(no, f"com_error_g{g}") for g in (0, 1)]
-        better = all(a < b for a, b in zip(wm, wn))
-        holds = holds and better
+        wm = [_window(multi, f"com_error_g{g}") for g in (0, 1)]
+        wn = [_window(no, f"com_error_g{g}") for g in (0, 1)]
+        parts["Multi-CoM beats No-CoM"] = all(a < b for a, b in zip(wm, wn))
         text += (f"; 60 agents, group CoM errors near obstacles Multi-CoM {wm[0]:.1f} / {wm[1]:.1f} m vs No-CoM "
                  f"{wn[0]:.1f} / {wn[1]:.1f} m")
-        figs.append(_plot_series({"SGGP + Multi-CoM": multi, "SGGP + No-CoM": no}, "com_error_g0",
-                                 figdir / "c3_4_multi_com_group1.png", "C3.4: group 1 CoM error", "error [m]"))
-    return Verdict(text, bool(holds), figs)
+        numbers.update({"G1 error Multi-CoM": wm[0], "G2 Multi-CoM": wm[1], "G1 No-CoM": wn[0], "G2 No-CoM": wn[1]})
+        curves = {"SGGP + Multi-CoM": multi, "SGGP + No-CoM": no}
+        if matched is not None:
+            wx = [_window(matched, f"com_error_g{g}") for g in (0, 1)]
+            parts["Multi-CoM beats gain-matched No-CoM"] = all(a < b for a, b in zip(wm, wx))
+            text += f"; gain-matched No-CoM (c1_mt = 6, c2_mt = 4 sqrt 3) {wx[0]:.1f} / {wx[1]:.1f} m"
+            numbers.update({"G1 matched No-CoM": wx[0], "G2 matched No-CoM": wx[1]})
+            curves["SGGP + No-CoM, gain-matched"] = matched
+        figs.append(_plot_series(curves, "com_error_g0", figdir / "c3_4_multi_com_group1.png",
+                                 "C3.4: group 1 CoM error", "error [m]"))
+    return Verdict(text, all(parts.values()), figs, parts=parts, numbers=numbers)
 
 
 _Q = ("sim.record_every=20",)
 register(Claim("C3.1", "Minority of informed agents: Algorithm 3 keeps C(t) = 1, (3.1) breaks the network; the "
                "damping term removes (almost) the informed agents' overshoot.",
                (RunSpec("ch3_mia", "informed_baseline", quick_overrides=_Q), RunSpec("ch3_mia", "mia", quick_overrides=_Q),
-                RunSpec("ch3_mia", "mia", ("control.K_dam=0",), _Q, tag="nodamp")), _c31))
+                RunSpec("ch3_mia", "mia", ("control.K_dam=0",), _Q, tag="nodamp")), _c31,
+               theirs="Algorithm 3: C(t) = 1 throughout; (3.1): C(t) < 1; overshoot (almost) gone with damping"))
 register(Claim("C3.2", "Adaptive flocking shrinks through a gap narrower than the lattice and recovers; regular "
-               "flocking (2.38) gets stuck or fragments.",
-               (RunSpec("ch3_adaptive", "adaptive", quick_overrides=_Q), RunSpec("ch3_adaptive", "no_com", quick_overrides=_Q)),
-               _c32))
+               "flocking (2.38) gets stuck or fragments. Baseline beside it: the regular law with the adaptive law's "
+               "boosted tracking gain (c1_mt = 6).",
+               (RunSpec("ch3_adaptive", "adaptive", quick_overrides=_Q), RunSpec("ch3_adaptive", "no_com", quick_overrides=_Q),
+                RunSpec("ch3_adaptive", "no_com", _C32_MATCHED, _Q, tag=_MATCHED_TAG)), _c32,
+               theirs="shrinks, passes, recovers; regular flocking stuck or fragmented (no numbers)"))
 register(Claim("C3.3", "SGGP splits off exactly n/2 agents by message passing; both groups keep their lattice "
                "(t_F = 0), versus random selection that needs time to re-form (Table 3.1).",
                (RunSpec("ch3_sggp", "no_com", quick_overrides=_Q),
-                RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs")), _c33))
+                RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs")), _c33,
+               theirs="Table 3.1, G1 / G2: SGGP D_tt 1185.6 / 13126, t_T 1.20 / 9.01 s, t_F 0 / 0; RS (mean of 50) "
+                      "D_tt 1184.7 / 14194, t_T 1.00 / 11.77 s, t_F 8.35 / 11.13 s; sum of max(t_T, t_F) 10.2 vs 20.1 s"))
 register(Claim("C3.4", "SGGP merge: when target 2 disappears its group rejoins group 1 and the whole network tracks "
-               "target 1; SGGP + Multi-CoM tracks better than SGGP + No-CoM in the obstacle space.",
+               "target 1; SGGP + Multi-CoM tracks better than SGGP + No-CoM in the obstacle space (and than a "
+               "gain-matched No-CoM, the fair baseline).",
                (RunSpec("ch3_sggp_merge", "no_com", quick_overrides=_Q),
                 RunSpec("ch3_sggp_multi_com", "multi_com", quick_overrides=_Q),
-                RunSpec("ch3_sggp_multi_com", "no_com", quick_overrides=_Q)), _c34))
+                RunSpec("ch3_sggp_multi_com", "no_com", quick_overrides=_Q),
+                RunSpec("ch3_sggp_multi_com", "no_com", _MATCHED, _Q, tag=_MATCHED_TAG)), _c34,
+               theirs="merge, whole network tracks target 1; Multi-CoM better than No-CoM (Figures 3.21-3.22)"))
 
 
 # --------------------------------------------------------------------------- Chapter 4
 
 _C41_LAWS = ("no_com", "multi_com_shrink", "multi_com_cohesion")
+_GATE = ("radio.gate='estimated'",)
 
 
 def _c41(runs: list[Run], figdir: Path) -> Verdict | None:
-    parts, holds, figs, covered = [], True, [], False
+    parts: dict[str, bool] = {}
+    text, figs, numbers, covered = [], [], {}, False
+
+    def part(name: str, ok: bool) -> None:
+        parts[name] = parts.get(name, True) and bool(ok)
+
     for name in ("ch4_sine", "ch4_circle"):
         got = {law: find(runs, name, law) for law in _C41_LAWS}
         if any(r is None for r in got.values()):
             continue
         covered = True
+        short = name.removeprefix("ch4_")
         s = {law: r.summary for law, r in got.items()}
         no, sh, co = (s[k] for k in _C41_LAWS)
-        ok = ((no.get("connected_fraction") or 0) < 0.6
-              and sh.get("connected_from_step") is not None
-              and (co.get("connected_fraction") or 0) > 0.75 and (sh.get("connected_fraction") or 0) > 0.75
-              and (sh.get("rms_radius_late") or 1e9) < (co.get("rms_radius_late") or 0))
-        holds &= ok
-        parts.append(
-            f"{name}: connected fraction No / Shrink / Cohesion {no['connected_fraction']:.2f} / "
-            f"{sh['connected_fraction']:.2f} / {co['connected_fraction']:.2f}; first C = 1 at step "
-            f"{no.get('first_connected_step')} / {sh.get('first_connected_step')} / {co.get('first_connected_step')}; "
-            f"late RMS radius {no.get('rms_radius_late', math.nan):.1f} / {sh.get('rms_radius_late', math.nan):.1f} / "
-            f"{co.get('rms_radius_late', math.nan):.1f} m; late CoM error {no.get('com_error_mean_late', math.nan):.1f} / "
-            f"{sh.get('com_error_mean_late', math.nan):.1f} / {co.get('com_error_mean_late', math.nan):.1f} m")
-        figs.append(_plot_series({"No-CoM": got["no_com"], "Shrink (4.16)": got["multi_com_shrink"],
-                                  "Cohesion (4.18)": got["multi_com_cohesion"]}, "connectivity",
-                                 figdir / f"c4_1_{name}_connectivity.png", f"C4.1 {name}: C(t) under N(0,1) noise",
-                                 "C(t)", shade=None))
+        part("No-CoM loses connectivity (connected < 60%)", (no.get("connected_fraction") or 0) < 0.6)
+        part("Shrink connects and stays connected", sh.get("connected_from_step") is not None)
+        part("Shrink and Cohesion connected > 75%", (co.get("connected_fraction") or 0) > 0.75
+             and (sh.get("connected_fraction") or 0) > 0.75)
+        part("Shrink's network smaller", (sh.get("rms_radius_late") or 1e9) < (co.get("rms_radius_late") or 0))
+        numbers.update({f"{short} connected No-CoM": no["connected_fraction"], f"{short} Shrink": sh["connected_fraction"],
+                        f"{short} Cohesion": co["connected_fraction"]})
+        line = (f"{name}: connected fraction No / Shrink / Cohesion {no['connected_fraction']:.2f} / "
+                f"{sh['connected_fraction']:.2f} / {co['connected_fraction']:.2f}; first C = 1 at step "
+                f"{no.get('first_connected_step')} / {sh.get('first_connected_step')} / {co.get('first_connected_step')}; "
+                f"late RMS radius {no.get('rms_radius_late', math.nan):.1f} / {sh.get('rms_radius_late', math.nan):.1f} / "
+                f"{co.get('rms_radius_late', math.nan):.1f} m; late CoM error {no.get('com_error_mean_late', math.nan):.1f} / "
+                f"{sh.get('com_error_mean_late', math.nan):.1f} / {co.get('com_error_mean_late', math.nan):.1f} m")
+        curves = {"No-CoM": got["no_com"], "Shrink (4.16)": got["multi_com_shrink"],
+                  "Cohesion (4.18)": got["multi_com_cohesion"]}
+        matched = find(runs, name, "no_com", _MATCHED_TAG)
+        if matched is not None:
+            mx = matched.summary
+            part("Cohesion connected more than gain-matched No-CoM",
+                 (co.get("connected_fraction") or 0) > (mx.get("connected_fraction") or 0))
+            line += (f"; gain-matched No-CoM (c1_mt = 6, c2_mt = 4 sqrt 3): connected {mx['connected_fraction']:.2f}, "
+                     f"late CoM error {mx.get('com_error_mean_late', math.nan):.1f} m")
+            numbers[f"{short} matched No-CoM"] = mx["connected_fraction"]
+            curves["No-CoM, gain-matched"] = matched
+        gated = {law: find(runs, name, law, "estgate") for law in _C41_LAWS}
+        if all(r is not None for r in gated.values()):
+            g = {law: r.summary.get("connected_fraction") or 0.0 for law, r in gated.items()}
+            part("No-CoM loses connectivity with the estimated-distance gate", g["no_com"] < 0.6)
+            line += (f"; estimated-distance gate (radio.gate = 'estimated', Figure 4.1): connected No / Shrink / "
+                     f"Cohesion {g['no_com']:.2f} / {g['multi_com_shrink']:.2f} / {g['multi_com_cohesion']:.2f}")
+            numbers[f"{short} No-CoM, estimated gate"] = g["no_com"]
+            curves["No-CoM, estimated-distance gate"] = gated["no_com"]
+        text.append(line)
+        figs.append(_plot_series(curves, "connectivity", figdir / f"c4_1_{name}_connectivity.png",
+                                 f"C4.1 {name}: C(t) under N(0,1) noise", "C(t)", shade=None))
     if not covered:
         return None
-    return Verdict("; ".join(parts), bool(holds), figs,
+    return Verdict("; ".join(text), all(parts.values()), figs,
                    "'connected after ~5-6 iterations' is not literal: from random placement the agents need "
                    "80-345 steps at dt = 0.002 to gather; 'more neighbours' holds on the estimated-position "
-                   "graph only; a gain-matched No-CoM tracks like Cohesion (see ch4_*.toml)")
+                   "graph only. Default radio: a neighbour needs true distance <= r (the link) and estimated distance "
+                   "<= r; the dissertation gates on the estimated distance only (radio.gate = 'estimated')",
+                   parts=parts, numbers=numbers)
 
 
+_Q41 = ("sim.record_every=10",)
 register(Claim("C4.1", "Under N(0,1) noise No-CoM loses connectivity; Multi-CoM-Cohesion (4.18) and Multi-CoM-Shrink "
-               "(4.16) connect and stay connected, Shrink with a smaller network.",
-               tuple(RunSpec(name, law, quick_overrides=("sim.record_every=10",))
-                     for name in ("ch4_sine", "ch4_circle") for law in _C41_LAWS), _c41))
+               "(4.16) connect and stay connected, Shrink with a smaller network. Baselines beside it: a gain-matched "
+               "No-CoM and the estimated-distance radio gate.",
+               tuple(RunSpec(name, law, quick_overrides=_Q41) for name in ("ch4_sine", "ch4_circle") for law in _C41_LAWS)
+               + tuple(RunSpec(name, "no_com", _MATCHED, _Q41, tag=_MATCHED_TAG) for name in ("ch4_sine", "ch4_circle"))
+               + tuple(RunSpec(name, law, _GATE, _Q41, tag="estgate", full_only=True)
+                       for name in ("ch4_sine", "ch4_circle") for law in _C41_LAWS), _c41,
+               theirs="No-CoM C(t) < 1; Cohesion and Shrink connected after ~5-6 iterations, Shrink smaller "
+                      "(Figures 4.2, 4.4)"))
 
 
 # --------------------------------------------------------------------------- Chapter 5
@@ -547,7 +795,14 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
         figs.append(_plot_learning(soft, "largest_group_final", figdir / "c5_1_soft_largest_group.png",
                                    "C5.1, ch5_predator_soft: largest group at the end (share of the swarm)"))
     holds = coop_ok == n and ind_ok == len(agree["independent"]) and conn_ok is not False
-    return Verdict("; ".join(parts), bool(holds), figs, note)
+    verdict_parts: dict[str, object] = {"cooperative_sum agrees (>= 0.9)": (coop_ok, n),
+                                        "independent does not agree (< 0.6)": (ind_ok, len(agree["independent"]))}
+    if conn_ok is not None:
+        verdict_parts["cooperative keeps more connectivity (soft lattice)"] = bool(conn_ok)
+    if "independent_maf" in got:
+        verdict_parts["Q sharing beats the MAF-only ablation (independent_maf) by > 0.05"] = bool(d > 0.05)
+    return Verdict("; ".join(parts), bool(holds), figs, note, parts=verdict_parts,
+                   numbers={f"agreement {m}": float(np.mean(v)) for m, v in agree.items()})
 
 
 def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
@@ -565,20 +820,24 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
         parts.append(f"{m}: mean |dQ| first -> last episode {first:.3g} -> {last:.3g}, max R {reward:.0f}, "
                      f"max |Q| {qmax:.3g}" + (f", diverged in {div} of {len(per_seed)} seeds" if div else ""))
     holds = to_zero["cooperative_sum"] and not to_zero["independent"]
+    verdict_parts = {"cooperative Delta Q to zero (< 0.1 x the first episode's), independent not": bool(holds)}
     figs = [_plot_learning(got, "dq_mean", figdir / "c5_2_dq.png", "C5.2: mean |Delta Q| per update, per episode"),
             _plot_learning(got, "reward_final", figdir / "c5_2_reward.png", "C5.2: global reward R at the end")]
     return Verdict("; ".join(parts), bool(holds), figs,
                    "With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
                    "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
                    "and uses an all-to-all sum). The dissertation's R = 62 is what a complete 15-agent hexagonal "
-                   "lattice gives (interior agents 6 neighbours, border agents fewer).")
+                   "lattice gives (interior agents 6 neighbours, border agents fewer).", parts=verdict_parts)
 
 
 register(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following agrees on one safe place by episode "
                "~3 and keeps connectivity and topology afterwards; independent Q-learning (5.3) does not agree even "
-               "after 100 episodes.", _c5_runs() + _c5_runs("ch5_predator_soft", _C5_SOFT_METHODS), _c51))
+               "after 100 episodes.", _c5_runs() + _c5_runs("ch5_predator_soft", _C5_SOFT_METHODS), _c51,
+               theirs="cooperative agrees on one safe place by episode ~3; independent does not after 100 episodes",
+               per_seed=False))
 register(Claim("C5.2", "Mean Delta-Q goes to zero for cooperative learning, not for independent; the global reward reaches "
-               "a stable maximum for cooperative only.", _c5_runs(), _c52))
+               "a stable maximum for cooperative only.", _c5_runs(), _c52,
+               theirs="mean Delta Q -> 0 and a stable maximum of R (cooperative only)", per_seed=False))
 
 
 # Chapter 6 (world/claims_ch6.py registers C6.1-C6.4)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from world.claims import Claim, Run, RunSpec, Verdict, register
+from world.claims import Claim, Run, RunSpec, Verdict, find, register
 
 __all__: list[str] = []
 
@@ -32,15 +32,19 @@ def _specs(scenario: str, law: str, tag: str, overrides: tuple[str, ...] = (), q
 def _get(runs: list[Run], scenario: str, law: str, tag: str) -> dict[int, Run]:
     out = {}
     for s in SEEDS:
-        name = f"{scenario}-{law}-{tag}s{s}"
-        hits = [r for r in runs if r.path.name == name]
-        if hits:
-            out[s] = hits[-1]
+        hit = find(runs, scenario, law, f"{tag}s{s}")
+        if hit is not None:
+            out[s] = hit
     return out
 
 
 def _k(flags: list[bool]) -> str:
     return f"{sum(flags)} of {len(flags)}"
+
+
+def _parts(flags: dict[str, list[bool]]) -> dict[str, tuple[int, int]]:
+    """Verdict.parts: each part's "holds in k of n" over the seeds."""
+    return {name: (sum(v), len(v)) for name, v in flags.items()}
 
 
 def _mean(xs) -> float:
@@ -85,7 +89,10 @@ def _c61(runs: list[Run], figdir: Path) -> Verdict | None:
         f"ours: the ratio filter reaches (6.7) exactly: {_k(ratio)}",
     ]
     holds = all(wd2_fast) and all(wd1_300) and all(to_67) and all(slowest) and all(metro)
-    return Verdict("; ".join(parts), holds, [],
+    return Verdict("; ".join(parts), holds, [], parts=_parts(
+                       {"WD2 in ~5 iterations": wd2_fast, "WD1 in ~300": wd1_300, "WD1/WD2 reach (6.7)": to_67,
+                        "fewest neighbours slowest": slowest, "Metropolis to the plain average": metro,
+                        "ours: the ratio filter reaches (6.7)": ratio}), note=
                    "W is row-stochastic: CF1 converges to pi^T m, which is (6.7) only if pi ~ diag(W); the ratio "
                    "filter (sensing.filter = 'ratio') is the corrected filter")
 
@@ -94,7 +101,8 @@ register(Claim("C6.1", "Consensus filter 1 on a 10-node graph, one cell (truth 5
                "average (6.7); WD2 in ~5 iterations, WD1 in ~300; the node with fewest neighbours is the slowest; "
                "consensus filter 2 (Metropolis) reaches the plain average in ~40 iterations.",
                _specs("ch6_cf_test", "mapping_multi_com", "cf", quick=("metrics.cf_test_iterations=6000",),
-                      quick_seeds=(1, 2)), _c61))
+                      quick_seeds=(1, 2)), _c61,
+               theirs="all nodes reach (6.7); WD2 ~5 iterations, WD1 ~300, Metropolis ~40", per_seed=False))
 
 
 # --------------------------------------------------------------------------- C6.2
@@ -134,12 +142,14 @@ def _c62(runs: list[Run], figdir: Path) -> Verdict | None:
         f"map RMSE per filter: {table}",
         f"cells unobserved {_spread([v['cells_unobserved'] for v in s.values()])} of 625",
     ]
-    return Verdict("; ".join(parts), all(close) and all(better) and all(border), [])
+    return Verdict("; ".join(parts), all(close) and all(better) and all(border), [], parts=_parts(
+        {"close to centralized": close, "better than the normal average": better, "border effect": border}))
 
 
 register(Claim("C6.2", "Mapping a 625-cell field with Algorithm 6 (weighted temporal average) behind a boustrophedon "
                "leader: error close to a centralized fusion and smaller than with a normal average; border cells "
-               "have lower confidence and larger error.", _c62_runs(), _c62))
+               "have lower confidence and larger error.", _c62_runs(), _c62,
+               theirs="error close to centralized fusion, below the normal average; border cells worse", per_seed=False))
 
 
 # --------------------------------------------------------------------------- C6.3
@@ -161,14 +171,16 @@ def _c63(runs: list[Run], figdir: Path) -> Verdict | None:
         f"{_spread([v['map_rmse'] for v in s.values()])} vs centralized "
         f"{_spread([v['map_rmse_centralized'] for v in s.values()])})",
     ]
-    return Verdict("; ".join(parts), all(conn) and all(follow) and all(built), [],
+    return Verdict("; ".join(parts), all(conn) and all(follow) and all(built), [], parts=_parts(
+                       {"connected": conn, "follows the leader": follow, "map built": built}), note=
                    "with Algorithm 3's rendezvous first (option 2): from a random 2 m box the network is not "
                    "connected at the start and the uninformed agents drift off")
 
 
 register(Claim("C6.3", "Mapping with a minority of informed agents (Algorithm 3 + Algorithm 6), 483 cells: the network "
                "follows two informed agents, stays connected and builds the map.",
-               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=3000", "sim.record_every=500")), _c63))
+               _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=3000", "sim.record_every=500")), _c63,
+               theirs="follows the 2 informed agents, stays connected, builds the map", per_seed=False))
 
 
 # --------------------------------------------------------------------------- C6.4
@@ -207,7 +219,10 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
         f"(rho {_spread([r.get('confidence_error_spearman') for r in ar])})",
     ]
     holds = all(raise_d) and all(raise_a) and all(uniform) and all(fewer) and all(corr)
-    return Verdict("; ".join(parts), holds, [],
+    return Verdict("; ".join(parts), holds, [], parts=_parts(
+                       {"Distance Controller raises the minimum": raise_d, "attraction raises the minimum": raise_a,
+                        "(6.48) most uniform": uniform, "(6.48) fewer wasted": fewer, "confidence vs error": corr}),
+                   note=
                    "bounds W_d^L / W_d^H are the printed 0.5e5 / 1.9e5 divided by 100 (our confidence unit: "
                    "sum over measurement steps of the observers' average 1/V, one step every 0.05 s); with them no "
                    "cell under (6.46) exceeds W_d^H, so (6.48) equals (6.46); with W_d^H = 700 (seed 1) the repulsion "
@@ -217,4 +232,6 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
 register(Claim("C6.4", "Active sensing on a 110-cell field: the Distance Controller (Algorithm 7) and attraction (6.46) "
                "raise the lowest confidences over normal cooperative sensing; attraction + repulsion (6.48) gives "
                "the most uniform confidence and fewer wasted measurements; higher confidence, lower error.",
-               _c64_runs(), _c64))
+               _c64_runs(), _c64,
+               theirs="Algorithm 7 and (6.46) raise the lowest confidence; (6.48) most uniform with fewer wasted "
+                      "measurements", per_seed=False))

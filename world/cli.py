@@ -78,7 +78,7 @@ def _linger(dash, seconds: float) -> None:
 
 
 def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
     from world.output import write_outputs
 
     out.mkdir(parents=True, exist_ok=True)
@@ -105,6 +105,8 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
                                 observers=[dash])
         bar.close()
         dash.close(keep_viewer=True)
+        if overrides is not None:  # metrics.json provenance: the --set overrides as typed
+            res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
         _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
@@ -166,13 +168,19 @@ def _report(args: argparse.Namespace) -> int:
         raise ScenarioError("swarm report: give run folders, or --reproduce")
     if args.quick and not args.reproduce:
         raise ScenarioError("swarm report: --quick only goes with --reproduce")
+    if args.seeds is not None and (args.seeds < 1 or not args.reproduce):
+        raise ScenarioError("swarm report: --seeds K goes with --reproduce and needs K >= 1")
     t0 = time.perf_counter()
     dirs = list(args.dirs)
+    for d in dirs:  # before any run: a typo fails at once
+        if not d.exists():
+            raise ScenarioError(f"swarm report: {d}: no such folder")
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
-        dirs += reproduce(out, quick=args.quick, quiet=args.quiet)
-    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0)
+        dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds)
+    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0,
+                        readme=args.readme_table)
     print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
@@ -334,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--out", type=Path, default=None, help="report folder (default report/ or the --reproduce folder)")
     rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
     rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
+    rep.add_argument("--seeds", type=int, default=None, metavar="K",
+                     help="with --reproduce: run each scenario at K seeds, its own first (default 5; --quick: 1)")
+    rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
+                     help="also write the claims table into README (between its claims-table markers)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
@@ -413,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = _run(sc, args.engine, args.out, quiet=False, plots=True, args=args)
+            doc = _run(sc, args.engine, args.out, quiet=False, plots=True, args=args, overrides=args.overrides)
             _print_summary(doc, args.out)
             print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
@@ -426,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out or _default_out(sc, args.engine)
         if args.repeat is not None:
             return _repeat(args, sc, overrides, out)
-        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
+        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
         _print_summary(doc, out)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError

@@ -1,38 +1,68 @@
-"""`swarm report --reproduce --quick` (what CI runs): report.md with every covered claim and its PNGs."""
+"""`swarm report --reproduce --quick` (what CI runs): report.md and report.html with every covered
+claim, its verdict (holds / partly / does not hold) and its figures."""
 
+import base64
 import re
 
 import pytest
 
-from world.claims import run_specs
+from world.claims import CLAIMS, run_specs
 from world.cli import main
 
-# C3.1 does not fully reproduce: Algorithm 3 keeps the network connected where (3.1) breaks it,
-# but the damping term leaves 0.46 x the initial distance of overshoot (0.52 without it).
-# C5.2 does not reproduce: with a constant learning rate the mean |Delta Q| plateaus for every method.
-EXPECTED = {"C2.1": "yes", "C2.2": "yes", "C2.3": "yes", "C3.1": "no", "C3.2": "yes", "C3.3": "yes", "C3.4": "yes",
-            "C4.1": "yes", "C5.2": "no"}
-REPORTED = ("C5.1",)  # its verdict depends on the seeds; the quick variant runs 2 seeds x 3 episodes
+# The quick variant runs one seed per scenario: these are that seed's verdicts (the full report runs 5).
+# C2.1 partly: small for good only from iteration 41, not ~33 (the speed cap), literal and exact command alike.
+# C2.2 / C3.4 partly: Multi-CoM does not beat the gain-matched No-CoM (its edge is extra gain); Single-CoM does.
+# C3.1 partly: Algorithm 3 keeps C = 1 where (3.1) breaks it, but the damping term leaves 0.46 x overshoot.
+# C5.2 does not hold: with a constant learning rate the mean |Delta Q| plateaus for every method.
+EXPECTED = {"C2.1": "partly", "C2.2": "partly", "C2.3": "holds", "C3.1": "partly", "C3.3": "holds",
+            "C3.4": "partly", "C5.2": "does not hold"}
+STATUS = r"(holds|partly|does not hold)"
+ROW = r"^\| {id} \| (?P<theirs>.+?) \| (?P<ours>.+?) \| (?P<status>holds|partly|does not hold) \| (?P<reason>.+) \|$"
 
 
-@pytest.mark.timeout(900)  # ~4 min alone; the suite's 300 s hang guard is too tight on a busy 2-core machine
+@pytest.mark.timeout(900)  # ~5 min alone; the suite's 300 s hang guard is too tight on a busy 2-core machine
 def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert main(["report", "--reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "Quick variant" in report
-    for claim, verdict in EXPECTED.items():
-        row = re.search(rf"^\| {re.escape(claim)} \| (.+) \| (yes|no) \|$", report, re.M)
-        assert row, claim
-        assert row.group(2) == verdict, (claim, row.group(1))
-    for claim in REPORTED:
-        assert re.search(rf"^\| {re.escape(claim)} \| .+ seeds.+ \| (yes|no) \|$", report, re.M), claim
+    assert "Quick variant" in report and "1 seed per run where the full report runs 5" in report
+    rows = {}
+    for cid in CLAIMS:
+        m = re.search(ROW.format(id=re.escape(cid)), report, re.M)
+        assert m, cid
+        rows[cid] = m
+        assert m["theirs"] != "-", cid  # the dissertation's figure beside ours
+    for cid, status in EXPECTED.items():
+        assert rows[cid]["status"] == status, (cid, rows[cid]["reason"])
+    # per-seed claims say over which seeds; the baselines are named in the reasons
+    assert "holds in" in rows["C3.1"]["reason"] and "(3)" in rows["C3.1"]["reason"]
+    assert "Multi beats gain-matched No-CoM 0 of 1" in rows["C2.2"]["reason"]
+    assert "gain-matched" in rows["C4.1"]["reason"] or "gain-matched" in report.split("## C4.1")[1]
+    assert "independent_maf" in rows["C5.1"]["reason"]
+    # the claim as the brief states it is quoted, with the command that re-makes each run
+    sec = report.split("## C2.2")[1].split("## C2.3")[0]
+    assert "**Claim (as stated).** 120 agents, random in [0,90]^2" in sec
+    assert "swarm run ch2_sine --set \"control.law='no_com'\" --set control.c1_mt=6.0" in sec
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", report)
     assert len(pngs) >= 6
     for p in pngs:
         assert (tmp_path / p).stat().st_size > 5000, p
+    html = (tmp_path / "report.html").read_text()
+    assert "http" not in html.replace("http-equiv", "")  # self-contained: no external resource
+    imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
+    assert len(imgs) == len(pngs) and all(base64.b64decode(i)[:4] == b"\x89PNG" for i in imgs)
+    for cid in CLAIMS:
+        assert f'<a href="#{cid}">' in html and f'<section id="{cid}">' in html
     assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes and not s.full_only])
     assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == 4 * 2  # methods x seeds
     assert len(list((tmp_path / "runs").glob("ch5_predator_soft-*/seed-*/episodes.csv"))) == 3 * 2
+    # rebuilding the report from the folder gives the same verdicts, and the README table from it
+    readme = tmp_path / "README.md"
+    readme.write_text("x\n<!-- claims-table:start -->\n<!-- claims-table:end -->\n")
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "again"), "--readme-table", str(readme)]) == 0
+    again = (tmp_path / "again" / "report.md").read_text()
+    for cid, m in rows.items():
+        assert re.search(ROW.format(id=re.escape(cid)), again, re.M)["status"] == m["status"], cid
+    assert readme.read_text().count("\n| C") == len(CLAIMS)
 
 
 def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
@@ -40,4 +70,5 @@ def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
     assert main(["run", "ch2_single_sensor", "--quiet", "--no-plots", "--out", str(runs / "ss")]) == 0
     assert main(["report", str(runs), "--out", str(tmp_path / "rep")]) == 0
     report = (tmp_path / "rep" / "report.md").read_text()
-    assert "| C2.1 |" in report and "| C2.2 |" not in report
+    assert re.search(ROW.format(id=r"C2\.1"), report, re.M)["status"] == "partly"
+    assert "| C2.2 |" not in report
