@@ -219,7 +219,7 @@ class Outcome:
     """A claim's verdict over the seeds the runs cover."""
 
     claim: Claim
-    per_seed: list[tuple[int | None, Verdict]]
+    per_seed: list[tuple[str | int | None, Verdict]]
     runs: list[Run] = field(default_factory=list)
 
     @property
@@ -227,7 +227,8 @@ class Outcome:
         return self.per_seed[0][1]
 
     @property
-    def seeds(self) -> list[int]:
+    def seeds(self) -> list[str]:
+        """The seed of each deployment ("5/6": the claim's scenarios ran at different seeds)."""
         if self.claim.per_seed:
             return [s for s, _ in self.per_seed if s is not None]
         return sorted({int(s) for r in self.runs for s in (r.doc.get("seeds") or [r.seed]) if s is not None})
@@ -315,17 +316,40 @@ def evaluate(claim: Claim, runs: list[Run], figdir: Path) -> Outcome | None:
     if not claim.per_seed:
         v = claim.check(mine, figdir)
         return Outcome(claim, [(None, v)], mine) if v is not None else None
-    own = claim.runs[0].resolve().seed
-    seeds = sorted({r.seed for r in mine}, key=lambda s: (s != own, s if s is not None else -1))
-    done: list[tuple[int | None, Verdict]] = []
+    # The k-th deployment of a claim runs each of its scenarios at that scenario's k-th seed (its
+    # own seed first, then 1, 2, ...: spec_seeds), so runs are grouped by rank, not by seed value
+    # (C3.4's two scenarios have own seeds 5 and 6). A spec without random state joins every group.
+    own = {s.key: (s.resolve().seed, s.seeded) for s in claim.runs}
+    groups: dict[int, list[Run]] = {}
+    shared: list[Run] = []
+    for r in mine:
+        key = next(k for k in (s.key for s in claim.runs) if k in r.keys)
+        seed0, seeded = own[key]
+        if not seeded:
+            shared.append(r)
+        else:
+            groups.setdefault(_seed_rank(r.seed, seed0), []).append(r)
+    if not groups:
+        groups = {0: []}
+    done: list[tuple[str | None, Verdict]] = []
     with tempfile.TemporaryDirectory() as scratch:
-        for s in seeds:
-            sub = [r for r in mine if r.seed == s]
+        for rank in sorted(groups):
+            sub = shared + groups[rank]
             v = claim.check(sub, figdir if not done else Path(scratch))
             if v is not None:
                 v.figures = v.figures if not done else []
-                done.append((s, v))
+                label = "/".join(dict.fromkeys(str(r.seed) for r in groups[rank])) or None
+                done.append((label, v))
     return Outcome(claim, done, mine) if done else None
+
+
+def _seed_rank(seed: int | None, own: int | None) -> int:
+    """Position of ``seed`` in spec_seeds' order: the scenario's own seed, then 1, 2, ... (skipping it)."""
+    if seed is None or seed == own:
+        return 0
+    if own is not None and 0 < seed < own or own is None:
+        return seed
+    return seed - 1 if seed > (own or 0) else -1 - abs(seed)
 
 
 # --------------------------------------------------------------------------- report.md, report.html
@@ -388,15 +412,8 @@ def _cell(s: str) -> str:
 
 
 def _spec_lines(o: Outcome, quick: bool) -> list[str]:
-    cmds = []
-    seeds = o.seeds if o.claim.per_seed else [None]
-    for spec in o.claim.runs:
-        if quick and spec.full_only:
-            continue
-        ss = [None] if (spec.episodes or not spec.seeded or any(x.startswith("seed=") for x in spec.overrides)) \
-            else seeds
-        cmds += [_command(spec, quick, s) for s in ss[:1]]
-    return cmds
+    """The command that re-makes each run of the first deployment (each scenario at its own seed)."""
+    return [_command(spec, quick, spec_seeds(spec, 1)[0]) for spec in o.claim.runs if not (quick and spec.full_only)]
 
 
 def _markdown(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, quick: bool) -> str:
