@@ -1,6 +1,6 @@
 """C3.1 on the batch engine: 2 of 50 agents informed after a rendezvous (Algorithm 3, option 2).
 
-Measured (seed 3, c1_t = 3): after the rendezvous (3.1) is connected 52% of the time (the
+Measured (seed 3, c1_t = 3): after the rendezvous (3.1) is connected 55% of the time (the
 two informed agents leave, C = 0.98), Algorithm 3 100%. The overshoot of the informed agents
 is 0.52 x the initial distance without damping and 0.46 with K_dam = 10: Algorithm 2 barely
 helps (the claim "overshoot (almost) gone" does not hold with these gains)."""
