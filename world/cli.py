@@ -124,7 +124,7 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar)
 
 
 def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
     from world.output import write_outputs
     from world.partial import Capture, sigterm_as_sigint
 
@@ -156,6 +156,8 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
                                     observers=[dash, capture])
         bar.close()
         dash.close(keep_viewer=True)
+        if overrides is not None:  # metrics.json provenance: the --set overrides as typed
+            res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
         _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
@@ -224,13 +226,19 @@ def _report(args: argparse.Namespace) -> int:
         raise ScenarioError("swarm report: give run folders, or --reproduce")
     if args.quick and not args.reproduce:
         raise ScenarioError("swarm report: --quick only goes with --reproduce")
+    if args.seeds is not None and (args.seeds < 1 or not args.reproduce):
+        raise ScenarioError("swarm report: --seeds K goes with --reproduce and needs K >= 1")
     t0 = time.perf_counter()
     dirs = list(args.dirs)
+    for d in dirs:  # before any run: a typo fails at once
+        if not d.exists():
+            raise ScenarioError(f"swarm report: {d}: no such folder")
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
-        dirs += reproduce(out, quick=args.quick, quiet=args.quiet)
-    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0)
+        dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds)
+    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0,
+                        readme=args.readme_table)
     print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
@@ -395,6 +403,10 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--out", type=Path, default=None, help="report folder (default report/ or the --reproduce folder)")
     rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
     rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
+    rep.add_argument("--seeds", type=int, default=None, metavar="K",
+                     help="with --reproduce: run each scenario at K seeds, its own first (default 5; --quick: 1)")
+    rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
+                     help="also write the claims table into README (between its claims-table markers)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
@@ -486,7 +498,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = _run(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args)
+            doc = _run(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                       overrides=args.overrides)
             _print_summary(doc, args.out)
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
@@ -502,7 +515,7 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args)
+        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
         _print_summary(doc, out)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError
