@@ -69,6 +69,11 @@ def _env() -> dict[str, str]:
     # Small Zenoh runtimes: many sessions share 2 cores (TECH-NOTES: ~10% faster lockstep).
     env.setdefault("ZENOH_RUNTIME", "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1))")
     env.setdefault("PYTHONUNBUFFERED", "1")
+    if env.pop("PYTHONDONTWRITEBYTECODE", None) and "PYTHONPYCACHEPREFIX" not in env:
+        # Without bytecode every agent process compiles every module again (~0.2 s of CPU each, 30 s
+        # for 120 processes on 2 cores): keep the bytecode, but out of the source tree.
+        env["PYTHONPYCACHEPREFIX"] = str(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+                                         / "swarmsense" / "pycache")
     return env
 
 

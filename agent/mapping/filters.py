@@ -27,7 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from agent.mapping.weights import matrix, metropolis_matrix, wd1_matrix, wd2_matrix
 
@@ -55,6 +54,8 @@ def initial(design: str, m: np.ndarray, var: np.ndarray, w_self_design: np.ndarr
 
 def perron_limit(w: np.ndarray, x0: np.ndarray) -> float:
     """lim_l W^l x0 on a connected graph: pi^T x0, pi the left Perron vector (pi^T W = pi^T)."""
+    import scipy.linalg  # here, not at import: scipy.linalg costs every agent process ~0.25 s of start-up
+
     vals, vecs = scipy.linalg.eig(w.T)
     k = int(np.argmin(np.abs(vals - 1.0)))
     pi = np.real(vecs[:, k])

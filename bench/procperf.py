@@ -1,0 +1,157 @@
+"""The processes engine against the transport floor (bench/floor.py), side by side in one run.
+
+For each configuration (N, node actors per OS process) and each repeat, in this order: the
+floor, the processes engine with the ``idle`` law (full exchange, u = 0), the processes engine
+with ``multi_com``. Each figure is the median over the repeats; each ratio is the median of the
+per-repeat ratios (the three runs of a repeat are minutes apart at most, so a busy neighbour
+slows them alike). Also measured per engine run: launch -> all agents discovered (start-up),
+inbound ``state`` messages per agent per tick, peak RSS and PSS of each agent process.
+
+``python -m bench.procperf --n 20:1 --n 120:30 --repeats 3`` (N:per).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from bench.floor import children_cpu_s, run_floor
+
+__all__ = ["compare", "engine_row", "agent_memory", "main"]
+
+
+def _box(n: int) -> str:
+    side = max(30.0, 8.2 * n**0.5)  # ~ the 120-agent [0, 90]^2 density
+    return f"swarm.box_max_m=[{side:.1f}, {side:.1f}]"
+
+
+def agent_memory(parent: int | None = None) -> dict[str, float]:
+    """Peak RSS (VmHWM) and PSS of every live child process of ``parent`` (default: this one) [MB]."""
+    parent = os.getpid() if parent is None else parent
+    hwm, pss = [], []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            if int(stat.rsplit(")", 1)[1].split()[1]) != parent:
+                continue
+            status = (d / "status").read_text()
+            hwm.append(int(next(ln for ln in status.splitlines() if ln.startswith("VmHWM:")).split()[1]) / 1024)
+            roll = (d / "smaps_rollup").read_text()
+            pss.append(int(next(ln for ln in roll.splitlines() if ln.startswith("Pss:")).split()[1]) / 1024)
+        except (OSError, StopIteration, ValueError, IndexError):
+            continue
+    if not hwm:
+        return {}
+    return {"agent_processes": len(hwm), "rss_peak_mb_max": round(max(hwm), 1),
+            "rss_peak_mb_median": round(statistics.median(hwm), 1), "pss_mb_median": round(statistics.median(pss), 1)}
+
+
+def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()) -> dict:
+    """One processes-engine run of the bench scenario (ch2_sine at the bench density)."""
+    from world.launch import launch
+    from world.scenario import load_scenario
+
+    sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n), f"sim.steps={steps}", f"control.law={law!r}",
+                                    "sim.record_every=1000000", "process.startup_timeout_s=300", *overrides])
+    seen: dict = {}
+    t_launch = time.perf_counter()
+
+    async def body(world):
+        seen["startup_s"] = time.perf_counter() - t_launch
+        cpu0, world0 = children_cpu_s(), time.process_time()
+        res = await world.run()
+        cpu1, world1 = children_cpu_s(), time.process_time()
+        seen["agent_cpu_ms_per_agent_tick"] = round(
+            1e3 * sum(cpu1[p] - cpu0[p] for p in cpu1 if p in cpu0) / (n * steps), 3)
+        seen["world_cpu_ms_per_tick"] = round(1e3 * (world1 - world0) / steps, 3)
+        seen.update(agent_memory())
+        return res
+
+    res = launch(sc, body, agents_per_process=per)
+    got = res.extra["messages"]["received"]
+    return {"engine": "processes", "n": n, "per": per, "law": law, "steps": steps,
+            "ticks_per_s": round(steps / res.wall_s, 2), "startup_s": round(seen["startup_s"], 2),
+            "inbound_state_per_agent_tick": round(got.get("state", 0) / (n * steps), 2),
+            "recovered": res.extra.get("recovered"), "deadline_drops": res.extra.get("deadline_drops"),
+            **{k: v for k, v in seen.items() if k != "startup_s"}}
+
+
+def _median(rows: list[dict], key: str):
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return round(statistics.median(vals), 3) if vals else None
+
+
+def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, int] | None = None,
+            law: str = "multi_com", log=print) -> list[dict]:
+    """Median figures and ratios per (N, per) configuration; see the module docstring."""
+    out = []
+    for n, per in configs:
+        st = (steps or {}).get(n) or max(30, min(300, 6000 // n))
+        runs: dict[str, list[dict]] = {"floor": [], "idle": [], law: []}
+        for r in range(repeats):
+            runs["floor"].append(run_floor(n, per, st))
+            runs["idle"].append(engine_row(n, per, st, "idle"))
+            runs[law].append(engine_row(n, per, st, law))
+            f, i, m = runs["floor"][-1]["ticks_per_s"], runs["idle"][-1]["ticks_per_s"], runs[law][-1]["ticks_per_s"]
+            log(f"  N={n} per={per} repeat {r + 1}/{repeats}: floor {f}, idle {i}, {law} {m} ticks/s")
+        ratio = lambda a, b: statistics.median(x["ticks_per_s"] / y["ticks_per_s"] for x, y in zip(runs[a], runs[b]))
+        row = {"n": n, "agents_per_process": per, "steps": st, "repeats": repeats,
+               "floor_ticks_per_s": _median(runs["floor"], "ticks_per_s"),
+               "idle_ticks_per_s": _median(runs["idle"], "ticks_per_s"),
+               "law_ticks_per_s": _median(runs[law], "ticks_per_s"),
+               "law_over_floor": round(ratio(law, "floor"), 3), "idle_over_floor": round(ratio("idle", "floor"), 3),
+               "law_over_idle": round(ratio(law, "idle"), 3),
+               "startup_s": _median(runs[law] + runs["idle"], "startup_s"),
+               "floor_startup_s": _median(runs["floor"], "startup_s"),
+               "inbound_state_per_agent_tick": _median(runs[law], "inbound_state_per_agent_tick"),
+               "floor_inbound_state_per_agent_tick": _median(runs["floor"], "inbound_state_per_agent_tick"),
+               "rss_peak_mb_max": _median(runs[law], "rss_peak_mb_max"),
+               **{f"{k}_{what}": _median(runs[k], what) for k in runs
+                  for what in ("agent_cpu_ms_per_agent_tick", "world_cpu_ms_per_tick")},
+               "pss_mb_median": _median(runs[law], "pss_mb_median")}
+        out.append(row)
+        log("  " + json.dumps(row))
+    return out
+
+
+def scale_row(n: int, per: int, steps: int) -> dict:
+    """The processes engine at scale (no floor run): ticks/s, messages, memory."""
+    return engine_row(n, per, steps, "multi_com")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench.procperf", description=__doc__.splitlines()[0])
+    ap.add_argument("--n", action="append", default=[], metavar="N:PER",
+                    help="swarm size and node actors per process (repeatable; default 20:1 50:1 120:30)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--scale", metavar="N:PER", default=None, help="only one engine run at this size (e.g. 1000:50)")
+    ap.add_argument("--out", default=None, help="also write the rows as JSON here")
+    a = ap.parse_args(argv)
+    if a.scale:
+        n, per = (int(x) for x in a.scale.split(":"))
+        rows = [scale_row(n, per, a.steps or 30)]
+        print(json.dumps(rows[0]))
+    else:
+        configs = [tuple(int(x) for x in c.split(":")) for c in (a.n or ["20:1", "50:1", "120:30"])]
+        rows = compare(configs, a.repeats, {n: a.steps for n, _ in configs} if a.steps else None)
+        print(f"{'N':>5} {'per':>4} {'floor':>8} {'idle':>8} {'law':>8} {'law/floor':>9} {'idle/floor':>10} "
+              f"{'law/idle':>8} {'start s':>7} {'in/agent/tick':>13} {'RSS MB':>7}")
+        for r in rows:
+            print(f"{r['n']:>5} {r['agents_per_process']:>4} {r['floor_ticks_per_s']:>8} {r['idle_ticks_per_s']:>8} "
+                  f"{r['law_ticks_per_s']:>8} {r['law_over_floor']:>9} {r['idle_over_floor']:>10} {r['law_over_idle']:>8} "
+                  f"{r['startup_s']:>7} {r['inbound_state_per_agent_tick']:>13} {r['rss_peak_mb_max']:>7}")
+    if a.out:
+        Path(a.out).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
