@@ -40,7 +40,7 @@ from agent.core.delay import delays, source_ticks
 from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, States
 from agent.partition.runtime import PartitionConfig
 from agent.tick import Decision, Rows, Sensing, plan
-from agent.transport import Transport
+from agent.transport import Transport, Wake
 
 __all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch"]
 
@@ -125,7 +125,7 @@ class Node:
         """The ring is filled on the loop and read by the queryable on a Zenoh thread."""
         self._nbr_ids: list[int] = []
         """The ids this tick's view holds besides this node (the link set heard)."""
-        self._wake = asyncio.Event()
+        self._wake = Wake()
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
@@ -285,11 +285,7 @@ class Node:
                     wait = min(every, self.s.round_deadline_s - elapsed)
                 else:
                     wait = every - elapsed
-                self._wake.clear()
-                try:
-                    await asyncio.wait_for(self._wake.wait(), timeout=min(wait, 0.5))
-                except TimeoutError:
-                    pass
+                await self._wake.wait(min(wait, 0.5))
         finally:
             for _, t in asked.values():
                 t.cancel()

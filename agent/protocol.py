@@ -271,16 +271,35 @@ class DropCounter:
 
 
 def _all_finite(value: Any) -> bool:
-    """True if no float anywhere inside `value` (Struct, list, dict, scalar) is NaN or inf."""
+    """True if no float anywhere inside `value` (Struct, list, dict, scalar) is NaN or inf.
+
+    Every inbound message passes here (a dozen per agent per tick), so lists of numbers are
+    checked in one C loop (``map(math.isfinite, ...)``); only a list holding anything else
+    (Structs, lists, strings, None) is walked item by item.
+    """
     if isinstance(value, float):
         return math.isfinite(value)
-    if isinstance(value, msgspec.Struct):
-        return all(_all_finite(getattr(value, f)) for f in value.__struct_fields__)
     if isinstance(value, list):
-        return all(_all_finite(v) for v in value)
+        try:
+            return all(map(math.isfinite, value))
+        except (TypeError, OverflowError):
+            return all(map(_all_finite, value))
+    if isinstance(value, msgspec.Struct):
+        fields = _CHECKED_FIELDS.get(type(value))
+        if fields is None:
+            fields = _CHECKED_FIELDS[type(value)] = tuple(
+                f.name for f in msgspec.structs.fields(type(value)) if f.type not in (int, str, bool))
+        for f in fields:
+            if not _all_finite(getattr(value, f)):
+                return False
+        return True
     if isinstance(value, dict):
-        return all(_all_finite(v) for v in value.values())
+        return all(map(_all_finite, value.values()))
     return True  # int, str, bool, None
+
+
+_CHECKED_FIELDS: dict[type, tuple[str, ...]] = {}
+"""Struct type -> its fields that may hold a float (an int, str or bool field cannot be NaN)."""
 
 
 def _ids_in(msg: Msg) -> Iterable[int]:

@@ -31,7 +31,7 @@ import zenoh
 
 __all__ = [
     "Mode", "make_config", "tls_files", "TlsError",
-    "Transport", "Handle", "Subscription", "SampleQueue", "RecentRing",
+    "Transport", "Handle", "Subscription", "SampleQueue", "RecentRing", "Wake",
 ]
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,8 @@ Mode = Literal["peer", "client", "router"]
 OnSample = Callable[[str, bytes], None]
 QueryHandler = Callable[[str], "bytes | Iterable[tuple[str, bytes]] | None"]
 
-_PUBLISHER_CACHE_MAX = 512
+_PUBLISHER_CACHE_MAX = 8192
+"""Publishers kept per session (the world has one per agent obs key: N = 1,000 must fit)."""
 
 
 # --------------------------------------------------------------------------- config
@@ -213,6 +214,41 @@ class RecentRing:
         return len(self._data)
 
 
+class Wake:
+    """``asyncio.Event`` + ``wait_for(event.wait(), timeout)`` for one waiter, without the task
+    that ``wait_for`` wraps around every wait: a future and one timer handle. ``set`` with no one
+    waiting does nothing (the waiter checks its condition before it waits)."""
+
+    __slots__ = ("_fut",)
+
+    def __init__(self) -> None:
+        self._fut: asyncio.Future | None = None
+
+    def set(self) -> None:
+        fut = self._fut
+        if fut is not None and not fut.done():
+            fut.set_result(True)
+
+    def clear(self) -> None:
+        """Kept for the Event idiom (clear, then wait): a Wake holds no state between waits."""
+
+    async def wait(self, timeout_s: float) -> bool:
+        """Until ``set`` (True) or ``timeout_s`` (False)."""
+        loop = asyncio.get_running_loop()
+        fut = self._fut = loop.create_future()
+        timer = loop.call_later(timeout_s, _settle, fut)
+        try:
+            return await fut
+        finally:
+            timer.cancel()
+            self._fut = None
+
+
+def _settle(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(False)
+
+
 # --------------------------------------------------------------------------- transport
 
 class Transport:
@@ -232,6 +268,9 @@ class Transport:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._entities: set[Handle] = set()
+        self._inbound: collections.deque = collections.deque()
+        """(callback, args) handed from Zenoh threads to the loop, in arrival order (`_to_loop`)."""
+        self._drain_scheduled = False
 
     @classmethod
     def client(cls, connect: Sequence[str], **kw) -> Transport:
@@ -296,10 +335,34 @@ class Transport:
         self.publisher(key).put(payload)
 
     # ----- receiving (callbacks on the loop)
+    def _to_loop(self, fn: Callable[..., None], *args) -> None:
+        """From any thread: run ``fn(*args)`` on the loop, after everything handed over before it.
+
+        Items wait in one deque; the loop is woken (``call_soon_threadsafe``: a self-pipe write
+        and a wake-up) only when the deque was empty, and then drains the whole burst: a tick's
+        dozen inbound messages cost one wake-up, not twelve.
+        """
+        self._inbound.append((fn, args))
+        if not self._drain_scheduled:
+            self._drain_scheduled = True
+            try:
+                self._loop.call_soon_threadsafe(self._drain)
+            except RuntimeError:  # loop closed during shutdown
+                pass
+
+    def _drain(self) -> None:  # on the loop
+        self._drain_scheduled = False  # first: an item appended from now on schedules another drain
+        pop = self._inbound.popleft
+        while self._inbound:
+            fn, args = pop()
+            try:
+                fn(*args)
+            except Exception:  # as the loop would for a failed callback: log it, go on with the rest
+                log.exception("callback %r failed", fn)
+
     def _bridge(self, deliver: Callable[..., None], sub_ref: list) -> Callable:
         """Zenoh-thread handler: copy out key and payload, schedule `deliver` on the loop."""
-        loop = self._loop
-        call = loop.call_soon_threadsafe
+        to_loop = self._to_loop
 
         def on_loop(key: str, payload: bytes) -> None:
             sub = sub_ref[0]
@@ -311,10 +374,7 @@ class Transport:
             deliver(key, payload)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                call(on_loop, str(sample.key_expr), sample.payload.to_bytes())
-            except RuntimeError:  # loop closed during shutdown
-                pass
+            to_loop(on_loop, str(sample.key_expr), sample.payload.to_bytes())
 
         return on_sample
 
@@ -342,7 +402,6 @@ class Transport:
 
     def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> Handle:
         """`on_change(key, alive)` on the loop; tokens already alive are reported first."""
-        loop = self._loop
         ref: list = [None]
 
         def on_loop(key: str, alive: bool) -> None:
@@ -350,11 +409,7 @@ class Transport:
                 on_change(key, alive)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                loop.call_soon_threadsafe(on_loop, str(sample.key_expr),
-                                          sample.kind == zenoh.SampleKind.PUT)
-            except RuntimeError:
-                pass
+            self._to_loop(on_loop, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
         ent = self.session.liveliness().declare_subscriber(
             key_expr, zenoh.handlers.Callback(on_sample, indirect=False), history=True)

@@ -14,20 +14,29 @@ __all__ = ["main"]
 
 
 class _Bar:
-    """A terminal progress bar (tqdm) that is silent when asked."""
+    """A terminal progress bar (tqdm) that is silent when asked.
 
-    def __init__(self, total: int, desc: str, quiet: bool) -> None:
+    The bar appears at the first report, not before: what comes before it (the processes
+    engine's start-up) stays out of its rate and ETA and never shares its line.
+    """
+
+    def __init__(self, total: int, desc: str, quiet: bool, unit: str = "step") -> None:
         self._bar = None
-        if not quiet:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+        self._quiet, self._desc, self._unit = quiet, desc, unit
         self._last = 0
 
     def __call__(self, done: int, total: int) -> None:
-        if self._bar is not None and done > self._last:
-            self._bar.update(done - self._last)
-            self._last = done
+        if self._quiet or done <= self._last:
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc=self._desc, unit=self._unit, file=sys.stderr, dynamic_ncols=True,
+                             mininterval=0.5)
+        self._bar.update(done - self._last)
+        self._last = done
+        if done >= total:
+            self.close()
 
     def close(self) -> None:
         if self._bar is not None:
@@ -101,8 +110,12 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
         else:
             from world.launch import run_processes
 
-            res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                observers=[dash])
+            up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent")
+            try:
+                res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                    observers=[dash], startup=up)
+            finally:
+                up.close()
         bar.close()
         dash.close(keep_viewer=True)
         doc = write_outputs(res, out, plots=plots)

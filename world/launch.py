@@ -60,8 +60,36 @@ def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3
             pr.wait()
 
 
-def _groups(n: int, per: int) -> list[list[int]]:
-    return [list(range(a, min(a + per, n))) for a in range(0, n, per)]
+def _groups(n: int, per: int, q=None) -> list[list[int]]:
+    """Agent ids per OS process, ``per`` at most. With start positions ``q`` (n, dim): spatial
+    groups (recursive bisection along the widest axis), so that the actors of a process listen to
+    the same cells and its session receives each cell's messages once for all of them. By id
+    (the old way) the actors of every process are scattered over the whole swarm: every process
+    then hears nearly every agent's state each tick, a cost that grows with N per agent."""
+    if q is None or per <= 1:
+        return [list(range(a, min(a + per, n))) for a in range(0, n, per)]
+    import numpy as np
+
+    def split(idx: np.ndarray) -> list[list[int]]:
+        if len(idx) <= per:
+            return [sorted(idx.tolist())]
+        cut = (-(-len(idx) // per) // 2) * per
+        axis = int(np.argmax(np.ptp(q[idx], axis=0)))
+        order = idx[np.argsort(q[idx, axis], kind="stable")]
+        return split(order[:cut]) + split(order[cut:])
+
+    return split(np.arange(n))
+
+
+def _ids_arg(ids: list[int]) -> str:
+    """``[0, 1, 2, 7, 9, 10]`` -> ``"0-2,7,9-10"`` (what ``swarm-agent --ids`` parses)."""
+    runs: list[list[int]] = []
+    for i in ids:
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
 
 
 def _env() -> dict[str, str]:
@@ -79,21 +107,24 @@ def _env() -> dict[str, str]:
 
 def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
-                  extra_agent_args: list[str] | None = None, observers: list | None = None) -> RunResult:
+                  extra_agent_args: list[str] | None = None, observers: list | None = None,
+                  startup: Callable[[int, int], None] | None = None) -> RunResult:
     """Run ``sc`` with one world and ``sc.swarm.n`` agent nodes over Zenoh on loopback."""
 
     async def one_run(world):
         return await world.run()
 
-    return launch(sc, one_run, progress, log, agents_per_process, extra_agent_args, observers)
+    return launch(sc, one_run, progress, log, agents_per_process, extra_agent_args, observers, startup)
 
 
 def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = None,
            log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
-           extra_agent_args: list[str] | None = None, observers: list | None = None):
+           extra_agent_args: list[str] | None = None, observers: list | None = None,
+           startup: Callable[[int, int], None] | None = None):
     """Start a router and the agent processes of ``sc`` on loopback, run ``await body(world)``
     with the world's ``WorldServer`` once every agent is up, stop and reap everything.
-    A RunResult returned by the body gets the start-up figures in ``extra``."""
+    ``startup(k, n)``: k of the n agents are up (start-up progress). A RunResult returned by the
+    body gets the start-up figures in ``extra`` (``startup_s``: launch to every agent up)."""
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
     port = free_port()
@@ -106,13 +137,15 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
         logs.mkdir(parents=True, exist_ok=True)
         try:
-            groups = _groups(sc.swarm.n, per)
+            from world.physics import initial_state
+
+            groups = _groups(sc.swarm.n, per, initial_state(sc)[0])
             say(f"swarm: router on {endpoint}; starting {sc.swarm.n} agents in {len(groups)} processes "
                 f"({per} node actors each), run {run!r}")
             t0 = time.perf_counter()
             for ids in groups:
                 err = open(logs / f"agent-{ids[0]}.log", "wb")
-                cmd = [sys.executable, "-m", "agent.cli", "--ids", f"{ids[0]}-{ids[-1]}", "--connect", endpoint,
+                cmd = [sys.executable, "-m", "agent.cli", "--ids", _ids_arg(ids), "--connect", endpoint,
                        "--run", run, "--config", str(spec), *(extra_agent_args or [])]
                 procs.append((ids, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err, env=_env())))
                 time.sleep(STAGGER_S)
@@ -122,12 +155,21 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
                     code = pr.poll()
                     if code is not None:
                         tail = (logs / f"agent-{ids[0]}.log").read_text(errors="replace")[-800:]
-                        raise LaunchError(f"agent process for ids {ids[0]}-{ids[-1]} exited with status {code} "
+                        raise LaunchError(f"agent process for ids {_ids_arg(ids)} exited with status {code} "
                                           f"during start-up:\n{tail}")
 
-            res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers))
+            up_at: list[float] = []
+
+            def on_up(k: int, total: int) -> None:
+                if k >= total and not up_at:
+                    up_at.append(time.perf_counter())
+                if startup is not None:
+                    startup(k, total)
+
+            res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers,
+                                    startup=on_up))
             if isinstance(res, RunResult):
-                res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
+                res.extra["startup_s"] = round((up_at[0] if up_at else time.perf_counter()) - t0, 2)
                 res.extra["agents_per_process"] = per
                 res.extra["processes"] = len(groups)
             return res

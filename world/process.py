@@ -149,22 +149,41 @@ class WorldServer:
                 pass
         return True
 
-    async def wait_for_agents(self, timeout_s: float, check: Callable[[], None] | None = None) -> None:
-        """Wait until all n liveliness tokens are up; ``check`` may raise (a process died)."""
+    async def wait_for_agents(self, timeout_s: float, check: Callable[[], None] | None = None,
+                              up: Progress | None = None) -> None:
+        """Wait until all n liveliness tokens are up; ``check`` may raise (a process died);
+        ``up(k, n)`` is told each new count of agents up (start-up progress)."""
         deadline = self.clock() + timeout_s
-        while len(self.alive) < self.n:
+        told = -1
+        while True:
+            if up is not None and len(self.alive) != told:
+                told = len(self.alive)
+                up(min(told, self.n), self.n)
+            if len(self.alive) >= self.n:
+                return
             if check is not None:
                 check()
             if self.clock() > deadline:
                 missing = sorted(set(self._known) - self.alive)
                 raise StartupError(f"{len(missing)} of {self.n} agents did not come up within {timeout_s:.0f} s: "
                                    f"{missing[:20]}{' ...' if len(missing) > 20 else ''}")
-            await self._wait(lambda: len(self.alive) >= self.n, 0.5)
+            seen = len(self.alive)
+            await self._wait(lambda: len(self.alive) >= self.n or (up is not None and len(self.alive) != seen), 0.5)
 
     async def _collect_cmds(self, tick: int, ids: list[int]) -> dict[int, proto.Cmd]:
         s = self.sc.process
         start = self.clock()
         asked: set[int] = set()
+        ids_set, memo = set(ids), [-1, 0]
+
+        def complete() -> bool:
+            # Checked at every wake-up (up to one per cmd): O(1) until the count says it may be
+            # done; the full O(N) check made it O(N^2) per tick.
+            if len(self.alive) != memo[0]:
+                memo[0], memo[1] = len(self.alive), len(ids_set & self.alive)
+            box = self._cmds.get(tick, {})
+            return len(box) >= memo[1] and all(i in box or i not in self.alive for i in ids)
+
         while True:
             box = self._cmds.get(tick, {})
             missing = [i for i in ids if i not in box and i in self.alive]
@@ -184,8 +203,7 @@ class WorldServer:
                             if msg is not None and msg.tick == tick and msg.id == i and i not in box:
                                 self.cmd_recovered += 1
                                 self._cmds.setdefault(tick, {})[i] = msg
-            await self._wait(lambda: all(i in self._cmds.get(tick, {}) or i not in self.alive for i in ids), 0.05
-                             if elapsed >= s.recovery_after_s else s.recovery_after_s - elapsed)
+            await self._wait(complete, 0.05 if elapsed >= s.recovery_after_s else s.recovery_after_s - elapsed)
 
     def _publish_obs(self, tick: int, t_s: float, obs, centers: np.ndarray, radii: np.ndarray,
                      live: list[int], episode: int = 0, handshake: bool = False) -> None:
@@ -356,15 +374,16 @@ async def serve_world(connect: list[str], sc: Scenario, run: str, progress: Prog
 
 async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[WorldServer], Awaitable[Any]],
                 progress: Progress | None = None, startup_timeout_s: float | None = None,
-                check: Callable[[], None] | None = None, observers: list | None = None, config=None) -> Any:
+                check: Callable[[], None] | None = None, observers: list | None = None, config=None,
+                startup: Progress | None = None) -> Any:
     """Open a session, wait for the agents, run ``body(world)``, stop the agents; a RunResult
     returned by the body gets the run's message counts in ``extra``. ``config``: a prepared Zenoh
-    config (TLS, lease); default: a plain client of ``connect``."""
+    config (TLS, lease); default: a plain client of ``connect``. ``startup(k, n)``: k of n agents up."""
     async with Transport(config if config is not None else make_config("client", connect)) as tr:
         world = WorldServer(tr, sc, run, progress, observers=observers)
         world.start()
         try:
-            await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check)
+            await world.wait_for_agents(startup_timeout_s or sc.process.startup_timeout_s, check, startup)
             res = await body(world)
         finally:
             await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
