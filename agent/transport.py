@@ -353,7 +353,9 @@ class Transport:
     def _drain(self) -> None:  # on the loop
         self._drain_scheduled = False  # first: an item appended from now on schedules another drain
         pop = self._inbound.popleft
-        while self._inbound:
+        # Only what is here now: items that keep arriving meanwhile wait for the next drain, so a
+        # steady inbound stream cannot starve the loop's tasks and timers.
+        for _ in range(len(self._inbound)):
             fn, args = pop()
             try:
                 fn(*args)

@@ -31,7 +31,13 @@ import time
 import msgspec
 import numpy as np
 
-__all__ = ["run_floor", "layout", "main"]
+__all__ = ["run_floor", "layout", "rows", "main", "CONFIGS"]
+
+ORDER = 15
+"""Place in ``swarm bench`` (a part of the suite: ``rows``), before the processes engine's part."""
+
+CONFIGS = [(20, 10, 300), (50, 30, 200), (120, 30, 150), (20, 1, 300), (50, 1, 100), (500, 50, 20)]
+"""(N, node actors per process, steps) the processes engine's bench rows are divided by."""
 
 DEGREE = 5.0
 """Mean link degree of the layout: what a flocking run of the bench's scenario settles to (issue 15)."""
@@ -257,6 +263,21 @@ def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 12
                     pr.wait()
     row["agents_per_process"] = per
     return row
+
+
+def rows(quick: bool, log) -> list:
+    """``swarm bench`` rows ``floor/n=<N>/per=<per>``: the reference of the processes rows."""
+    from bench.suite import Row
+
+    out = []
+    for n, per, steps in ([(20, 10, 100), (20, 1, 100)] if quick else CONFIGS):
+        r = run_floor(n, per, steps)
+        packing = "one OS process per agent" if per == 1 else f"{per} actors/process"
+        log(f"  transport floor N={n}, {packing}: {r['ticks_per_s']} ticks/s, start-up {r['startup_s']} s")
+        out.append(Row(f"floor/n={n}/per={per}", f"transport floor, ticks/s, N = {n}, {packing}", r["ticks_per_s"],
+                       "ticks/s", n=n, series="transport floor" + (", one process per agent" if per == 1 else ""),
+                       ticks_per_s=r["ticks_per_s"], extra=r))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

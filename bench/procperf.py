@@ -13,6 +13,7 @@ inbound ``state`` messages per agent per tick, peak RSS and PSS of each agent pr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -22,7 +23,10 @@ from pathlib import Path
 
 from bench.floor import children_cpu_s, run_floor
 
-__all__ = ["compare", "engine_row", "agent_memory", "main"]
+__all__ = ["compare", "engine_row", "agent_memory", "rows", "main"]
+
+ORDER = 25
+"""Place in ``swarm bench`` (``rows``): after the floor and the processes engine's own part."""
 
 
 def _box(n: int) -> str:
@@ -51,6 +55,30 @@ def agent_memory(parent: int | None = None) -> dict[str, float]:
         return {}
     return {"agent_processes": len(hwm), "rss_peak_mb_max": round(max(hwm), 1),
             "rss_peak_mb_median": round(statistics.median(hwm), 1), "pss_mb_median": round(statistics.median(pss), 1)}
+
+
+@contextlib.contextmanager
+def cell_side(ratio: float | None):
+    """Within: agents publish and listen on cells of side ``ratio`` x the comm range (default 1)."""
+    if ratio is None:
+        yield
+        return
+    import msgspec
+
+    import world.launch as launch_mod
+    import world.to_agent as to_agent
+
+    orig = to_agent.agent_config
+
+    def finer(sc):
+        cfg = orig(sc)
+        return msgspec.structs.replace(cfg, cell_side_m=ratio * cfg.comm_m)
+
+    launch_mod.agent_config = to_agent.agent_config = finer  # the world's handshake hash follows
+    try:
+        yield
+    finally:
+        launch_mod.agent_config = to_agent.agent_config = orig
 
 
 def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()) -> dict:
@@ -93,7 +121,7 @@ def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, i
     """Median figures and ratios per (N, per) configuration; see the module docstring."""
     out = []
     for n, per in configs:
-        st = (steps or {}).get(n) or max(30, min(300, 6000 // n))
+        st = (steps or {}).get(n) or min(300, max(100, 6000 // n))
         runs: dict[str, list[dict]] = {"floor": [], "idle": [], law: []}
         for r in range(repeats):
             runs["floor"].append(run_floor(n, per, st))
@@ -126,6 +154,34 @@ def scale_row(n: int, per: int, steps: int) -> dict:
     return engine_row(n, per, steps, "multi_com")
 
 
+def rows(quick: bool, log) -> list:
+    """``swarm bench`` rows: start-up of one-per-process nodes, inbound messages per agent at
+    N = 120 vs 50, peak RSS per agent process, N = 1,000 packed."""
+    from bench.suite import Row
+
+    out = []
+    n_up = 20 if quick else 120
+    up = engine_row(n_up, 1, 10, "idle")
+    log(f"  start-up, {n_up} one-per-process nodes: {up['startup_s']} s; peak RSS per agent process "
+        f"{up.get('rss_peak_mb_max')} MB (PSS {up.get('pss_mb_median')} MB)")
+    out.append(Row(f"procperf/startup/n={n_up}/per=1", f"start-up, launch to all {n_up} one-per-process nodes up",
+                   up["startup_s"], "s", goal="<= 20" if n_up == 120 else None, extra=up))
+    out.append(Row(f"procperf/rss/n={n_up}/per=1", f"peak RSS per agent process, N = {n_up}, one per agent",
+                   up.get("rss_peak_mb_max") or 0.0, "MB", goal="<= 80", extra=up))
+    mid, big = engine_row(50, 10, 50, "multi_com"), engine_row(120, 30, 50, "multi_com")
+    out.append(Row("procperf/inbound/n=120_over_n=50", "inbound state messages per agent per tick, N = 120 / N = 50",
+                   big["inbound_state_per_agent_tick"], "messages", reference=mid["inbound_state_per_agent_tick"],
+                   reference_name="N = 50, same run", goal="<= 1.2", extra={"n50": mid, "n120": big}))
+    if not quick:
+        k = scale_row(1000, 50, 30)
+        log(f"  N=1000, 50 actors/process: {k['ticks_per_s']} ticks/s, {k['inbound_state_per_agent_tick']} state "
+            f"messages in per agent per tick, peak RSS {k.get('rss_peak_mb_max')} MB per process")
+        out.append(Row("procperf/multi_com/n=1000/per=50", "processes, ticks/s, N = 1,000, 50 actors/process (Multi-CoM)",
+                       k["ticks_per_s"], "ticks/s", n=1000, series="processes Multi-CoM, packed",
+                       ticks_per_s=k["ticks_per_s"], extra=k))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench.procperf", description=__doc__.splitlines()[0])
     ap.add_argument("--n", action="append", default=[], metavar="N:PER",
@@ -134,7 +190,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--scale", metavar="N:PER", default=None, help="only one engine run at this size (e.g. 1000:50)")
     ap.add_argument("--out", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--cell-ratio", type=float, default=None,
+                    help="radio cells of this side / comm range (default 1: an agent hears its 3 x 3 cells)")
     a = ap.parse_args(argv)
+    with cell_side(a.cell_ratio):
+        return _main(a)
+
+
+def _main(a: argparse.Namespace) -> int:
     if a.scale:
         n, per = (int(x) for x in a.scale.split(":"))
         rows = [scale_row(n, per, a.steps or 30)]
