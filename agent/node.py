@@ -131,6 +131,8 @@ class Node:
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
         self.refused = ""
         """Why this node refused to run at the handshake ("" while it runs)."""
+        self._keys: dict[tuple[tuple[int, ...], str], str] = {}
+        """(cell, channel) -> the key this node publishes on there."""
 
     def _seed_q_table(self, table: np.ndarray) -> None:
         """Start the learning law from a trained table (its per-episode state starts afresh)."""
@@ -223,7 +225,12 @@ class Node:
         payload = proto.encode(msg)
         self._remember(channel, tick, rnd, payload)
         cell = proto.cell_of(pos, self.s.cell_side_m)
-        self.tr.put(proto.nbr_key(self.s.run, cell, self.s.id, channel), payload)
+        key = self._keys.get((cell, channel))
+        if key is None:  # built (and checked) once per cell and channel, not per message
+            if len(self._keys) >= ROUTE_CACHE_MAX:
+                self._keys.clear()
+            key = self._keys[(cell, channel)] = proto.nbr_key(self.s.run, cell, self.s.id, channel)
+        self.tr.put(key, payload)
         self.sent[channel] += 1
         return payload
 

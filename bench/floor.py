@@ -237,7 +237,7 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
 def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
               degree: float = DEGREE) -> dict:
     """Router + ceil(n / per) agent processes + the world here; the world's figures."""
-    from world.launch import STAGGER_S, _env, free_port
+    from world.launch import STAGGER_S, _env, free_port, reap
     from world.router import Router
 
     q, links = layout(n, seed, degree)
@@ -255,12 +255,7 @@ def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 12
                 time.sleep(STAGGER_S)
             row = _world(endpoint, run, q, links, steps, timeout_s, t_launch)
         finally:
-            for pr in procs:
-                try:
-                    pr.wait(timeout=10.0)
-                except subprocess.TimeoutExpired:
-                    pr.kill()
-                    pr.wait()
+            reap(procs)
     row["agents_per_process"] = per
     return row
 

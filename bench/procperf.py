@@ -111,6 +111,34 @@ def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()
             **{k: v for k, v in seen.items() if k != "startup_s"}}
 
 
+def session_inbound(n: int, per: int) -> dict[str, float]:
+    """State messages each Zenoh session (OS process) receives per tick at the start positions,
+    per agent, with the actors grouped by id (the old launcher) and spatially (world/launch.py):
+    a session receives every message of every cell one of its actors listens to, once."""
+    from agent import protocol as proto
+    from agent.config import node_settings
+    from world.launch import _groups
+    from world.physics import initial_state
+    from world.scenario import load_scenario
+    from world.to_agent import agent_config
+
+    sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n)])
+    q = initial_state(sc)[0]
+    s = node_settings(agent_config(sc), "bench", 0)
+    in_cell: dict = {}
+    for x in q.tolist():
+        c = proto.cell_of(x, s.cell_side_m)
+        in_cell[c] = in_cell.get(c, 0) + 1
+    out = {}
+    for name, groups in (("by_id", _groups(n, per)), ("spatial", _groups(n, per, q))):
+        total = 0
+        for g in groups:
+            cells = set().union(*(proto.cells_covering(q[i].tolist(), s.listen_radius_m, s.cell_side_m) for i in g))
+            total += sum(in_cell.get(c, 0) for c in cells)
+        out[f"session_inbound_per_agent_tick_{name}"] = round(total / n, 2)
+    return out
+
+
 def _median(rows: list[dict], key: str):
     vals = [r[key] for r in rows if r.get(key) is not None]
     return round(statistics.median(vals), 3) if vals else None
@@ -160,6 +188,12 @@ def rows(quick: bool, log) -> list:
     from bench.suite import Row
 
     out = []
+    for n, per in ([(120, 30)] if quick else [(120, 30), (500, 50), (1000, 50)]):
+        d = session_inbound(n, per)
+        out.append(Row(f"procperf/session_inbound/n={n}/per={per}", f"state messages into each process per agent per "
+                       f"tick, N = {n}, {per} actors/process, spatial groups", d["session_inbound_per_agent_tick_spatial"],
+                       "messages", reference=d["session_inbound_per_agent_tick_by_id"],
+                       reference_name="actors grouped by id", extra=d))
     n_up = 20 if quick else 120
     up = engine_row(n_up, 1, 10, "idle")
     log(f"  start-up, {n_up} one-per-process nodes: {up['startup_s']} s; peak RSS per agent process "
