@@ -20,14 +20,16 @@ class _Bar:
     engine's start-up) stays out of its rate and ETA and never shares its line.
     """
 
-    def __init__(self, total: int, desc: str, quiet: bool, unit: str = "step") -> None:
+    def __init__(self, total: int, desc: str, quiet: bool, unit: str = "step", from_zero: bool = False) -> None:
         self._bar = None
         self._quiet, self._desc, self._unit = quiet, desc, unit
-        self._last = 0
+        self._last = -1 if from_zero else 0
+        """``from_zero``: a report of 0 done already shows the bar (start-up: 0/30 agents up)."""
 
     def __call__(self, done: int, total: int) -> None:
         if self._quiet or done <= self._last:
             return
+        self._last = max(self._last, 0)
         if self._bar is None:
             from tqdm import tqdm
 
@@ -110,7 +112,7 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
         else:
             from world.launch import run_processes
 
-            up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent")
+            up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
             try:
                 res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
                                     observers=[dash], startup=up)

@@ -148,6 +148,12 @@ def test_progress_bar_appears_at_the_first_step_only(capsys):
     assert bar._bar is not None and bar._bar.n == 3
     bar(10, 10)
     bar.close()
+    up = _Bar(4, "agents up", quiet=False, unit="agent", from_zero=True)
+    up(0, 4)  # start-up shows from its first report, 0 of 4
+    assert up._bar is not None and up._bar.n == 0
+    up(3, 4)
+    assert up._bar.n == 3
+    up.close()
     quiet = _Bar(10, "x", quiet=True)
     quiet(5, 10)
     assert quiet._bar is None
