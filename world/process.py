@@ -194,7 +194,7 @@ class WorldServer:
                 self.cmd_missing += len(missing)
                 log.warning("tick %d: no cmd from %s by the deadline; they get u = 0", tick, missing)
                 return box
-            if elapsed >= s.recovery_after_s:
+            if elapsed >= s.recovery_after_s and tick >= 0:  # the run's handshake (tick -1) has no history key
                 for i in missing:
                     if i not in asked:
                         asked.add(i)
