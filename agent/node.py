@@ -40,7 +40,7 @@ from agent.core.delay import delays, source_ticks
 from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, States
 from agent.partition.runtime import PartitionConfig
 from agent.tick import Decision, Rows, Sensing, plan
-from agent.transport import Transport
+from agent.transport import Transport, Wake
 
 __all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch"]
 
@@ -125,12 +125,14 @@ class Node:
         """The ring is filled on the loop and read by the queryable on a Zenoh thread."""
         self._nbr_ids: list[int] = []
         """The ids this tick's view holds besides this node (the link set heard)."""
-        self._wake = asyncio.Event()
+        self._wake = Wake()
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
         self.refused = ""
         """Why this node refused to run at the handshake ("" while it runs)."""
+        self._keys: dict[tuple[tuple[int, ...], str], str] = {}
+        """(cell, channel) -> the key this node publishes on there."""
 
     def _seed_q_table(self, table: np.ndarray) -> None:
         """Start the learning law from a trained table (its per-episode state starts afresh)."""
@@ -235,7 +237,12 @@ class Node:
         payload = proto.encode(msg)
         self._remember(channel, tick, rnd, payload)
         cell = proto.cell_of(pos, self.s.cell_side_m)
-        self.tr.put(proto.nbr_key(self.s.run, cell, self.s.id, channel), payload)
+        key = self._keys.get((cell, channel))
+        if key is None:  # built (and checked) once per cell and channel, not per message
+            if len(self._keys) >= ROUTE_CACHE_MAX:
+                self._keys.clear()
+            key = self._keys[(cell, channel)] = proto.nbr_key(self.s.run, cell, self.s.id, channel)
+        self.tr.put(key, payload)
         self.sent[channel] += 1
         return payload
 
@@ -298,11 +305,7 @@ class Node:
                     wait = min(every, self.s.round_deadline_s - elapsed)
                 else:
                     wait = every - elapsed
-                self._wake.clear()
-                try:
-                    await asyncio.wait_for(self._wake.wait(), timeout=min(wait, 0.5))
-                except TimeoutError:
-                    pass
+                await self._wake.wait(min(wait, 0.5))
         finally:
             for _, t in asked.values():
                 t.cancel()

@@ -313,6 +313,11 @@ def _scan(value: Any, phys: bool = False) -> str | None:
                 return why
         return None
     if isinstance(value, (list, tuple)):
+        try:  # a list of numbers in two C loops (a dozen messages per agent per tick pass here)
+            if all(map(math.isfinite, value)) and max(map(abs, value), default=0) <= MAX_ABS_PHYS:
+                return None  # every element within every bound
+        except (TypeError, OverflowError):  # Structs, lists, strings, None inside; or a huge int
+            pass
         for v in value:
             if (why := _scan(v, phys)) is not None:
                 return why
@@ -346,6 +351,10 @@ def _dims_ok(value: Any, dim: int) -> bool:
     if isinstance(value, list) and value and isinstance(value[0], msgspec.Struct):
         return all(_dims_ok(v, dim) for v in value)
     return True
+
+
+_CHECKED_FIELDS: dict[type, tuple[str, ...]] = {}
+"""Struct type -> its fields that may hold a float (an int, str or bool field cannot be NaN)."""
 
 
 def _ids_in(msg: Msg) -> Iterable[int]:

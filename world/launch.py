@@ -64,8 +64,36 @@ def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3
             pr.wait()
 
 
-def _groups(n: int, per: int) -> list[list[int]]:
-    return [list(range(a, min(a + per, n))) for a in range(0, n, per)]
+def _groups(n: int, per: int, q=None) -> list[list[int]]:
+    """Agent ids per OS process, ``per`` at most. With start positions ``q`` (n, dim): spatial
+    groups (recursive bisection along the widest axis), so that the actors of a process listen to
+    the same cells and its session receives each cell's messages once for all of them. By id
+    (the old way) the actors of every process are scattered over the whole swarm: every process
+    then hears nearly every agent's state each tick, a cost that grows with N per agent."""
+    if q is None or per <= 1:
+        return [list(range(a, min(a + per, n))) for a in range(0, n, per)]
+    import numpy as np
+
+    def split(idx: np.ndarray) -> list[list[int]]:
+        if len(idx) <= per:
+            return [sorted(idx.tolist())]
+        cut = (-(-len(idx) // per) // 2) * per
+        axis = int(np.argmax(np.ptp(q[idx], axis=0)))
+        order = idx[np.argsort(q[idx, axis], kind="stable")]
+        return split(order[:cut]) + split(order[cut:])
+
+    return split(np.arange(n))
+
+
+def _ids_arg(ids: list[int]) -> str:
+    """``[0, 1, 2, 7, 9, 10]`` -> ``"0-2,7,9-10"`` (what ``swarm-agent --ids`` parses)."""
+    runs: list[list[int]] = []
+    for i in ids:
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
 
 
 def _env() -> dict[str, str]:
@@ -73,12 +101,12 @@ def _env() -> dict[str, str]:
     # Small Zenoh runtimes: many sessions share 2 cores (TECH-NOTES: ~10% faster lockstep).
     env.setdefault("ZENOH_RUNTIME", "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1))")
     env.setdefault("PYTHONUNBUFFERED", "1")
+    if env.pop("PYTHONDONTWRITEBYTECODE", None) and "PYTHONPYCACHEPREFIX" not in env:
+        # Without bytecode every agent process compiles every module again (~0.2 s of CPU each, 30 s
+        # for 120 processes on 2 cores): keep the bytecode, but out of the source tree.
+        env["PYTHONPYCACHEPREFIX"] = str(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+                                         / "swarmsense" / "pycache")
     return env
-
-
-def _ids_arg(ids: list[int]) -> str:
-    """``--ids`` of one process: a range when contiguous (the usual case), else a list."""
-    return f"{ids[0]}-{ids[-1]}" if ids == list(range(ids[0], ids[-1] + 1)) else ",".join(map(str, ids))
 
 
 def _lease_args(sc: Scenario) -> list[str]:
@@ -87,21 +115,24 @@ def _lease_args(sc: Scenario) -> list[str]:
 
 def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
-                  extra_agent_args: list[str] | None = None, observers: list | None = None) -> RunResult:
+                  extra_agent_args: list[str] | None = None, observers: list | None = None,
+                  startup: Callable[[int, int], None] | None = None) -> RunResult:
     """Run ``sc`` with one world and ``sc.swarm.n`` agent nodes over Zenoh on loopback."""
 
     async def one_run(world):
         return await world.run()
 
-    return launch(sc, one_run, progress, log, agents_per_process, extra_agent_args, observers)
+    return launch(sc, one_run, progress, log, agents_per_process, extra_agent_args, observers, startup)
 
 
 def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = None,
            log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
-           extra_agent_args: list[str] | None = None, observers: list | None = None):
+           extra_agent_args: list[str] | None = None, observers: list | None = None,
+           startup: Callable[[int, int], None] | None = None):
     """Start a router and the agent processes of ``sc`` on loopback, run ``await body(world)``
     with the world's ``WorldServer`` once every agent is up, stop and reap everything.
-    A RunResult returned by the body gets the start-up figures in ``extra``."""
+    ``startup(k, n)``: k of the n agents are up (start-up progress). A RunResult returned by the
+    body gets the start-up figures in ``extra`` (``startup_s``: launch to every agent up)."""
     per = agents_per_process or sc.process.agents_per_process
     say = log or (lambda _m: None)
     warm_link_edges()  # the world's compiled neighbour search, before the agents wait on it
@@ -116,7 +147,10 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
         logs.mkdir(parents=True, exist_ok=True)
         try:
-            groups = process_groups(sc, per) if sc.faults else _groups(sc.swarm.n, per)
+            from world.physics import initial_state
+
+            groups = (process_groups(sc, per) if sc.faults  # fault targets in processes of their own
+                      else _groups(sc.swarm.n, per, initial_state(sc)[0]))
             say(f"swarm: router on {endpoint}; starting {packing(groups)}, run {run!r}")
             t0 = time.perf_counter()
             for ids in groups:
@@ -134,10 +168,18 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
                         raise LaunchError(f"agent process for ids {_ids_arg(ids)} exited with status {code} "
                                           f"during start-up:\n{tail}")
 
+            up_at: list[float] = []
+
+            def on_up(k: int, total: int) -> None:
+                if k >= total and not up_at:
+                    up_at.append(time.perf_counter())
+                if startup is not None:
+                    startup(k, total)
+
             res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers,
-                                    hooks=FaultRunner(sc, procs, router)))
+                                    hooks=FaultRunner(sc, procs, router), startup=on_up))
             if isinstance(res, RunResult):
-                res.extra["startup_s"] = round(time.perf_counter() - t0 - res.wall_s, 2)
+                res.extra["startup_s"] = round((up_at[0] if up_at else time.perf_counter()) - t0, 2)
                 res.extra["agents_per_process"] = per
                 res.extra["processes"] = len(groups)
             return res
