@@ -163,12 +163,12 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
             else:
                 from world.launch import run_processes
 
-            up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
-            try:
-                res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                    observers=[dash, capture], startup=up)
-            finally:
-                up.close()
+                up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
+                try:
+                    res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                        observers=[dash, capture], startup=up)
+                finally:
+                    up.close()
         bar.close()
         dash.close(keep_viewer=True)
         if overrides is not None:  # metrics.json provenance: the --set overrides as typed
