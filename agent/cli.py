@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import signal
 import sys
 from dataclasses import replace
@@ -100,7 +101,22 @@ async def say_waiting(host, who: str, run: str, connect: list[str], say, every_s
         waited += 0.5
 
 
+def die_with_launcher() -> None:
+    """Started by the launcher (``SWARM_LAUNCHER_PID`` set): on Linux ask the kernel for SIGTERM
+    when the launcher dies, even by SIGKILL (PR_SET_PDEATHSIG), so an agent is never orphaned
+    waiting for a world that is gone; if the launcher is already gone, exit at once."""
+    launcher = os.environ.get("SWARM_LAUNCHER_PID")
+    if not launcher or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != int(launcher):
+        sys.exit(f"swarm-agent: the launcher (pid {launcher}) is gone; exiting")
+
+
 def main(argv: list[str] | None = None) -> int:
+    die_with_launcher()
     ap = argparse.ArgumentParser(prog="swarm-agent", description="one swarmsense sensor node")
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--id", type=int, help="this node's agent id")

@@ -98,6 +98,7 @@ def _ids_arg(ids: list[int]) -> str:
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
+    env["SWARM_LAUNCHER_PID"] = str(os.getpid())  # agents die with the launcher (agent/cli.py)
     # Small Zenoh runtimes: many sessions share 2 cores (TECH-NOTES: ~10% faster lockstep).
     env.setdefault("ZENOH_RUNTIME", "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1))")
     env.setdefault("PYTHONUNBUFFERED", "1")

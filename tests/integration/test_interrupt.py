@@ -104,3 +104,39 @@ def test_a_run_whose_agents_all_die_fails_with_partial_results_and_the_deaths(tm
     assert [d["id"] for d in doc["deaths"]] == [0, 1, 2, 3]
     assert all("SIGKILL" in d["cause"] for d in doc["deaths"])
     assert doc["faults"]["survivors"] == 0
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_agents_die_with_a_launcher_killed_by_sigkill(tmp_path):
+    """kill -9 of `swarm run` (nothing of it can clean up) still leaves no agent process behind."""
+    import os
+
+    sw = _Swarm("ch2_sine", "--engine", "processes", "--set", "sim.steps=100000000", "--set", "swarm.n=4",
+                "--set", "swarm.box_max_m=[16.0, 16.0]", "--agents-per-process", "2", "--out",
+                str(tmp_path / "run"), "--no-plots")
+    sw.wait_for_step(20)
+    agents = [p for p in _children(sw.pr.pid) if b"agent.cli" in open(f"/proc/{p}/cmdline", "rb").read()]
+    assert len(agents) == 2, sw.text[-2000:]
+    sw.pr.kill()
+    sw.finish(30)
+    deadline = time.monotonic() + 60
+    alive = agents
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in agents if os.path.exists(f"/proc/{p}") and
+                 open(f"/proc/{p}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"]
+    assert not alive, f"agent processes {alive} outlived their launcher"
