@@ -215,19 +215,21 @@ class RecentRing:
 
 
 class Wake:
-    """``asyncio.Event`` + ``wait_for(event.wait(), timeout)`` for one waiter, without the task
-    that ``wait_for`` wraps around every wait: a future and one timer handle. ``set`` with no one
-    waiting does nothing (the waiter checks its condition before it waits)."""
+    """``asyncio.Event`` + ``wait_for(event.wait(), timeout)`` without the task that ``wait_for``
+    wraps around every wait: a future and one timer handle per waiter. ``set`` wakes every waiter
+    and keeps no state (a waiter checks its condition before it waits). Unlike ``wait_for`` on
+    Python 3.11, a cancellation that comes as the wake-up does is never swallowed (the first
+    Ctrl-C of a lockstep run once went unheard that way)."""
 
-    __slots__ = ("_fut",)
+    __slots__ = ("_futs",)
 
     def __init__(self) -> None:
-        self._fut: asyncio.Future | None = None
+        self._futs: list[asyncio.Future] = []
 
     def set(self) -> None:
-        fut = self._fut
-        if fut is not None and not fut.done():
-            fut.set_result(True)
+        for fut in self._futs:
+            if not fut.done():
+                fut.set_result(True)
 
     def clear(self) -> None:
         """Kept for the Event idiom (clear, then wait): a Wake holds no state between waits."""
@@ -235,13 +237,14 @@ class Wake:
     async def wait(self, timeout_s: float) -> bool:
         """Until ``set`` (True) or ``timeout_s`` (False)."""
         loop = asyncio.get_running_loop()
-        fut = self._fut = loop.create_future()
+        fut = loop.create_future()
+        self._futs.append(fut)
         timer = loop.call_later(timeout_s, _settle, fut)
         try:
             return await fut
         finally:
             timer.cancel()
-            self._fut = None
+            self._futs.remove(fut)
 
 
 def _settle(fut: asyncio.Future) -> None:

@@ -19,7 +19,7 @@ from typing import Any, Awaitable, Callable
 import numpy as np
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
+from agent.transport import Transport, Wake, make_config
 from world.batch import RunResult, make_recorder, record, target_paths
 from world.observe import Sensors, target_truth
 from world.physics import initial_state, integrate, obstacle_arrays
@@ -73,7 +73,7 @@ class WorldServer:
         """Episode -> agent id -> that agent's law report of the episode (``Stats.law``)."""
         self._cmds: dict[int, dict[int, proto.Cmd]] = {}
         self._latest_cmd: dict[int, proto.Cmd] = {}
-        self._wake = asyncio.Event()
+        self._wake = Wake()
         self._known = range(self.n)
         self._law: dict[int, dict[str, float]] = {}
         """Observers only: each agent's newest law report (``Belief.extra``)."""
@@ -161,11 +161,7 @@ class WorldServer:
             left = deadline - self.clock()
             if left <= 0:
                 return False
-            self._wake.clear()
-            try:
-                await asyncio.wait_for(self._wake.wait(), timeout=min(left, 0.5))
-            except TimeoutError:
-                pass
+            await self._wake.wait(min(left, 0.5))
         return True
 
     async def wait_for_agents(self, timeout_s: float, check: Callable[[], None] | None = None,

@@ -36,7 +36,7 @@ import msgspec
 import numpy as np
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
+from agent.transport import Transport, Wake, make_config
 from bridges.frames import Frame
 from bridges.target import TargetPublisher
 from world.batch import RunResult, make_recorder, record, target_paths
@@ -133,7 +133,7 @@ class VehicleWorld:
         self.fleet = Fleet(self.starts_ned, gcs_port=self.opts.gcs_port, listen_port=self.opts.listen_port,
                            autopilot=self.opts.autopilot, limits=lim)
         self.status: dict[int, proto.BridgeStatus] = {}
-        self._wake = asyncio.Event()
+        self._wake = Wake()
 
     def _on_status(self, key: str, payload: bytes) -> None:
         st = proto.decode_bridge_status(payload, None, known_ids=range(self.sc.swarm.n), key_id=proto.bridge_key_id(key))
@@ -156,11 +156,7 @@ class VehicleWorld:
                 check()
             if time.monotonic() > end:
                 return False
-            self._wake.clear()
-            try:
-                await asyncio.wait_for(self._wake.wait(), 0.5)
-            except TimeoutError:
-                pass
+            await self._wake.wait(0.5)
         return True
 
     async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:

@@ -38,8 +38,14 @@ class _Swarm(ChildProc):
             time.sleep(0.2)
 
     def stop(self, sig: signal.Signals, timeout_s: float = 60.0) -> tuple[int, str]:
+        import subprocess
+
         self.pr.send_signal(sig)
-        return self.finish(timeout_s), self.text
+        try:
+            return self.finish(timeout_s), self.text
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"swarm run still running {timeout_s:.0f} s after {sig.name}; its stderr:\n"
+                                 f"{self.text[-3000:]}") from None
 
 
 def _check_partial(out, rc: int, err: str, want_rc: int, reason: str, min_steps: int, record_every: int) -> dict:
