@@ -104,8 +104,9 @@ class Verdict:
     parts: dict[str, bool] = field(default_factory=dict)
     """Each part of the claim (and each baseline beaten) -> whether it holds: some but not all
     holding makes the verdict 'partly'. The names go into the verdict's one-line reason."""
-    numbers: dict[str, float] = field(default_factory=dict)
-    """The headline numbers, averaged (with their spread) over the seeds in the report."""
+    numbers: dict[str, float | list[float]] = field(default_factory=dict)
+    """The headline numbers, averaged (with their spread) over the seeds in the report (a list:
+    one value per seed, for a check that covers every seed itself)."""
 
 
 @dataclass(frozen=True)
@@ -802,14 +803,14 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
     if "independent_maf" in got:
         verdict_parts["Q sharing beats the MAF-only ablation (independent_maf) by > 0.05"] = bool(d > 0.05)
     return Verdict("; ".join(parts), bool(holds), figs, note, parts=verdict_parts,
-                   numbers={f"agreement {m}": float(np.mean(v)) for m, v in agree.items()})
+                   numbers={f"agreement {m}": [float(a) for a in v] for m, v in agree.items()})
 
 
 def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
     got = _learning(runs)
     if "cooperative_sum" not in got or "independent" not in got:
         return None
-    parts, to_zero = [], {}
+    parts, to_zero, numbers = [], {}, {}
     for m, per_seed in got.items():
         first = np.mean([s["dq_mean"][0] for s in per_seed.values()])
         last = np.mean([s["dq_mean"][-1] for s in per_seed.values()])
@@ -817,6 +818,8 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
         qmax = max(max(s["q_abs_max"]) for s in per_seed.values())
         div = sum(bool(s["q_diverged"]) for s in per_seed.values())
         to_zero[m] = last < 0.1 * first
+        numbers[f"|dQ| last / first {m}"] = [s["dq_mean"][-1] / s["dq_mean"][0] for s in per_seed.values()
+                                              if s["dq_mean"][0]]
         parts.append(f"{m}: mean |dQ| first -> last episode {first:.3g} -> {last:.3g}, max R {reward:.0f}, "
                      f"max |Q| {qmax:.3g}" + (f", diverged in {div} of {len(per_seed)} seeds" if div else ""))
     holds = to_zero["cooperative_sum"] and not to_zero["independent"]
@@ -827,7 +830,8 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
                    "With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
                    "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
                    "and uses an all-to-all sum). The dissertation's R = 62 is what a complete 15-agent hexagonal "
-                   "lattice gives (interior agents 6 neighbours, border agents fewer).", parts=verdict_parts)
+                   "lattice gives (interior agents 6 neighbours, border agents fewer).", parts=verdict_parts,
+                   numbers=numbers)
 
 
 register(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following agrees on one safe place by episode "

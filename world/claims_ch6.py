@@ -92,7 +92,9 @@ def _c61(runs: list[Run], figdir: Path) -> Verdict | None:
     return Verdict("; ".join(parts), holds, [], parts=_parts(
                        {"WD2 in ~5 iterations": wd2_fast, "WD1 in ~300": wd1_300, "WD1/WD2 reach (6.7)": to_67,
                         "fewest neighbours slowest": slowest, "Metropolis to the plain average": metro,
-                        "ours: the ratio filter reaches (6.7)": ratio}), note=
+                        "ours: the ratio filter reaches (6.7)": ratio}),
+                   numbers={f"{n} iterations to 1e-3": it(n, "iterations_to_1e-3") for n in ("wd1", "wd2", "metropolis")},
+                   note=
                    "W is row-stochastic: CF1 converges to pi^T m, which is (6.7) only if pi ~ diag(W); the ratio "
                    "filter (sensing.filter = 'ratio') is the corrected filter")
 
@@ -143,7 +145,10 @@ def _c62(runs: list[Run], figdir: Path) -> Verdict | None:
         f"cells unobserved {_spread([v['cells_unobserved'] for v in s.values()])} of 625",
     ]
     return Verdict("; ".join(parts), all(close) and all(better) and all(border), [], parts=_parts(
-        {"close to centralized": close, "better than the normal average": better, "border effect": border}))
+        {"close to centralized": close, "better than the normal average": better, "border effect": border}),
+        numbers={"map RMSE wd2": [v["map_rmse"] for v in s.values()],
+                 "centralized": [v["map_rmse_centralized"] for v in s.values()],
+                 "normal average": [v["map_rmse_normal_average"] for v in s.values()]})
 
 
 register(Claim("C6.2", "Mapping a 625-cell field with Algorithm 6 (weighted temporal average) behind a boustrophedon "
@@ -172,7 +177,10 @@ def _c63(runs: list[Run], figdir: Path) -> Verdict | None:
         f"{_spread([v['map_rmse_centralized'] for v in s.values()])})",
     ]
     return Verdict("; ".join(parts), all(conn) and all(follow) and all(built), [], parts=_parts(
-                       {"connected": conn, "follows the leader": follow, "map built": built}), note=
+                       {"connected": conn, "follows the leader": follow, "map built": built}),
+                   numbers={"late CoM error [m]": [v.get("com_error_mean_late") for v in s.values()],
+                            "cells unobserved": [v["cells_unobserved"] for v in s.values()],
+                            "map RMSE": [v["map_rmse"] for v in s.values()]}, note=
                    "with Algorithm 3's rendezvous first (option 2): from a random 2 m box the network is not "
                    "connected at the start and the uninformed agents drift off")
 
@@ -222,6 +230,9 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
     return Verdict("; ".join(parts), holds, [], parts=_parts(
                        {"Distance Controller raises the minimum": raise_d, "attraction raises the minimum": raise_a,
                         "(6.48) most uniform": uniform, "(6.48) fewer wasted": fewer, "confidence vs error": corr}),
+                   numbers={**{f"min confidence {law.removeprefix('active_').replace('mapping_multi_com', 'normal')}":
+                               [v["confidence_min"] for v in s[law]] for law in ACTIVE},
+                            "CV (6.46)": [v["confidence_cv"] for v in att], "CV (6.48)": [v["confidence_cv"] for v in ar]},
                    note=
                    "bounds W_d^L / W_d^H are the printed 0.5e5 / 1.9e5 divided by 100 (our confidence unit: "
                    "sum over measurement steps of the observers' average 1/V, one step every 0.05 s); with them no "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -368,6 +369,18 @@ def _dashboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_to_stderr() -> None:
+    """The world's warnings (an agent lost, a fault fired) as one ``swarm:`` line each on stderr;
+    other libraries' log records keep Python's default handling."""
+    sw = logging.getLogger("swarm")
+    if not sw.handlers and not logging.getLogger().handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("swarm: %(message)s"))
+        sw.addHandler(h)
+        sw.setLevel(logging.WARNING)
+        sw.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="swarm", description="swarmsense: distributed mobile sensor networks over Zenoh")
     sub = ap.add_subparsers(dest="verb", required=True)
@@ -475,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="instead: fuzz every decoder and channel (bench/fuzz.py), crashes and rejections per channel")
     bench.add_argument("--payloads", type=int, default=100_000, metavar="N", help="--fuzz: payloads per channel")
     args = ap.parse_args(argv)
+    _log_to_stderr()
 
     try:
         if args.verb == "scenarios":

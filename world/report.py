@@ -266,8 +266,9 @@ class Outcome:
         vals: dict[str, list[float]] = {}
         for _, v in self.per_seed:
             for key, x in v.numbers.items():
-                if x is not None and math.isfinite(x):
-                    vals.setdefault(key, []).append(float(x))
+                for y in (x if isinstance(x, (list, tuple)) else [x]):  # a list: one value per seed
+                    if y is not None and math.isfinite(y):
+                        vals.setdefault(key, []).append(float(y))
         return {k: (float(np.mean(xs)), min(xs), max(xs), len(xs)) for k, xs in vals.items()}
 
     def ours(self) -> str:

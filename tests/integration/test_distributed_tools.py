@@ -107,3 +107,23 @@ def test_agents_of_another_swarm_size_are_refused(router):
     assert "an agent with id 4 joined run 'mismatch', but this world's swarm has n = 4" in world.text
     assert "swarm-agent: error: agent 0: agent config hash" in agents.text
     assert "Traceback" not in world.text + agents.text
+
+
+def test_a_router_that_refuses_the_session_is_an_error_at_once_not_after_the_timeout(tmp_path):
+    # Plain TCP to a TLS router: the port answers, the session is refused; no waiting helps.
+    from world.certs import make_certs
+    from world.router import Router
+
+    make_certs(tmp_path, 1)
+    port = free_port()
+    with Router([f"tls/localhost:{port}"], tls_dir=str(tmp_path)):
+        ep = f"tcp/127.0.0.1:{port}"
+        t0 = time.monotonic()
+        p = _agent("--id", "0", "--scenario", "ch2_sine", "--connect", ep, "--connect-timeout", "120")
+        rc = p.finish()
+        took = time.monotonic() - t0
+    assert rc == 1 and "Traceback" not in p.text, p.text
+    errors = [ln for ln in p.text.splitlines() if ": error:" in ln]
+    assert len(errors) == 1 and f"a router listens on {ep} but refused this session" in errors[0], p.text
+    assert "tls/ vs tcp/" in errors[0]  # says what to check
+    assert took < 60  # three quick refusals, not the 120 s connect timeout
