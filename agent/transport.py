@@ -24,6 +24,7 @@ import collections
 import json
 import logging
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Literal
 
@@ -245,6 +246,21 @@ class Wake:
         finally:
             timer.cancel()
             self._futs.remove(fut)
+
+    async def until(self, cond: Callable[[], bool], timeout_s: float, *, clock: Callable[[], float] = time.monotonic,
+                    check: Callable[[], None] | None = None, poll_s: float = 0.5) -> bool:
+        """Wait until ``cond()`` (True) or ``timeout_s`` on ``clock`` (False), re-checking at each
+        ``set`` and at least every ``poll_s``; ``check()`` runs before each wait and may raise
+        (e.g. a child process died)."""
+        deadline = clock() + timeout_s
+        while not cond():
+            if check is not None:
+                check()
+            left = deadline - clock()
+            if left <= 0:
+                return False
+            await self.wait(min(left, poll_s))
+        return True
 
 
 def _settle(fut: asyncio.Future) -> None:

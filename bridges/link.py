@@ -26,6 +26,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from agent.transport import Wake  # noqa: E402
+
 __all__ = ["VehicleLink", "VehicleError", "ConnectionStringError", "open_connection", "PX4", "ARDUPILOT",
            "MASK_ACCEL", "MASK_VELOCITY", "MASK_POSITION"]
 
@@ -95,7 +97,7 @@ class VehicleLink:
         self.heard_sysids: set[int] = set()
         self.heartbeat_at = -math.inf
         self._acks: dict[int, asyncio.Future] = {}
-        self._wake = asyncio.Event()
+        self._wake = Wake()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -173,18 +175,7 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ waiting
     async def wait_for(self, pred: Callable[[], bool], timeout_s: float) -> bool:
-        end = time.perf_counter() + timeout_s
-        while not pred():
-            left = end - time.perf_counter()
-            if left <= 0:
-                return False
-            self._wake.clear()
-            try:
-                async with asyncio.timeout(min(left, 0.25)):
-                    await self._wake.wait()
-            except TimeoutError:
-                pass
-        return True
+        return await self._wake.until(pred, timeout_s, clock=time.perf_counter, poll_s=0.25)
 
     async def wait_heartbeat(self, timeout_s: float) -> None:
         end = time.perf_counter() + timeout_s

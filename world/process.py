@@ -156,13 +156,7 @@ class WorldServer:
         self.tr.subscribe(proto.stats_sub(self.run_id), self._on_stats)
 
     async def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = self.clock() + timeout_s
-        while not cond():
-            left = deadline - self.clock()
-            if left <= 0:
-                return False
-            await self._wake.wait(min(left, 0.5))
-        return True
+        return await self._wake.until(cond, timeout_s, clock=self.clock)
 
     async def wait_for_agents(self, timeout_s: float, check: Callable[[], None] | None = None,
                               up: Progress | None = None) -> None:

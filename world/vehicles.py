@@ -150,14 +150,7 @@ class VehicleWorld:
         return q[:, :d], p[:, :d]
 
     async def _wait(self, pred: Callable[[], bool], timeout_s: float, check: Callable[[], None] | None) -> bool:
-        end = time.monotonic() + timeout_s
-        while not pred():
-            if check is not None:
-                check()
-            if time.monotonic() > end:
-                return False
-            await self._wake.wait(0.5)
-        return True
+        return await self._wake.until(pred, timeout_s, check=check)
 
     async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:
         sc, n = self.sc, self.sc.swarm.n
