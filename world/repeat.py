@@ -57,7 +57,8 @@ def run_one(task: dict) -> dict[str, Any]:
 
     sc = msgspec.msgpack.decode(task["spec"], type=Scenario)
     with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp:
-        doc = _run(sc, task["engine"], Path(tmp), quiet=True, plots=False, args=None)
+        doc = _run(sc, task["engine"], Path(tmp), quiet=True, plots=False, args=None,
+                   overrides=task.get("overrides"))
         files = {str(f.relative_to(tmp)): f.read_bytes() for f in sorted(Path(tmp).rglob("*")) if f.is_file()}
     return {"doc": doc, "files": files}
 
@@ -77,8 +78,8 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
     if engine != "batch":
         where = Where(serial=True)
     values = [start + i for i in range(count)]
-    tasks = [{"spec": msgspec.msgpack.encode(load(base_overrides + [f"{key}={v}"])), "engine": engine}
-             for v in values]
+    tasks = [{"spec": msgspec.msgpack.encode(load(base_overrides + [f"{key}={v}"])), "engine": engine,
+              "overrides": [*base_overrides, f"{key}={v}"]} for v in values]
     dirs = [out / f"run-{i:03d}" for i in range(count)]
     outs = run_tasks(run_one, tasks, [f"{key}={v}" for v in values], where, f"repeat {key}", quiet=quiet)
     docs, kept_dirs, kept_values, failed = [], [], [], []
@@ -96,6 +97,7 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
         raise RuntimeError(f"all {count} runs failed; the first: {key}={failed[0]['value']}: {failed[0]['error']}")
     doc = aggregate(docs, key, kept_values, kept_dirs)
     doc["failed"] = failed
+    doc["overrides"] = list(base_overrides)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc

@@ -92,10 +92,12 @@ def test_repeat_on_a_cluster_writes_the_serial_runs_bytes(tmp_path, scheduler, c
         ma, mb = json.loads((a / "metrics.json").read_text()), json.loads((b / "metrics.json").read_text())
         assert ma.pop("wall_s") > 0 and mb.pop("wall_s") > 0
         assert json.dumps(ma) == json.dumps(mb) and ma["seed"] == 1 + i
+        assert ma["provenance"]["overrides"] == [*TINY, "radio.loss=0.2", f"seed={1 + i}"]  # each run as made
         assert (a / "recording.rrd").stat().st_size > 1000
     agg = [json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("dask", "serial")]
     assert [a.pop("runs") for a in agg] == [[str(tmp_path / d / f"run-00{i}") for i in range(3)] for d in ("dask", "serial")]
     assert json.dumps(agg[0]) == json.dumps(agg[1]) and agg[0]["failed"] == [] and agg[0]["repeat"] == 3
+    assert agg[0]["overrides"] == [*TINY, "radio.loss=0.2"]
 
 
 def _where_am_i(_: int) -> tuple[str, str]:
