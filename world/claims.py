@@ -810,20 +810,24 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
     got = _learning(runs)
     if "cooperative_sum" not in got or "independent" not in got:
         return None
-    parts, to_zero, numbers = [], {}, {}
+    parts, numbers = [], {}
     for m, per_seed in got.items():
         first = np.mean([s["dq_mean"][0] for s in per_seed.values()])
         last = np.mean([s["dq_mean"][-1] for s in per_seed.values()])
         reward = max(max(s["reward_final"]) for s in per_seed.values())
         qmax = max(max(s["q_abs_max"]) for s in per_seed.values())
         div = sum(bool(s["q_diverged"]) for s in per_seed.values())
-        to_zero[m] = last < 0.1 * first
         numbers[f"|dQ| last / first {m}"] = [s["dq_mean"][-1] / s["dq_mean"][0] for s in per_seed.values()
                                               if s["dq_mean"][0]]
         parts.append(f"{m}: mean |dQ| first -> last episode {first:.3g} -> {last:.3g}, max R {reward:.0f}, "
                      f"max |Q| {qmax:.3g}" + (f", diverged in {div} of {len(per_seed)} seeds" if div else ""))
-    holds = to_zero["cooperative_sum"] and not to_zero["independent"]
-    verdict_parts = {"cooperative Delta Q to zero (< 0.1 x the first episode's), independent not": bool(holds)}
+    # Per seed: does each method's mean |dQ| fall below 0.1 x its first episode's?
+    falls = {m: [s["dq_mean"][-1] < 0.1 * s["dq_mean"][0] for s in per_seed.values()] for m, per_seed in got.items()}
+    # The claim is the contrast: one part, per seed (a plateau of every method is no contrast).
+    contrast = [c and not i for c, i in zip(falls["cooperative_sum"], falls["independent"])]
+    holds = all(contrast)
+    verdict_parts = {"cooperative_sum Delta Q to zero (< 0.1 x the first episode's), independent's not":
+                     (sum(contrast), len(contrast))}
     figs = [_plot_learning(got, "dq_mean", figdir / "c5_2_dq.png", "C5.2: mean |Delta Q| per update, per episode"),
             _plot_learning(got, "reward_final", figdir / "c5_2_reward.png", "C5.2: global reward R at the end")]
     return Verdict("; ".join(parts), bool(holds), figs,

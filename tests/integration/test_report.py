@@ -63,6 +63,7 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     for cid, m in rows.items():
         assert re.search(ROW.format(id=re.escape(cid)), again, re.M)["status"] == m["status"], cid
     assert readme.read_text().count("\n| C") == len(CLAIMS)
+    assert "by `swarm report` from the quick report (`--reproduce --quick`" in readme.read_text()  # says which
 
 
 def test_report_from_existing_folders_rebuilds_without_running(tmp_path):
