@@ -183,6 +183,7 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
         "messages_by_kind": {k: sum(a.sent_by_kind.get(k, 0) for a in agents)
                              for k in sorted({k for a in agents for k in a.sent_by_kind})},
         "seed": next((a.id for a in agents if a.is_seed), None),
+        "seeds": sorted(a.id for a in agents if a.is_seed),
         "selected": sorted(p.id for p in parts if p.joined_events),
     }
 

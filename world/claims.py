@@ -499,18 +499,42 @@ def _dtt_total(doc: dict, key: str) -> float | None:
     return float(sum(vals)) if vals and all(v is not None for v in vals) else None
 
 
+_C33_ITER840 = ("targets.1.appear_s=1.68",)
+"""Target 2 at "iteration 840" (1.68 s at dt = 0.002), the dissertation's other statement of the time."""
+
+
+def _split_line(run: Run, when: str) -> tuple[bool, str]:
+    """Whether SGGP selected exactly n/2, and one line: how many, and why not (components)."""
+    part, gs = run.doc.get("partition", {}), run.doc.get("groups", [])
+    seeds = part.get("seeds") or ([part["seed"]] if part.get("seed") is not None else [])
+    n = len(part.get("selected", []))
+    exact = [g["size"] for g in gs] == [60, 60]
+    line = f"target 2 at {when}: SGGP selected {n}"
+    if len(seeds) > 1:
+        line += (f" (the protocol graph had {len(seeds)} components when target 2 appeared: each elects its own "
+                 f"seed, and a component smaller than Theta_S joins whole)")
+    return exact, line
+
+
 def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
     sg, rs = find(runs, "ch3_sggp", "no_com"), find(runs, "ch3_sggp", "no_com", "rs")
     if sg is None or rs is None:
         return None
     gs = sg.doc.get("groups", [])
     part = sg.doc.get("partition", {})
-    exact = [g["size"] for g in gs] == [60, 60]
+    exact, split = _split_line(sg, "1.26 s")
+    late = find(runs, "ch3_sggp", "no_com", "iter840")
     formed = all(g["formation_time_s"] == 0.0 for g in gs)
     t_sggp = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or 0.0) for g in gs)
     t_rs = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or math.inf) for g in rs.doc.get("groups", []))
     parts = {"exactly n/2 by message passing": exact, "t_F = 0 for both groups": formed,
              "SGGP faster than RS (sum of max(t_T, t_F))": t_sggp < t_rs}
+    if late is not None:
+        exact_late, split_late = _split_line(late, "iteration 840 (1.68 s)")
+        split += "; " + split_late
+        parts["ours: exactly n/2 with target 2 at iteration 840"] = exact_late
+        parts["ours: t_F = 0 for both groups at iteration 840"] = all(g["formation_time_s"] == 0.0
+                                                                       for g in late.doc.get("groups", []))
     totals = []
     for key, what in _DTT_READINGS:
         a, b = _dtt_total(sg.doc, key), _dtt_total(rs.doc, key)
@@ -525,9 +549,12 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
                          "C3.3: group 2's CoM error to target 2", "error [m]", shade=None)]
     numbers = {f"G{g['id'] + 1} t_T [s]": g["tracking_time_s"] if g["tracking_time_s"] is not None else math.nan
                for g in gs}
+    numbers["SGGP selected"] = len(part.get("selected", []))
+    if late is not None:
+        numbers["SGGP selected, iteration 840"] = len(late.doc.get("partition", {}).get("selected", []))
     for key, what in _DTT_READINGS:  # Table 3.1's G1: 1185.6
         numbers[f"G1 D_tt as {what}"] = gs[0].get(key) if gs and gs[0].get(key) is not None else math.nan
-    return Verdict(f"SGGP ({part.get('rounds')} rounds, {part.get('messages')} messages): {_group_line(sg.doc)}; "
+    return Verdict(f"{split}; SGGP ({part.get('rounds')} rounds, {part.get('messages')} messages): {_group_line(sg.doc)}; "
                    f"RS: {_group_line(rs.doc)}; sum of max(t_T, t_F): SGGP {t_sggp:.2f} s vs RS "
                    f"{'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}; {rs_dtt}",
                    all(v for k, v in parts.items() if not k.startswith("ours:")), figs,
@@ -536,7 +563,10 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
                    "alpha cohesion, so Table 3.1's finite RS times do not reproduce. D_tt four ways: the members' summed "
                    "path (what Table 3.1's 1185.6 cannot be: 60 agents x ~36 m/s x 1.2 s > 2,600 m), per agent, the "
                    "CoM's own path, and the members' summed distance to the target at the split (Table 3.1's wording: "
-                   "'the total travel distance between all sensors in the each group and its target')",
+                   "'the total travel distance between all sensors in the each group and its target'). The text puts "
+                   "target 2's appearance at t = 1.26 s and at iteration 840 (1.68 s at dt = 0.002): ch3_sggp.toml "
+                   "uses the time; SGGP assumes a connected network, and at 1.26 s the swarm (random start at t = 0) "
+                   "may still have stragglers, each its own component; the run at iteration 840 is beside it",
                    parts=parts, numbers=numbers)
 
 
@@ -594,7 +624,8 @@ register(Claim("C3.2", "Adaptive flocking shrinks through a gap narrower than th
 register(Claim("C3.3", "SGGP splits off exactly n/2 agents by message passing; both groups keep their lattice "
                "(t_F = 0), versus random selection that needs time to re-form (Table 3.1).",
                (RunSpec("ch3_sggp", "no_com", quick_overrides=_Q),
-                RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs")), _c33,
+                RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs"),
+                RunSpec("ch3_sggp", "no_com", _C33_ITER840, _Q, tag="iter840")), _c33,
                theirs="Table 3.1, G1 / G2: SGGP D_tt 1185.6 / 13126, t_T 1.20 / 9.01 s, t_F 0 / 0; RS (mean of 50) "
                       "D_tt 1184.7 / 14194, t_T 1.00 / 11.77 s, t_F 8.35 / 11.13 s; sum of max(t_T, t_F) 10.2 vs 20.1 s"))
 register(Claim("C3.4", "SGGP merge: when target 2 disappears its group rejoins group 1 and the whole network tracks "

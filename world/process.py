@@ -398,6 +398,7 @@ class WorldServer:
             "rounds": max(p.get("rounds", 0) for p in parts.values()),
             "messages": sum(p.get("messages", 0) for p in parts.values()),
             "seed": next((j for j, p in sorted(parts.items()) if p.get("seed")), None),
+            "seeds": sorted(j for j, p in parts.items() if p.get("seed")),
             "selected": sorted(j for j, p in parts.items() if p.get("joined")),
         }}
 

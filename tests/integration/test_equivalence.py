@@ -129,6 +129,7 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
     assert p["selected"] == b["selected"]
     if method == "sggp":
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
+        assert p["seeds"] == b["seeds"] == [b["seed"]]  # one seed: the protocol graph was connected
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
 
