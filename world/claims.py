@@ -249,13 +249,6 @@ _MATCHED = ("control.c1_mt=6.0", f"control.c2_mt={4.0 * math.sqrt(3.0)!r}")
 _MATCHED_TAG = "matched"
 
 
-def _beats(err: float | None, gap: float | None, err_b: float | None, gap_b: float | None) -> bool:
-    """A law beats a baseline: a smaller obstacle-window CoM error and at least as many agents past the gap."""
-    if err is None or err_b is None:
-        return False
-    return err < err_b and (gap is None or gap_b is None or gap >= gap_b)
-
-
 def _catch_up(run: Run) -> tuple[int | None, float]:
     """(first recorded iteration from which the tracking error stays below 10 m, max error afterwards)."""
     err, steps = run.series["com_error"], run.series["step"]
@@ -343,8 +336,11 @@ def _c22(runs: list[Run], figdir: Path) -> Verdict | None:
                   "Multi-CoM (2.43)": got["multi_com"]}
         if matched is not None:
             em, gm = matched.summary.get("com_error_obstacle_mean"), matched.summary.get("past_gap_after_target")
-            part("Single beats gain-matched No-CoM", _beats(err["single_com"], gap["single_com"], em, gm))
-            part("Multi beats gain-matched No-CoM", _beats(err["multi_com"], gap["multi_com"], em, gm))
+            # The two halves of "beats" apart, so the reason says which one fails (and on which target).
+            for law, who in (("single_com", "Single"), ("multi_com", "Multi")):
+                part(f"{who}: smaller error than gain-matched No-CoM", em is not None and err[law] < em)
+                part(f"{who}: as many past the gap as gain-matched No-CoM ({short})",
+                     gm is None or gap[law] >= gm)
             line += (f"; gain-matched No-CoM (c1_mt = 6, c2_mt = 4 sqrt 3): error {em:.1f} m, {gm} past the gap"
                      if em is not None and gm is not None else "; gain-matched No-CoM: window not reached")
             numbers[f"{short} matched No-CoM"] = em if em is not None else math.nan

@@ -35,7 +35,7 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
         assert rows[cid]["status"] == status, (cid, rows[cid]["reason"])
     # per-seed claims say over which seeds; the baselines are named in the reasons
     assert "holds in" in rows["C3.1"]["reason"] and "(3)" in rows["C3.1"]["reason"]
-    assert "Multi beats gain-matched No-CoM 0 of 1" in rows["C2.2"]["reason"]
+    assert "Multi: smaller error than gain-matched No-CoM 0 of 1" in rows["C2.2"]["reason"]
     assert "gain-matched" in rows["C4.1"]["reason"] or "gain-matched" in report.split("## C4.1")[1]
     assert "independent_maf" in rows["C5.1"]["reason"]
     # the claim as the brief states it is quoted, with the command that re-makes each run
