@@ -253,7 +253,8 @@ def _report(args: argparse.Namespace) -> int:
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
         dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds)
-    path = build_report(dirs, out or Path("report"), quick=args.quick, wall_s=time.perf_counter() - t0,
+    path = build_report(dirs, out or Path("report"), quick=args.quick,
+                        wall_s=time.perf_counter() - t0 if args.reproduce else None,
                         readme=args.readme_table)
     print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0

@@ -399,9 +399,11 @@ def _header(runs: list[Run], quick: bool, wall_s: float | None, n_seeds: int) ->
                      f"says nothing about the others.")
     elif n_seeds and n_seeds < FULL_SEEDS:
         lines.append(f"**Fewer seeds than the full report**: {n_seeds} per run (the full report runs {FULL_SEEDS}).")
+    took = sum(float(r.doc.get("wall_s") or 0.0) for r in runs)
     lines.append(f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} on {platform.node() or 'host'} "
                  f"(Python {platform.python_version()}) from {len(runs)} run folder(s)"
-                 + (f" in {wall_s:.0f} s." if wall_s is not None else "."))
+                 + (f", made and judged in {wall_s:.0f} s" if wall_s is not None else "")
+                 + f"; the runs' own wall times sum to {took:.0f} s.")
     lines.append("Verdicts: **holds** (every part, every seed), **partly** (some parts or some seeds), "
                  "**does not hold** (no part in any seed). A comparison names its baseline; \"gain-matched "
                  "No-CoM\" has the same total tracking gain as the CoM law beside it (c1_mt = 6, c2_mt = 4 sqrt(3)).")
