@@ -236,7 +236,8 @@ def results_line(out: Path) -> str:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from world.report import build_report, reproduce
+    from world.cluster import Where
+    from world.report import ReproduceFailed, build_report, reproduce
 
     if not args.reproduce and not args.dirs:
         raise ScenarioError("swarm report: give run folders, or --reproduce")
@@ -244,6 +245,10 @@ def _report(args: argparse.Namespace) -> int:
         raise ScenarioError("swarm report: --quick only goes with --reproduce")
     if args.seeds is not None and (args.seeds < 1 or not args.reproduce):
         raise ScenarioError("swarm report: --seeds K goes with --reproduce and needs K >= 1")
+    where = Where(cluster=args.cluster, workers=args.workers, serial=args.serial)
+    if not args.reproduce and (args.cluster is not None or args.workers is not None or args.serial):
+        raise ScenarioError("swarm report: --cluster, --workers and --serial go with --reproduce")
+    where.check()
     t0 = time.perf_counter()
     dirs = list(args.dirs)
     for d in dirs:  # before any run: a typo fails at once
@@ -252,11 +257,20 @@ def _report(args: argparse.Namespace) -> int:
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
-        dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds)
+        try:
+            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds, where=where)
+        except ReproduceFailed as exc:
+            failed = str(exc)
+            dirs += exc.dirs
+        else:
+            failed = ""
     path = build_report(dirs, out or Path("report"), quick=args.quick,
                         wall_s=time.perf_counter() - t0 if args.reproduce else None,
                         readme=args.readme_table)
     print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
+    if args.reproduce and failed:
+        print(failed, file=sys.stderr)
+        return 1
     return 0
 
 
@@ -437,6 +451,7 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
                      help="also write the claims table into README (between its claims-table markers)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_cluster_args(rep)
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
     ac = sub.add_parser("agent-config", help="write the agent config of a scenario (TOML for swarm-agent --config)")

@@ -8,8 +8,8 @@ states it (world/claims_text.py), the dissertation's figure beside ours (mean an
 seeds), the verdict -- holds / partly / does not hold -- with a one-line reason made from the
 numbers ("holds in k of n seeds", the parts and baselines that fail), the figures and the command
 that re-makes each run.
-``reproduce(out)`` first runs every RunSpec the claims need on the batch engine, at ``seeds``
-seeds each (the scenario's own seed first).
+``reproduce(out)`` (world/reproduce.py) first runs every RunSpec the claims need on the batch
+engine, at ``seeds`` seeds each (the scenario's own seed first), here or on a Dask cluster.
 """
 
 from __future__ import annotations
@@ -31,8 +31,9 @@ import numpy as np
 
 from world.claims import CLAIMS, Claim, Run, RunSpec, Verdict, load_run, match_runs, run_specs
 from world.claims_text import CLAIM_TEXT, notes_for
+from world.reproduce import ReproduceFailed, reproduce
 
-__all__ = ["build_report", "reproduce", "find_runs", "spec_seeds", "evaluate", "Outcome", "readme_table",
+__all__ = ["build_report", "reproduce", "ReproduceFailed", "find_runs", "spec_seeds", "evaluate", "Outcome", "readme_table",
            "update_readme", "FULL_SEEDS", "QUICK_SEEDS"]
 
 FULL_SEEDS = 5
@@ -97,112 +98,6 @@ def _quote(word: str) -> str:
     if not any(c in word for c in '"$`\\!'):
         return f'"{word}"'
     return shlex.quote(word)
-
-
-def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[RunSpec] | None = None,
-              seeds: int | None = None) -> list[Path]:
-    """Run every ``RunSpec`` the claims need on the batch engine into ``out/runs/<folder>/`` (the
-    scenario's own seed; recording.rrd and plots) and ``out/runs/<folder>/seed-<s>/`` (the other seeds,
-    metrics and timeseries only)."""
-    import msgspec
-    from tqdm import tqdm
-
-    from world.batch import run_batch
-    from world.dashboard import open_dashboard
-    from world.output import write_outputs
-
-    n_seeds = seeds or (QUICK_SEEDS if quick else FULL_SEEDS)
-    specs = specs if specs is not None else run_specs()
-    specs = [s for s in specs if not (quick and s.full_only)]
-    scenarios = [s.resolve(quick) for s in specs]
-    plan = [(spec, sc, spec_seeds(spec, n_seeds)) for spec, sc in zip(specs, scenarios)]
-    total = sum(sc.sim.steps * (len(_seeds(s, quick)) * _episodes(s, quick) if s.episodes else len(ss))
-                for s, sc, ss in plan)
-    bar = None if quiet else tqdm(total=total, desc="swarm report --reproduce" + (" --quick" if quick else ""),
-                                  unit="step", file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
-    dirs = []
-    try:
-        for spec, sc, run_seeds in plan:
-            folder = out / "runs" / spec.folder
-            last = [0]
-
-            def progress(done: int, _total: int) -> None:
-                if bar is not None and done > last[0]:
-                    bar.update(done - last[0])
-                    last[0] = done
-
-            if spec.episodes:
-                if bar is not None:
-                    bar.set_postfix_str(spec.folder)
-                _reproduce_learning(spec, sc, folder, quick, progress, last)
-                dirs.append(folder)
-                continue
-            overrides = [f"control.law={spec.law!r}", *spec.overrides, *(spec.quick_overrides if quick else ())]
-            for k, seed in enumerate(run_seeds):
-                last[0] = 0
-                where = folder if k == 0 else folder / f"seed-{seed}"
-                sc_s = sc if seed is None else msgspec.structs.replace(sc, seed=seed)
-                if bar is not None:
-                    bar.set_postfix_str(f"{spec.folder} seed {sc_s.seed}")
-                if k == 0:  # the scenario's own seed: recording and plots, as `swarm run` makes them
-                    dash = open_dashboard(sc_s, where / "recording.rrd", say=lambda _m: None)
-                    try:
-                        res = run_batch(sc_s, progress=progress, observers=[dash])
-                    finally:
-                        dash.close()
-                else:
-                    res = run_batch(sc_s, progress=progress)
-                res.extra["reproduce"] = {"quick": quick, "overrides": overrides[1:]}
-                res.extra["overrides"] = overrides
-                write_outputs(res, where, plots=k == 0)
-                dirs.append(where)
-    finally:
-        if bar is not None:
-            bar.close()
-    return dirs
-
-
-def _seeds(spec: RunSpec, quick: bool) -> tuple[int, ...]:
-    return (spec.quick_seeds or spec.seeds) if quick else spec.seeds
-
-
-def _episodes(spec: RunSpec, quick: bool) -> int:
-    return (spec.quick_episodes or spec.episodes) if quick else spec.episodes
-
-
-def _reproduce_learning(spec: RunSpec, sc, folder: Path, quick: bool, progress, last: list[int]) -> None:
-    """A learning run per seed into ``folder/seed-<s>/``, and ``folder/metrics.json`` over the seeds."""
-    import json
-    import time as _time
-
-    import msgspec
-
-    from world.learn import run_episodes, summary, write_learning_outputs
-    from world.provenance import provenance
-
-    seeds, episodes = _seeds(spec, quick), _episodes(spec, quick)
-    t0 = _time.perf_counter()
-    per_seed: dict[str, object] = {}
-    done = [last[0]]
-    for k, seed in enumerate(seeds):
-        sc_s = msgspec.structs.replace(sc, seed=seed)
-        res = run_episodes(sc_s, episodes, progress=lambda e, _t: progress(done[0] + e * sc.sim.steps, 0))
-        done[0] += episodes * sc.sim.steps
-        write_learning_outputs(res, folder / f"seed-{seed}", sc.learning.method, plots=k == 0)
-        s = summary(res.rows)
-        s.update({key: [getattr(r, key) for r in res.rows]
-                  for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
-                             "dq_mean", "q_abs_max")})
-        per_seed[str(seed)] = s
-    overrides = [*spec.overrides, *(spec.quick_overrides if quick else ())]
-    doc = {"scenario": sc.name, "law": sc.control.law, "method": sc.learning.method, "agents": sc.swarm.n,
-           "steps": sc.sim.steps, "episodes": episodes, "seeds": list(seeds),
-           "wall_s": round(_time.perf_counter() - t0, 1),
-           "reproduce": {"quick": quick, "overrides": overrides},
-           "provenance": {**provenance(sc, "batch", [f"control.law={spec.law!r}", *overrides]), "seeds": list(seeds)},
-           "learning": per_seed}
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def _rel(p: Path, base: Path) -> str:

@@ -7,6 +7,7 @@ import csv
 import json
 import os
 import time
+from pathlib import Path
 
 import pytest
 
@@ -136,3 +137,51 @@ def test_a_killed_worker_fails_its_run_only(scheduler):
 def test_processes_repeats_refuse_a_cluster(capsys):
     assert main(["run", "ch4_sine", "--engine", "processes", "--repeat", "2", "--cluster", "tcp://127.0.0.1:1"]) == 2
     assert "--engine processes repeats run one after the other" in capsys.readouterr().err
+
+
+def _without_wall(path):
+    """A run folder's file with its wall times taken out (they are the only thing that may differ)."""
+    if path.name == "metrics.json":
+        doc = json.loads(path.read_text())
+        doc.pop("wall_s", None)
+        return doc
+    if path.name == "episodes.csv":
+        with path.open() as fh:
+            rows = list(csv.DictReader(fh))
+        assert all(float(r.pop("episode_s")) > 0 for r in rows)
+        return rows
+    return path.read_bytes()
+
+
+def test_reproduce_on_a_cluster_writes_what_the_serial_reproduce_writes(tmp_path, scheduler, capsys):
+    """`swarm report --reproduce` hands each run (a batch run per seed, a learning history per seed) to
+    the workers; the files that come back equal the serial run's, and the learning summary over the
+    seeds is the same. recording.rrd holds its recording id and time, so it is only checked to exist."""
+    from world.claims import CLAIMS
+    from world.cluster import Where
+    from world.reproduce import reproduce
+
+    specs = [*CLAIMS["C2.3"].runs, CLAIMS["C5.2"].runs[0]]
+    a = reproduce(tmp_path / "serial", quick=True, specs=specs, seeds=2, quiet=True)
+    b = reproduce(tmp_path / "dask", quick=True, specs=specs, seeds=2, where=Where(cluster=scheduler))
+    err = capsys.readouterr().err
+    assert "4 runs on the Dask scheduler" in err and err.count("] done   ") == 4
+    assert [p.relative_to(tmp_path / "serial") for p in a] == [p.relative_to(tmp_path / "dask") for p in b] == \
+        [Path("runs/ch2_free_space-single_com"), Path("runs/ch2_free_space-single_com/seed-1"),
+         Path("runs/ch5_predator-predator_avoidance-independent")]
+    files = sorted(p.relative_to(tmp_path / "serial") for p in (tmp_path / "serial").rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "dask") for p in (tmp_path / "dask").rglob("*") if p.is_file())
+    assert any(f.suffix == ".png" for f in files) and any(f.name == "episodes.csv" for f in files)
+    for rel in files:
+        if rel.suffix == ".rrd":
+            assert (tmp_path / "dask" / rel).stat().st_size > 100_000
+            continue
+        assert _without_wall(tmp_path / "serial" / rel) == _without_wall(tmp_path / "dask" / rel), rel
+    learning = json.loads((tmp_path / "dask" / "runs/ch5_predator-predator_avoidance-independent/metrics.json").read_text())
+    assert learning["seeds"] == [1, 2] and set(learning["learning"]) == {"1", "2"}
+
+
+def test_report_cluster_flags_go_with_reproduce(tmp_path, capsys):
+    (tmp_path / "r").mkdir()
+    assert main(["report", str(tmp_path / "r"), "--serial"]) == 2
+    assert "--cluster, --workers and --serial go with --reproduce" in capsys.readouterr().err
