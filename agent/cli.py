@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compiled-kernels", action="store_true",
                     help="run the law kernels compiled with numba, not interpreted (the same results; pays "
                          "numba's start-up once, worth it for many actors in one process)")
+    ap.add_argument("--per-actor-plan", action="store_true",
+                    help="with --ids, lockstep: each actor runs its own one-row tick plan, not one plan over all "
+                         "of them (the same results; for comparing their cost, bench/procperf.py)")
     ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                     help="Zenoh router/peer to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
@@ -201,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             loop.add_signal_handler(sig, task.cancel)
         try:
             async with connected(zconfig, connect, args.connect_timeout, say, "swarm-agent") as tr:
-                host = Host(tr, args.run)
+                host = Host(tr, args.run, shared_plan=not args.per_actor_plan)
                 waiting = asyncio.create_task(say_waiting(host, who, args.run, connect, say))
                 try:
                     await host.serve(settings)

@@ -42,7 +42,7 @@ from agent.partition.runtime import PartitionConfig
 from agent.tick import Decision, Rows, Sensing, plan
 from agent.transport import Transport, Wake
 
-__all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch"]
+__all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch", "Heard", "stack_view"]
 
 log = logging.getLogger("swarm.node")
 
@@ -88,6 +88,54 @@ class NodeSettings:
     world's at the start-up handshake."""
 
 
+@dataclass(frozen=True)
+class Heard:
+    """What one actor heard in a ``States`` exchange."""
+
+    obs: proto.Obs
+    nbrs: list[proto.State]
+    """Its neighbours' states, in id order."""
+    age: np.ndarray | None
+    """(len(nbrs),) how many ticks old each is (None: all of this tick)."""
+    gcom: tuple[np.ndarray, np.ndarray] | None
+    """Its global CoM (when ``everyone`` was asked)."""
+
+
+def stack_view(ex: States, ids: list[int], heard: list[Heard]) -> Neighbourhood:
+    """The ``States`` reply of the actors ``ids`` (one row each, in order) from what each heard:
+    their own rows first, then each actor's neighbours as a block of its own, in id order, the
+    actor's edges pointing at its block (one actor: the star view [self, neighbours by id])."""
+    n, dim = len(heard), ex.q.shape[1]
+    counts = [len(h.nbrs) for h in heard]
+    nbrs = [m for h in heard for m in h.nbrs]
+    rows = TargetBeliefs.empty(n + len(nbrs), dim)
+    sent = ex.sent
+    rows.pos_m[:n], rows.vel_mps[:n] = sent.pos_m, sent.vel_mps
+    rows.stamp[:n], rows.source[:n], rows.target[:n] = sent.stamp, sent.source, sent.target
+    for r, m in enumerate(nbrs, start=n):
+        if m.target is not None:
+            rows.pos_m[r], rows.vel_mps[r] = m.target.pos_m, m.target.vel_mps
+            rows.stamp[r], rows.source[r], rows.target[r] = m.target.stamp_tick, m.target.source, m.target.target
+    if n == 1:
+        edges = Edges.star(counts[0])
+    else:
+        edges = Edges(np.repeat(np.arange(n, dtype=np.intp), counts), np.arange(n, n + len(nbrs), dtype=np.intp))
+    ages = [h.age for h in heard]
+    age = None
+    if any(a is not None for a in ages):
+        age = np.concatenate([np.zeros(n, dtype=np.int64)]
+                             + [a if a is not None else np.zeros(c, dtype=np.int64) for a, c in zip(ages, counts)])
+    gcom = heard[0].gcom
+    if n > 1 and gcom is not None and not all(np.array_equal(h.gcom[0], gcom[0]) and np.array_equal(h.gcom[1], gcom[1])
+                                              for h in heard):
+        gcom = (np.array([h.gcom[0] for h in heard]), np.array([h.gcom[1] for h in heard]))  # one CoM per row
+    return Neighbourhood(
+        ids=np.array(ids + [m.id for m in nbrs], dtype=np.int64),
+        q=np.array([h.obs.pos_m for h in heard] + [m.pos_m for m in nbrs], dtype=float),
+        p=np.array([h.obs.vel_mps for h in heard] + [m.vel_mps for m in nbrs], dtype=float),
+        sent=rows, edges=edges, global_com=gcom, age_ticks=age)
+
+
 class HandshakeMismatch(RuntimeError):
     """The world runs another scenario or protocol version than this node: the node refuses to run."""
 
@@ -113,6 +161,8 @@ class Node:
         self._first_tick = 0
         """The run's (or learning episode's) first tick: a delayed state is never older."""
         self.rows = Rows.start(np.array([s.id]), s.dim, s.partition)
+        self.row = 0
+        """This node's row of ``rows`` (a host's shared plan rows put several nodes in one Rows)."""
         if s.q_table is not None:
             self._seed_q_table(np.asarray(s.q_table, dtype=float))
         self._inbox: dict[tuple[str, int, int], dict[int, proto.Msg]] = {}
@@ -160,6 +210,7 @@ class Node:
             self._obs.get_nowait()
             self.drops.add("obs", "overflow")
         self._obs.put_nowait(msg)
+        self.host.obs_wake.set()
 
     def _file(self, channel: str, msg: proto.Msg) -> None:
         if msg.id == self.s.id:
@@ -356,13 +407,18 @@ class Node:
         p = np.array([states[j][1] for j in order], dtype=float)
         return global_com(q, p)
 
-    async def _states(self, ex: States, obs: proto.Obs) -> Neighbourhood:
+    def send_state(self, ex: States, row: int, obs: proto.Obs) -> None:
+        """Publish row ``row`` of ``ex`` (this node's state and estimate) for tick ``obs.tick``."""
         s, k = self.s, obs.tick
-        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, self._estimate(ex.sent))
+        state = proto.State(k, s.id, obs.pos_m, obs.vel_mps, self._estimate(ex.sent, row))
         payload = self._publish("state", k, 0, state, obs.pos_m)
         if ex.everyone:
             self.tr.put(proto.all_key(s.run, s.id, "state"), payload)
             self.sent["all"] += 1
+
+    async def hear_states(self, everyone: bool, obs: proto.Obs) -> Heard:
+        """The neighbour states this node uses at tick ``obs.tick`` (sets ``_nbr_ids``)."""
+        s, k = self.s, obs.tick
         gcom = None
         age = None
         if s.clock == "lockstep" and self._delayed:
@@ -374,70 +430,92 @@ class Node:
             for t in np.unique(src).tolist():
                 got.update(await self.gather("state", t, [j for j, st in zip(links, src.tolist()) if st == t]))
             nbrs = [got[j] for j in sorted(got)]
-            age = np.array([0] + [k - m.tick for m in nbrs], dtype=np.int64)
-            if ex.everyone:
+            age = np.array([k - m.tick for m in nbrs], dtype=np.int64)
+            if everyone:
                 others = sorted(j for j in self.host.alive if j != s.id)
                 gcom = self._com_with_self(obs, await self.gather("all", k, others))
         elif s.clock == "lockstep":
             got = await self.gather("state", k, sorted(obs.links))
             nbrs = [got[j] for j in sorted(got)]
-            if ex.everyone:
+            if everyone:
                 others = sorted(j for j in self.host.alive if j != s.id)
                 gcom = self._com_with_self(obs, await self.gather("all", k, others))
         else:
             here = np.asarray(obs.pos_m)
             nbrs = [m for j, m in sorted(self._latest.items())
                     if m.tick >= k - s.stale_ticks and np.linalg.norm(np.asarray(m.pos_m) - here) <= s.comm_range_m]
-            if ex.everyone:
+            if everyone:
                 gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
                                                  if m.tick >= k - s.stale_ticks})
-            age = np.array([0] + [max(0, k - m.tick) for m in nbrs], dtype=np.int64)
+            age = np.array([max(0, k - m.tick) for m in nbrs], dtype=np.int64)
         self._nbr_ids = [m.id for m in nbrs]
-        n, dim = 1 + len(nbrs), s.dim
-        rows = TargetBeliefs.empty(n, dim)
-        sent = ex.sent
-        rows.pos_m[0], rows.vel_mps[0] = sent.pos_m[0], sent.vel_mps[0]
-        rows.stamp[0], rows.source[0], rows.target[0] = sent.stamp[0], sent.source[0], sent.target[0]
-        for r, m in enumerate(nbrs, start=1):
-            if m.target is not None:
-                rows.pos_m[r], rows.vel_mps[r] = m.target.pos_m, m.target.vel_mps
-                rows.stamp[r], rows.source[r], rows.target[r] = m.target.stamp_tick, m.target.source, m.target.target
-        return Neighbourhood(
-            ids=np.array([s.id] + self._nbr_ids, dtype=np.int64),
-            q=np.array([obs.pos_m] + [m.pos_m for m in nbrs], dtype=float),
-            p=np.array([obs.vel_mps] + [m.vel_mps for m in nbrs], dtype=float),
-            sent=rows, edges=Edges.star(len(nbrs)), global_com=gcom, age_ticks=age)
+        return Heard(obs, nbrs, age, gcom)
 
-    async def _dense(self, ex: DenseRound, obs: proto.Obs) -> np.ndarray:
-        k, own = obs.tick, ex.values[0]
-        self._publish(ex.channel, k, ex.round, ex.type(k, self.s.id, ex.round, own.tolist()), obs.pos_m)
+    def has(self, channel: str, tick: int, expected: list[int], rnd: int = 0) -> bool:
+        """Whether every message ``gather`` would wait for is in already (it then returns at once)."""
+        box = self._inbox.get((channel, tick, rnd))
+        if box is None:
+            return not expected
+        return all(j in box for j in expected)
+
+    def has_states(self, everyone: bool, obs: proto.Obs) -> bool:
+        """``has`` for ``hear_states`` (lockstep without radio delay; otherwise: False)."""
+        if self.s.clock != "lockstep" or self._delayed:
+            return False
+        if everyone and not self.has("all", obs.tick, [j for j in self.host.alive if j != self.s.id]):
+            return False
+        return self.has("state", obs.tick, obs.links)
+
+    async def _states(self, ex: States, obs: proto.Obs) -> Neighbourhood:
+        self.send_state(ex, 0, obs)
+        return stack_view(ex, [self.s.id], [await self.hear_states(ex.everyone, obs)])
+
+    def send_dense(self, ex: DenseRound, row: int, obs: proto.Obs) -> None:
+        k = obs.tick
+        self._publish(ex.channel, k, ex.round, ex.type(k, self.s.id, ex.round, ex.values[row].tolist()), obs.pos_m)
+
+    async def hear_dense(self, ex: DenseRound, obs: proto.Obs) -> dict[int, Any]:
+        """This node's neighbours' values of the round (the ids of ``_nbr_ids`` it has)."""
+        k = obs.tick
         if self.s.clock == "lockstep":
-            got: dict[int, Any] = await self.gather(ex.channel, k, self._nbr_ids, ex.round)
-        else:
-            fresh = k - self.s.stale_ticks
-            got = {j: m for j in self._nbr_ids
-                   if (m := self._latest_round.get((ex.channel, j))) is not None and m.tick >= fresh}
+            return await self.gather(ex.channel, k, self._nbr_ids, ex.round)
+        fresh = k - self.s.stale_ticks
+        return {j: m for j in self._nbr_ids
+                if (m := self._latest_round.get((ex.channel, j))) is not None and m.tick >= fresh}
+
+    def dense_rows(self, ex: DenseRound, own: np.ndarray, got: dict[int, Any]) -> list[np.ndarray]:
+        """One reply row per neighbour of ``_nbr_ids`` (a missing or wrong-width one: ``own``)."""
         width = len(own)
-        rows = [own]
+        rows = []
         for j in self._nbr_ids:
             msg = got.get(j)
             if msg is not None and len(msg.values) != width:
                 self.drops.add(ex.channel, "wrong_dim")
                 msg = None
             rows.append(np.asarray(msg.values, dtype=float) if msg is not None else own)
-        return np.array(rows, dtype=float)
+        return rows
+
+    async def _dense(self, ex: DenseRound, obs: proto.Obs) -> np.ndarray:
+        self.send_dense(ex, 0, obs)
+        own = ex.values[0]
+        return np.array([own] + self.dense_rows(ex, own, await self.hear_dense(ex, obs)), dtype=float)
+
+    def send_sparse(self, ex: SparseRound, row: int, obs: proto.Obs) -> None:
+        if ex.out[row] is not None:
+            self._publish(ex.channel, obs.tick, ex.round, ex.out[row], obs.pos_m)
+
+    async def hear_sparse(self, ex: SparseRound, row: int, obs: proto.Obs) -> dict[int, Any]:
+        want = ex.expect[row]
+        if want is None:
+            return {}
+        if self.s.clock == "lockstep":
+            return await self.gather(ex.channel, obs.tick, want, ex.round)
+        box = self._inbox.get((ex.channel, obs.tick, ex.round), {})
+        return {j: box[j] for j in want if j in box}
 
     async def _sparse(self, ex: SparseRound, obs: proto.Obs) -> list[dict[int, Any]]:
-        k = obs.tick
-        if ex.out[0] is not None:
-            self._publish(ex.channel, k, ex.round, ex.out[0], obs.pos_m)
-        want = ex.expect[0]
-        if want is None:
-            return [{}]
-        if self.s.clock == "lockstep":
-            return [await self.gather(ex.channel, k, want, ex.round)]
-        box = self._inbox.get((ex.channel, k, ex.round), {})
-        return [{j: box[j] for j in want if j in box}]
+        self.send_sparse(ex, 0, obs)
+        return [await self.hear_sparse(ex, 0, obs)]
 
     async def _answer(self, ex: Exchange, obs: proto.Obs) -> Any:
         match ex:
@@ -451,6 +529,29 @@ class Node:
 
     # ------------------------------------------------------------------ tick
     async def step(self, obs: proto.Obs) -> None:
+        """One tick of this node alone: its own one-row plan (realtime, or ``Host(shared_plan=False)``)."""
+        if self.begin(obs):
+            await self.run_plan(obs)
+
+    async def run_plan(self, obs: proto.Obs) -> None:
+        """This node's own one-row tick plan for ``obs`` (after ``begin``)."""
+        gen = plan(self.s.decide, self.rows, self._sensing(obs))
+        reply = None
+        while True:
+            try:
+                ex = gen.send(reply)
+            except StopIteration as stop:
+                decision: Decision = stop.value
+                break
+            reply = await self._answer(ex, obs)
+        view = decision.view
+        com_q = local_com(view.q, view.p, view.edges, 1, self.s.decide.params)[0] \
+            if obs.tick % self.s.belief_every == 0 else None
+        self.finish(obs.tick, decision.u[0], decision.law, com_q, len(view.ids) - 1)
+
+    def begin(self, obs: proto.Obs) -> bool:
+        """The start of tick ``obs.tick``: cells, the radio model's own position, and the start-up
+        handshake (answered here). True when the tick's plan is to run."""
         s = self.s
         k = self.tick = obs.tick
         self._update_cells(obs.pos_m)
@@ -466,45 +567,40 @@ class Node:
                 self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
                 self.refused = f"agent {s.id}: {error}"
                 log.error("%s", self.refused)
-                return
+                return False
             self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats()))
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
             self._first_tick = k + 1
-            return
+            return False
         self.episode = obs.episode
-        gen = plan(s.decide, self.rows, self._sensing(obs))
-        reply = None
-        while True:
-            try:
-                ex = gen.send(reply)
-            except StopIteration as stop:
-                decision: Decision = stop.value
-                break
-            reply = await self._answer(ex, obs)
-        u = decision.u[0]
+        return True
+
+    def finish(self, k: int, u: np.ndarray, law: str, com_q: np.ndarray | None, n_nbrs: int) -> None:
+        """The end of tick ``k``: this node's row ``u`` of the plan's command out (zeros if it is not
+        finite), its belief every ``belief_every`` ticks (``com_q``: its local CoM then)."""
+        s = self.s
         if not (np.abs(u) <= proto.MAX_ABS_PHYS).all():  # NaN fails too; never sent, nobody would take it
             self.drops.add("cmd", "invalid_output")
             log.warning("node %d tick %d: the law gave a non-finite or out-of-bounds command %s; sending zeros",
                         s.id, k, u)
             u = np.zeros_like(u)
-        cmd = proto.Cmd(k, s.id, u.tolist(), int(self.rows.group[0]))
+        cmd = proto.Cmd(k, s.id, u.tolist(), int(self.rows.group[self.row]))
         cmd_payload = proto.encode(cmd)
         self._remember("cmd", k, 0, cmd_payload)
         self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
         self.sent["cmd"] += 1
-        if k % s.belief_every == 0:
-            self._publish_belief(k, decision)
+        if com_q is not None:
+            self._publish_belief(k, law, com_q, n_nbrs)
         for key in [key for key in self._inbox if key[1] < k - 1 - (self._delayed if key[0] == "state" else 0)]:
             del self._inbox[key]
 
-    def _publish_belief(self, k: int, decision: Decision) -> None:
-        s, view = self.s, decision.view
-        com_q, _ = local_com(view.q, view.p, view.edges, 1, s.decide.params)
+    def _publish_belief(self, k: int, law: str, com_q: np.ndarray, n_nbrs: int) -> None:
+        s, r = self.s, self.row
         extra = {"recovered": float(self.recovered), "deadline_drops": float(self.deadline_drops),
-                 "group": float(self.rows.group[0])}
-        extra.update(get_law(decision.law).belief(self.rows.memory.get(decision.law)))
+                 "group": float(self.rows.group[r])}
+        extra.update(get_law(law).belief(self.rows.memory.get(law), r))
         self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
-            k, s.id, com_q[0].tolist(), len(view.ids) - 1, self._estimate(self.rows.beliefs), self.drops.total, extra)))
+            k, s.id, com_q.tolist(), n_nbrs, self._estimate(self.rows.beliefs, r), self.drops.total, extra)))
 
     def stats(self, error: str = "") -> proto.Stats:
         return proto.Stats(
@@ -512,14 +608,14 @@ class Node:
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
             partition=self._partition_counts(), episode=self.episode,
-            law={k: v for name, mem in self.rows.memory.items() for k, v in get_law(name).belief(mem).items()},
+            law={k: v for name, mem in self.rows.memory.items() for k, v in get_law(name).belief(mem, self.row).items()},
             config_hash=self.s.config_hash, protocol=proto.PROTOCOL_VERSION, error=error,
         )
 
     def _partition_counts(self) -> dict[str, int]:
         if not self.rows.partitioners:
             return {}
-        part = self.rows.partitioners[0]
+        part = self.rows.partitioners[self.row]
         agent = part.agent
         return {"events": part.events_started, "rounds": part.rounds,
                 "messages": part.messages,
@@ -529,12 +625,17 @@ class Node:
         if self._obs.full():
             self._obs.get_nowait()
         self._obs.put_nowait(None)
+        self.host.obs_wake.set()
 
     async def run(self) -> None:
         while (obs := await self._obs.get()) is not None:
             await self.step(obs)
             if self.refused:
                 return
+        self.close()
+
+    def close(self) -> None:
+        """At the stop: the final stats, and the learned table when asked to save it."""
         self.tr.put(proto.stats_key(self.s.run, self.s.id), proto.encode(self.stats()))
         if self.s.save_q is not None:
             self.save_q_table(self.s.save_q)
@@ -547,7 +648,7 @@ class Node:
             return
         path = Path(folder)
         path.mkdir(parents=True, exist_ok=True)
-        np.save(path / f"agent-{self.s.id}.npy", mem.q[0])
+        np.save(path / f"agent-{self.s.id}.npy", mem.q[self.row])
 
 
 class Host:
@@ -558,9 +659,13 @@ class Host:
     the session's inbound work instead of each decoding the same sample.
     """
 
-    def __init__(self, tr: Transport, run: str) -> None:
+    def __init__(self, tr: Transport, run: str, shared_plan: bool = True) -> None:
         self.tr = tr
         self.run = run
+        self.shared_plan = shared_plan
+        """Lockstep: run one tick plan over all the actors (agent/hostplan.py), not one per actor."""
+        self.obs_wake = Wake()
+        """Set whenever an actor gets an obs or its stop (the shared plan waits on it)."""
         self.alive: set[int] = set()
         self.stopped = asyncio.Event()
         self.nodes: list[Node] = []
@@ -645,17 +750,23 @@ class Host:
             self.tr.subscribe(proto.all_sub(self.run, "state"), self._on_all)
         for node in self.nodes:
             node.start()
-        async with asyncio.TaskGroup() as tg:
-            for node in self.nodes:
-                tg.create_task(node.run())
+        from agent.hostplan import SharedPlan, can_share
+
+        if self.shared_plan and can_share(self.nodes):
+            await SharedPlan(self.nodes, self.obs_wake).run()
+        else:
+            async with asyncio.TaskGroup() as tg:
+                for node in self.nodes:
+                    tg.create_task(node.run())
         await asyncio.sleep(0.2)  # let the stats leave before the session closes
         if refused := [node.refused for node in self.nodes if node.refused]:
             raise HandshakeMismatch(refused[0] + (f" (and {len(refused) - 1} more actors)" if len(refused) > 1 else ""))
 
 
-async def run_host(connect: list[str], run: str, settings: list[NodeSettings], config=None) -> None:
+async def run_host(connect: list[str], run: str, settings: list[NodeSettings], config=None,
+                   shared_plan: bool = True) -> None:
     """``config``: a prepared Zenoh config (TLS, lease); default: a plain client of ``connect``."""
     from agent.transport import make_config
 
     async with Transport(config if config is not None else make_config("client", connect)) as tr:
-        await Host(tr, run).serve(settings)
+        await Host(tr, run, shared_plan).serve(settings)

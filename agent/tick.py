@@ -23,6 +23,7 @@ from collections.abc import Callable, Generator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from agent.control.decide import DecideConfig, Sensed, pre_exchange
@@ -64,12 +65,72 @@ class Rows:
         return cls(ids, TargetBeliefs.empty(n, dim), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool),
                    partitioners=parts)
 
+    @classmethod
+    def concat(cls, parts: list["Rows"]) -> "Rows":
+        """One Rows of ``parts``' rows in order (a host's actors as one plan's rows; their laws'
+        memories stacked row-wise, see ``_stack``)."""
+        names = [sorted(p.memory) for p in parts]
+        if any(n != names[0] for n in names):
+            raise ValueError("rows with different law memories cannot be stacked")
+        b = [p.beliefs for p in parts]
+        events: dict[int, int] = {}
+        for p in parts:
+            for m, k in p.partition_events.items():
+                events[m] = min(k, events.get(m, k))
+        return cls(np.concatenate([p.ids for p in parts]),
+                   TargetBeliefs(*(np.concatenate([getattr(x, f) for x in b]) for f in _BELIEF_FIELDS)),
+                   np.concatenate([p.group for p in parts]), np.concatenate([p.assigned for p in parts]),
+                   {name: _stack([p.memory[name] for p in parts]) for name in names[0]},
+                   [part for p in parts for part in p.partitioners], events)
+
+    def take(self, idx: np.ndarray) -> "Rows":
+        """The rows ``idx`` (increasing) as their own Rows (copies; the partitioners are shared)."""
+        n = len(self.ids)
+        return Rows(self.ids[idx], self.beliefs.take(idx), self.group[idx].copy(), self.assigned[idx].copy(),
+                    {name: _take(m, idx, n) for name, m in self.memory.items()},
+                    [self.partitioners[i] for i in idx] if self.partitioners else [], dict(self.partition_events))
+
     def columns(self) -> dict[str, float]:
         """Named scalars of the laws' memories (e.g. d_alpha_mean), for the timeseries."""
         out: dict[str, float] = {}
         for name, memory in self.memory.items():
             out.update(get_law(name).columns(memory))
         return out
+
+
+_BELIEF_FIELDS = ("pos_m", "vel_mps", "stamp", "source", "target")
+
+
+def _stack(vals: list[Any]) -> Any:
+    """Values of one law-memory field over several Rows, as one: arrays stacked row-wise, Structs
+    field by field, a scalar the largest (the memories' scalars are "the most any row took"
+    counters and flags; the same in every row otherwise). ValueError if they do not fit."""
+    first = vals[0]
+    if len(vals) == 1:
+        return first
+    if isinstance(first, np.ndarray):
+        return np.concatenate(vals) if first.ndim else first
+    if isinstance(first, msgspec.Struct):
+        if any(type(v) is not type(first) for v in vals):
+            raise ValueError("law memories of different types")
+        return msgspec.structs.replace(first, **{f: _stack([getattr(v, f) for v in vals])
+                                                 for f in first.__struct_fields__})
+    if first is None:
+        if any(v is not None for v in vals):
+            raise ValueError("a law memory field set in some rows only")
+        return None
+    if isinstance(first, (bool, int, float, np.number, np.bool_)):
+        return max(vals)
+    return first
+
+
+def _take(v: Any, idx: np.ndarray, n: int) -> Any:
+    """Rows ``idx`` of a law memory (or one of its fields) over ``n`` rows."""
+    if isinstance(v, np.ndarray):
+        return v[idx] if v.ndim and v.shape[0] == n else v
+    if isinstance(v, msgspec.Struct):
+        return msgspec.structs.replace(v, **{f: _take(getattr(v, f), idx, n) for f in v.__struct_fields__})
+    return v
 
 
 @dataclass(frozen=True)

@@ -273,7 +273,7 @@ def _flock_rows(q, p, ei, ej, n_out, dim, t_q, t_p, known, centers, radii, gains
             if mode == MULTI_COM:
                 v = v + (_track(q_c[x], p_c[x], t_q[x], t_p[x], g.c1_mc, g.c2_mc) if known[i] else 0.0)
             elif mode == SINGLE_COM:
-                k = x - i * dim
+                k = x if len(q_bar) > dim else x - i * dim  # a (dim,) CoM for every row, or one per row
                 v = v + (_track(q_bar[k], p_bar[k], t_q[x], t_p[x], g.c1_sc, g.c2_sc) if known[i] else 0.0)
             u[x] = v
     return u
@@ -379,11 +379,12 @@ def com_rows(q, p, ei, ej, n_out, r_m):
 
 def flock_rows(q, p, ei, ej, n_out, t_q, t_p, known, centers, radii, g, mode, q_bar, p_bar):
     """u (n_out, dim) of No-CoM, Multi-CoM or Single-CoM (``mode``); q_bar, p_bar: the global CoM
-    (Single-CoM) or any (dim,) arrays."""
+    (Single-CoM): (dim,) for every row, or (n_out, dim) when rows heard different sets (a host's
+    actors that lost different messages), else any (dim,) arrays."""
     dim = q.shape[1]
     if _compiled:
         u = _C["_flock_rows"](*_flat_in(q, p), ei, ej, n_out, dim, *_flat_in(t_q, t_p), known,
-                              _flat_in(centers)[0], radii, g, mode, q_bar, p_bar)
+                              _flat_in(centers)[0], radii, g, mode, *_flat_in(q_bar, p_bar))
     else:
         u = _flock_rows(*_flat(q, p, ei, ej), n_out, dim, *_flat(t_q, t_p, known, centers, radii), _floats(g), mode,
                         *_flat(q_bar, p_bar))
