@@ -1,8 +1,8 @@
 """What a tick plan asks its engine for: the exchanges of one tick, engine-independent.
 
 A tick plan (agent/tick.py) is a generator over the rows an engine controls (every agent in
-the batch engine, one agent in a node). It yields one of these requests at each point where
-the rows must hear their neighbours, and the engine sends back the reply:
+the batch engine; a process's node actors, or one node). It yields one of these requests at
+each point where the rows must hear their neighbours, and the engine sends back the reply:
 
 ===============  ======================================================  =======================
 request          what the rows send                                      reply

@@ -3,9 +3,12 @@
 One ``Node`` is one agent. Several nodes may share one OS process and one Zenoh session
 (``Host``), but each still talks to the others only through Zenoh key expressions.
 
-The node runs the tick plan (agent/tick.py) with itself as the only row and answers each
-exchange the plan yields through Zenoh (``_answer``): it publishes its own message on
-``nbr/<cell>/<id>/<channel>`` and gathers its neighbours'.
+In lockstep the host runs ONE tick plan (agent/tick.py) per tick with rows = its actors
+(agent/hostplan.py), each actor still answering each exchange through Zenoh on its own
+(``send_*``: it publishes its own message on ``nbr/<cell>/<id>/<channel>``; ``hear_*``: it
+gathers its neighbours'), the answers stacked into the plan's multi-row reply (``stack_view``).
+In realtime (or ``Host(shared_plan=False)``) each node runs the plan with itself as the only
+row (``step``, ``_answer``).
 
 Lockstep (DESIGN.md section 3): for every exchange, round by round, the node waits for the
 messages of exactly the ids it expects (the link set for states and dense rounds, the
@@ -154,6 +157,8 @@ class Node:
         self.dead_drops = 0
         self.tick = -2
         self._last_obs_tick = -2
+        self._id = s.id
+        self._lockstep = s.clock == "lockstep"
         self.episode = -1
         """The learning episode of the last tick this node ran (-1: none yet)."""
         self._delayed = s.decide.delay_ticks + s.decide.delay_jitter_ticks
@@ -213,28 +218,35 @@ class Node:
         self.host.obs_wake.set()
 
     def _file(self, channel: str, msg: proto.Msg) -> None:
-        if msg.id == self.s.id:
+        # The hot path of a packed process: every message of a cell, once per actor listening to it.
+        if msg.id == self._id:
             return
-        if msg.tick > self._horizon():
+        tick = msg.tick
+        if tick > (max(self.tick, self._last_obs_tick) + 1 if self._lockstep else self._horizon()):
             self.drops.add(channel, "future_tick")
             return
-        if msg.tick < self.tick - 1 - (self._delayed if channel == "state" else 0):
+        if tick < self.tick - 1 - (self._delayed if channel == "state" else 0):
             self.drops.add(channel, "late")
             return
-        if self._radio_lost(channel, msg):
+        if not self._lockstep and self._radio_lost(channel, msg):
             self.drops.add(channel, "radio_loss")
             return
         self.received[channel] += 1
-        rnd = msg.round if isinstance(msg, proto.RoundMsg) else 0
-        self._inbox.setdefault((channel, msg.tick, rnd), {})[msg.id] = msg
-        if isinstance(msg, proto.State):
-            prev = self._latest.get(msg.id)
-            if prev is None or prev.tick <= msg.tick:
-                self._latest[msg.id] = msg
-        elif isinstance(msg, proto.RoundMsg):
-            prev = self._latest_round.get((channel, msg.id))
-            if prev is None or (prev.tick, prev.round) <= (msg.tick, msg.round):
-                self._latest_round[(channel, msg.id)] = msg
+        is_round = isinstance(msg, proto.RoundMsg)
+        slot = (channel, tick, msg.round if is_round else 0)
+        box = self._inbox.get(slot)
+        if box is None:
+            box = self._inbox[slot] = {}
+        box[msg.id] = msg
+        if not self._lockstep:  # the newest of each sender: what realtime acts on
+            if is_round:
+                prev = self._latest_round.get((channel, msg.id))
+                if prev is None or (prev.tick, prev.round) <= (tick, msg.round):
+                    self._latest_round[(channel, msg.id)] = msg
+            elif isinstance(msg, proto.State):
+                prev = self._latest.get(msg.id)
+                if prev is None or prev.tick <= tick:
+                    self._latest[msg.id] = msg
         self._wake.set()
 
     def _horizon(self) -> float:

@@ -12,8 +12,9 @@ the plan goes on, ending with the command. In order:
 5. the law's own rounds (``law.exchange``: any number of ``DenseRound``/``SparseRound``);
 6. the law's command ``law.control``.
 
-Rows are the agents the caller controls: all of them (ids 0..n-1) in the batch engine, one in
-a node. Every step is written over rows plus a directed edge list, so both engines add the
+Rows are the agents the caller controls: all of them (ids 0..n-1) in the batch engine, a
+process's node actors in the processes engine (lockstep, agent/hostplan.py), one in a node of
+its own or in realtime. Every step is written over rows plus a directed edge list, so both engines add the
 same floats in the same order and agree to the last bit.
 """
 

@@ -194,9 +194,12 @@ class PackedHost:
         else:
             self.loop = asyncio.gather(*(node.run() for node in host.nodes))
 
-    async def tick(self, k: int, skip: tuple[int, ...] = (), spin: bool = True) -> dict[int, object]:
-        """Hand every actor (but ``skip``) its obs of tick ``k``; wait for their commands."""
+    async def tick(self, k: int, skip: tuple[int, ...] = (), spin: bool = True,
+                   only: tuple[int, ...] | None = None) -> dict[int, object]:
+        """Hand every actor (but ``skip``; or just ``only``) its obs of tick ``k``; wait for their commands."""
         proto = self.proto
+        if only is not None:
+            skip = tuple(i for i in range(self.actors) if i not in only)
         for i in range(self.actors):
             if i in skip:
                 continue

@@ -81,7 +81,7 @@ def cell_side(ratio: float | None):
         launch_mod.agent_config = to_agent.agent_config = orig
 
 
-def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()) -> dict:
+def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = (), agent_args: list[str] = ()) -> dict:
     """One processes-engine run of the bench scenario (ch2_sine at the bench density)."""
     from world.launch import launch
     from world.scenario import load_scenario
@@ -102,7 +102,7 @@ def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()
         seen.update(agent_memory())
         return res
 
-    res = launch(sc, body, agents_per_process=per)
+    res = launch(sc, body, agents_per_process=per, extra_agent_args=list(agent_args))
     got = res.extra["messages"]["received"]
     return {"engine": "processes", "n": n, "per": per, "law": law, "steps": steps,
             "ticks_per_s": round(steps / res.wall_s, 2), "startup_s": round(seen["startup_s"], 2),
@@ -144,19 +144,34 @@ def _median(rows: list[dict], key: str):
     return round(statistics.median(vals), 3) if vals else None
 
 
+PER_ACTOR = "--per-actor-plan"
+"""swarm-agent's switch back to one tick plan per node actor (the processes engine before
+agent/hostplan.py): ``compare(plans=True)`` runs both, side by side."""
+
+
 def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, int] | None = None,
-            law: str = "multi_com", log=print) -> list[dict]:
-    """Median figures and ratios per (N, per) configuration; see the module docstring."""
+            law: str = "multi_com", log=print, plans: bool = False) -> list[dict]:
+    """Median figures and ratios per (N, per) configuration; see the module docstring.
+    ``plans``: also run idle and ``law`` with one plan per actor (``--per-actor-plan``) in each
+    repeat, and report the shared plan against it (``*_per_actor`` keys, ``*_shared_over_per_actor``)."""
     out = []
     for n, per in configs:
         st = (steps or {}).get(n) or min(300, max(100, 6000 // n))
         runs: dict[str, list[dict]] = {"floor": [], "idle": [], law: []}
+        if plans:
+            runs.update({"idle_per_actor": [], f"{law}_per_actor": []})
         for r in range(repeats):
             runs["floor"].append(run_floor(n, per, st))
             runs["idle"].append(engine_row(n, per, st, "idle"))
             runs[law].append(engine_row(n, per, st, law))
             f, i, m = runs["floor"][-1]["ticks_per_s"], runs["idle"][-1]["ticks_per_s"], runs[law][-1]["ticks_per_s"]
-            log(f"  N={n} per={per} repeat {r + 1}/{repeats}: floor {f}, idle {i}, {law} {m} ticks/s")
+            line = f"  N={n} per={per} repeat {r + 1}/{repeats}: floor {f}, idle {i}, {law} {m} ticks/s"
+            if plans:
+                runs["idle_per_actor"].append(engine_row(n, per, st, "idle", agent_args=[PER_ACTOR]))
+                runs[f"{law}_per_actor"].append(engine_row(n, per, st, law, agent_args=[PER_ACTOR]))
+                line += (f"; per-actor plans: idle {runs['idle_per_actor'][-1]['ticks_per_s']}, "
+                         f"{law} {runs[f'{law}_per_actor'][-1]['ticks_per_s']} ticks/s")
+            log(line)
         ratio = lambda a, b: statistics.median(x["ticks_per_s"] / y["ticks_per_s"] for x, y in zip(runs[a], runs[b]))
         row = {"n": n, "agents_per_process": per, "steps": st, "repeats": repeats,
                "floor_ticks_per_s": _median(runs["floor"], "ticks_per_s"),
@@ -172,6 +187,11 @@ def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, i
                **{f"{k}_{what}": _median(runs[k], what) for k in runs
                   for what in ("agent_cpu_ms_per_agent_tick", "world_cpu_ms_per_tick")},
                "pss_mb_median": _median(runs[law], "pss_mb_median")}
+        if plans:
+            row.update({"law_over_floor_per_actor": round(ratio(f"{law}_per_actor", "floor"), 3),
+                        "idle_over_floor_per_actor": round(ratio("idle_per_actor", "floor"), 3),
+                        "law_shared_over_per_actor": round(ratio(law, f"{law}_per_actor"), 3),
+                        "idle_shared_over_per_actor": round(ratio("idle", "idle_per_actor"), 3)})
         out.append(row)
         log("  " + json.dumps(row))
     return out
@@ -224,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--scale", metavar="N:PER", default=None, help="only one engine run at this size (e.g. 1000:50)")
     ap.add_argument("--out", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--plans", action="store_true",
+                    help="also run every engine configuration with one tick plan per node actor (the old way: "
+                         "swarm-agent --per-actor-plan) and print the shared plan's ratios to it")
     ap.add_argument("--cell-ratio", type=float, default=None,
                     help="radio cells of this side / comm range (default 1: an agent hears its 3 x 3 cells)")
     a = ap.parse_args(argv)
@@ -238,13 +261,21 @@ def _main(a: argparse.Namespace) -> int:
         print(json.dumps(rows[0]))
     else:
         configs = [tuple(int(x) for x in c.split(":")) for c in (a.n or ["20:1", "50:1", "120:30"])]
-        rows = compare(configs, a.repeats, {n: a.steps for n, _ in configs} if a.steps else None)
+        rows = compare(configs, a.repeats, {n: a.steps for n, _ in configs} if a.steps else None, plans=a.plans)
         print(f"{'N':>5} {'per':>4} {'floor':>8} {'idle':>8} {'law':>8} {'law/floor':>9} {'idle/floor':>10} "
               f"{'law/idle':>8} {'start s':>7} {'in/agent/tick':>13} {'RSS MB':>7}")
         for r in rows:
             print(f"{r['n']:>5} {r['agents_per_process']:>4} {r['floor_ticks_per_s']:>8} {r['idle_ticks_per_s']:>8} "
                   f"{r['law_ticks_per_s']:>8} {r['law_over_floor']:>9} {r['idle_over_floor']:>10} {r['law_over_idle']:>8} "
                   f"{r['startup_s']:>7} {r['inbound_state_per_agent_tick']:>13} {r['rss_peak_mb_max']:>7}")
+        if a.plans:
+            print(f"\n{'N':>5} {'per':>4} {'law/floor':>9} {'(per actor)':>11} {'idle/floor':>10} {'(per actor)':>11} "
+                  f"{'law shared/per-actor':>20} {'CPU ms/agent/tick':>17} {'(per actor)':>11}")
+            for r in rows:
+                print(f"{r['n']:>5} {r['agents_per_process']:>4} {r['law_over_floor']:>9} "
+                      f"{r['law_over_floor_per_actor']:>11} {r['idle_over_floor']:>10} {r['idle_over_floor_per_actor']:>11} "
+                      f"{r['law_shared_over_per_actor']:>20} {r['multi_com_agent_cpu_ms_per_agent_tick']!s:>17} "
+                      f"{r['multi_com_per_actor_agent_cpu_ms_per_agent_tick']!s:>11}")
     if a.out:
         Path(a.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
