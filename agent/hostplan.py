@@ -39,7 +39,7 @@ from agent import protocol as proto
 from agent.control.decide import Sensed
 from agent.control.flocking import local_com
 from agent.exchange import DenseRound, Exchange, SparseRound, States
-from agent.tick import Decision, Rows, Sensing, plan
+from agent.tick import Rows, Sensing, plan, run_async
 from agent.transport import Wake
 
 if TYPE_CHECKING:
@@ -208,15 +208,8 @@ class SharedPlan:
             await asyncio.gather(*(node.run_plan(obs) for node, obs in zip(group, obss)))
             return
         k = obss[0].tick
-        gen = plan(self.cfg, rows, stack_sensing(group, obss))
-        reply = None
-        while True:
-            try:
-                ex = gen.send(reply)
-            except StopIteration as stop:
-                decision: Decision = stop.value
-                break
-            reply = await self._answer(ex, group, obss)
+        decision = await run_async(plan(self.cfg, rows, stack_sensing(group, obss)),
+                                   lambda ex: self._answer(ex, group, obss))
         if rows is not self.shared:
             self._split(rows, group)
         view, n = decision.view, len(group)

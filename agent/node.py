@@ -42,7 +42,7 @@ from agent.control.target_info import TargetBeliefs
 from agent.core.delay import delays, source_ticks
 from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, States
 from agent.partition.runtime import PartitionConfig
-from agent.tick import Decision, Rows, Sensing, plan
+from agent.tick import Rows, Sensing, plan, run_async
 from agent.transport import Transport, Wake
 
 __all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch", "Heard", "stack_view"]
@@ -547,15 +547,7 @@ class Node:
 
     async def run_plan(self, obs: proto.Obs) -> None:
         """This node's own one-row tick plan for ``obs`` (after ``begin``)."""
-        gen = plan(self.s.decide, self.rows, self._sensing(obs))
-        reply = None
-        while True:
-            try:
-                ex = gen.send(reply)
-            except StopIteration as stop:
-                decision: Decision = stop.value
-                break
-            reply = await self._answer(ex, obs)
+        decision = await run_async(plan(self.s.decide, self.rows, self._sensing(obs)), lambda ex: self._answer(ex, obs))
         view = decision.view
         com_q = local_com(view.q, view.p, view.edges, 1, self.s.decide.params)[0] \
             if obs.tick % self.s.belief_every == 0 else None

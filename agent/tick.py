@@ -20,7 +20,7 @@ same floats in the same order and agree to the last bit.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator
+from collections.abc import Awaitable, Callable, Generator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -36,7 +36,7 @@ from agent.exchange import Exchange, Neighbourhood, SparseRound, States, extrapo
 from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL
 from agent.partition.runtime import PartitionConfig, Partitioner, alpha_neighbour_lists, update_group
 
-__all__ = ["Rows", "Sensing", "Decision", "plan", "run_sync"]
+__all__ = ["Rows", "Sensing", "Decision", "plan", "run_sync", "run_async"]
 
 
 @dataclass
@@ -227,12 +227,25 @@ def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, 
     return Decision(u, name, nb)
 
 
+def _next(gen: Generator[Exchange, Any, Decision], reply: Any) -> tuple[bool, Any]:
+    """(True, the Decision) when the plan is done, else (False, its next exchange)."""
+    try:
+        return False, gen.send(reply)
+    except StopIteration as stop:
+        return True, stop.value
+
+
 def run_sync(gen: Generator[Exchange, Any, Decision], answer: Callable[[Exchange], Any]) -> Decision:
     """Drive a plan with a synchronous ``answer`` (the batch engine, tests)."""
-    reply = None
-    while True:
-        try:
-            ex = gen.send(reply)
-        except StopIteration as stop:
-            return stop.value
-        reply = answer(ex)
+    done, got = _next(gen, None)
+    while not done:
+        done, got = _next(gen, answer(got))
+    return got
+
+
+async def run_async(gen: Generator[Exchange, Any, Decision], answer: Callable[[Exchange], Awaitable[Any]]) -> Decision:
+    """Drive a plan with an asynchronous ``answer`` (the processes engine: answers over Zenoh)."""
+    done, got = _next(gen, None)
+    while not done:
+        done, got = _next(gen, await answer(got))
+    return got
