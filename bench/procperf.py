@@ -7,7 +7,11 @@ per-repeat ratios (the three runs of a repeat are minutes apart at most, so a bu
 slows them alike). Also measured per engine run: launch -> all agents discovered (start-up),
 inbound ``state`` messages per agent per tick, peak RSS and PSS of each agent process.
 
-``python -m bench.procperf --n 20:1 --n 120:30 --repeats 3`` (N:per).
+``--plans``: also run idle and Multi-CoM with one tick plan per node actor (``swarm-agent
+--per-actor-plan``, the engine before agent/hostplan.py) in each repeat, and print the shared
+plan's ratios to it (docs/benchmarks.md, "one tick plan per process").
+
+``python -m bench.procperf --n 20:1 --n 120:30 --repeats 3 [--plans]`` (N:per).
 """
 
 from __future__ import annotations
