@@ -181,6 +181,9 @@ class Node:
         self._nbr_ids: list[int] = []
         """The ids this tick's view holds besides this node (the link set heard)."""
         self._wake = Wake()
+        self._waits: dict[tuple[str, int, int], set[int]] = {}
+        """(channel, tick, round) a ``gather`` waits on -> the ids still missing (``_file`` wakes it
+        when the last comes; a liveliness loss wakes it too, to drop a dead sender at once)."""
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
         self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
@@ -238,6 +241,11 @@ class Node:
         if box is None:
             box = self._inbox[slot] = {}
         box[msg.id] = msg
+        want = self._waits.get(slot)
+        if want is not None and msg.id in want:  # wake a gather once all it waits for is in, not per message
+            want.discard(msg.id)
+            if not want:
+                self._wake.set()
         if not self._lockstep:  # the newest of each sender: what realtime acts on
             if is_round:
                 prev = self._latest_round.get((channel, msg.id))
@@ -247,7 +255,6 @@ class Node:
                 prev = self._latest.get(msg.id)
                 if prev is None or prev.tick <= tick:
                     self._latest[msg.id] = msg
-        self._wake.set()
 
     def _horizon(self) -> float:
         """The newest tick a neighbour message may have: lockstep, one past this node's newest
@@ -368,8 +375,10 @@ class Node:
                     wait = min(every, self.s.round_deadline_s - elapsed)
                 else:
                     wait = every - elapsed
+                self._waits[slot] = set(missing)
                 await self._wake.wait(min(wait, 0.5))
         finally:
+            self._waits.pop(slot, None)
             for _, t in asked.values():
                 t.cancel()
 
@@ -735,6 +744,9 @@ class Host:
         if j is None:
             return
         (self.alive.add if alive else self.alive.discard)(j)
+        if not alive:
+            for node in self.nodes:
+                node._wake.set()
 
     def _on_ctl(self, key: str, payload: bytes) -> None:
         msg = proto.decode("ctl", payload)
