@@ -88,6 +88,24 @@ def test_interpreted_and_compiled_nodes_give_the_batch_engines_bits(per, args):
     assert np.array_equal(batch.final_p, proc.final_p)
 
 
+@pytest.mark.parametrize("law", ["single_com", "consensus_rendezvous"])
+def test_one_plan_per_process_and_one_per_actor_give_the_batch_engines_bits(law):
+    """A packed process decides its actors as the rows of one tick plan (agent/hostplan.py; every
+    multi-actor case above runs that way) or, with ``swarm-agent --per-actor-plan``, one plan per
+    actor: the same bits either way, and the same messages sent per channel (what each actor
+    receives also counts messages of cells it listens to beyond its links, which depends on
+    when it subscribed: timing, not the plan)."""
+    name, overrides = registry.get_law(law).example
+    sc = load_scenario(name, [*overrides, f"control.law={law!r}", "sim.steps=30"])
+    batch = run_batch(sc)
+    shared = run_processes(sc, agents_per_process=4)
+    alone = run_processes(sc, agents_per_process=4, extra_agent_args=["--per-actor-plan"])
+    for proc in (shared, alone):
+        assert np.array_equal(batch.final_q, proc.final_q) and np.array_equal(batch.final_p, proc.final_p)
+        assert proc.extra["deadline_drops"] == 0
+    assert shared.extra["messages"]["sent"] == alone.extra["messages"]["sent"]
+
+
 def test_relayed_target_information_matches_across_engines():
     sc = load_scenario("ch2_sine", ["swarm.n=10", "swarm.box_max_m=[20.0, 20.0]", "sim.steps=60",
                                     "sensing.target_range_m=12.0"])
