@@ -157,7 +157,7 @@ class PackedHost:
     tests/unit/test_hostplan.py. ``shared``: one tick plan over the actors (agent/hostplan.py)."""
 
     def __init__(self, law: str, actors: int, links: int, shared: bool, overrides: list[str] = (),
-                 settings=None) -> None:
+                 settings=None, scenario: str = "ch2_sine") -> None:
         from agent import protocol as proto
         from agent.config import node_settings
         from agent.node import Host, Node
@@ -165,7 +165,7 @@ class PackedHost:
         from world.to_agent import agent_config
 
         self.proto = proto
-        cfg = agent_config(load_scenario("ch2_sine", [f"control.law={law!r}", *overrides]))
+        cfg = agent_config(load_scenario(scenario, [f"control.law={law!r}", *overrides]))
         self.cfg, self.run, self.actors, self.shared = cfg, "hostcost", actors, shared
         side = int(actors ** 0.5 + 0.999)
         self.pos = {i: [30.0 + 3.0 * (i % side), 30.0 + 3.0 * (i // side)] for i in range(actors)}

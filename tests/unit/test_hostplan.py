@@ -14,12 +14,18 @@ from agent.tick import Rows
 from bench.nodecost import PackedHost
 
 
-def _run(law: str, shared: bool, script, actors: int = 6, links: int = 3, overrides=(), fast: bool = False):
+def _run(law: str, shared: bool, script, actors: int = 6, links: int = 3, overrides=(), fast: bool = False,
+         scenario: str = "ch2_sine", save_q=None, tables=None):
     """Commands {(tick, id): accel} of ``script`` (a list of tick() keyword sets) on a packed host."""
-    settings = (lambda s: dataclasses.replace(s, recovery_after_s=0.05, round_deadline_s=0.3)) if fast else None
+    def settings(s):
+        if fast:
+            s = dataclasses.replace(s, recovery_after_s=0.05, round_deadline_s=0.3)
+        if tables is not None:
+            s = dataclasses.replace(s, q_table=tables[s.id])
+        return dataclasses.replace(s, save_q=save_q) if save_q is not None else s
 
     async def main():
-        h = PackedHost(law, actors, links, shared, list(overrides), settings)
+        h = PackedHost(law, actors, links, shared, list(overrides), settings, scenario)
         h.start()
         await h.tick(-1)
         out = {}
@@ -83,3 +89,18 @@ def test_rows_concat_and_take_round_trip_law_memories():
     assert (back.memory["predator_avoidance"].q == 2.0).all()
     with pytest.raises(ValueError):
         Rows.concat([parts[0], Rows.start(np.array([5]), 2)])  # a law memory in one only
+
+
+def test_each_actor_starts_from_and_saves_its_own_learned_table(tmp_path):
+    """--q-table / --save-q in a packed process: the actors' tables are stacked into the shared
+    learning memory and each actor writes back its own row (no predator here: nothing learns)."""
+    script = [{"k": k} for k in range(6)]
+    _run("predator_avoidance", True, script, scenario="ch5_predator", save_q=str(tmp_path / "first"))
+    shape = np.load(tmp_path / "first" / "agent-0.npy").shape
+    tables = {i: np.full(shape, i + 1.0) for i in range(6)}
+    for shared in (True, False):
+        out = tmp_path / str(shared)
+        _run("predator_avoidance", shared, script, scenario="ch5_predator", save_q=str(out),
+             tables=tables)
+        for i in range(6):
+            assert np.array_equal(np.load(out / f"agent-{i}.npy"), tables[i])
