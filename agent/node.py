@@ -558,7 +558,7 @@ class Node:
         """This node's own one-row tick plan for ``obs`` (after ``begin``)."""
         decision = await run_async(plan(self.s.decide, self.rows, self._sensing(obs)), lambda ex: self._answer(ex, obs))
         view = decision.view
-        com_q = local_com(view.q, view.p, view.edges, 1, self.s.decide.params)[0] \
+        com_q = local_com(view.q, view.p, view.edges, 1, self.s.decide.params)[0][0] \
             if obs.tick % self.s.belief_every == 0 else None
         self.finish(obs.tick, decision.u[0], decision.law, com_q, len(view.ids) - 1)
 

@@ -131,6 +131,7 @@ class _Loopback(_StubTransport):
         super().__init__()
         self.host = None
         self.cmds: dict[tuple[int, int], object] = {}
+        self.beliefs: list[bytes] = []
 
     def put(self, key: str, payload: bytes) -> None:
         from agent import protocol as proto
@@ -138,6 +139,9 @@ class _Loopback(_StubTransport):
         if "/cmd" in key:
             cmd = proto.decode("cmd", payload)
             self.cmds[(cmd.tick, cmd.id)] = cmd
+            return
+        if "/belief" in key:
+            self.beliefs.append(payload)
             return
         if self.host is None:
             return

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import signal
 import socket
 
 import pytest
+
+# Started as a background job without job control (`cmd &` in a script, nohup), this process
+# inherits SIGINT ignored, and so would every child the tests start: `swarm run` would never
+# see the SIGINT the interruption tests send it (Python installs its Ctrl-C handler only when
+# SIGINT is not ignored at start). A handled signal is reset to the default at exec, so give the
+# test process a handler and the children start as from a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def free_port() -> int:

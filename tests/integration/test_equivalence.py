@@ -31,6 +31,7 @@ def test_every_registered_law_matches_across_engines(law):
     proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
     _assert_same(batch, proc)
     assert proc.extra["deadline_drops"] == 0
+    assert not [k for k in proc.extra["dropped"] if "undecodable" in k], proc.extra["dropped"]
     assert proc.extra["stats_from_agents"] == sc.swarm.n
     # the agents really exchanged states through Zenoh, one per agent per tick
     assert proc.extra["messages"]["sent"]["state"] == sc.swarm.n * sc.sim.steps

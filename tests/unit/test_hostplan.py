@@ -52,6 +52,21 @@ def test_one_plan_over_the_actors_gives_each_its_own_plans_bits(law):
         assert a.deadline_drops == b.deadline_drops == 0
 
 
+def test_each_actor_publishes_a_belief_the_world_decodes_with_either_plan():
+    from agent import protocol as proto
+
+    script = [{"k": k} for k in range(3)]
+    beliefs = []
+    for shared in (True, False):
+        _, h = _run("multi_com", shared, script)
+        drops = proto.DropCounter()
+        got = [proto.decode("belief", b, drops, known_ids=range(h.cfg.n_agents), dim=h.cfg.dim) for b in h.tr.beliefs]
+        assert got and None not in got, drops.by_reason  # e.g. a (1, dim) CoM instead of (dim,): undecodable
+        assert all(len(b.com_m) == h.cfg.dim for b in got)
+        beliefs.append(sorted((b.tick, b.id, tuple(b.com_m)) for b in got))
+    assert beliefs[0] == beliefs[1] and {i for _, i, _ in beliefs[0]} == set(range(6))
+
+
 def test_a_missing_or_late_obs_holds_nobody_up_and_changes_no_bits():
     # tick 3: actor 2 gets no obs at all; tick 5: actor 4's comes only after the others' tick.
     script = [{"k": 0}, {"k": 1}, {"k": 2}, {"k": 3, "skip": (2,)}, {"k": 4},

@@ -198,7 +198,8 @@ def test_node_files_neighbour_ticks_up_to_its_horizon_only(rig):
         host._dispatch(p.nbr_key(fuzz.RUN, (0, 0), 3, "state"), _state(tick, 3), [node])
     assert {k[1] for k in node._inbox} == {T + 1, T - 1}
     assert node.drops.by_reason["state"]["future_tick"] >= 2 and node.drops.by_reason["state"]["late"] >= 1
-    assert node._latest[3].tick == T + 1   # a tick from the future never becomes the newest state
+    # a tick from the future never becomes the newest state (lockstep keeps no "newest": the inbox is it)
+    assert max(box[3].tick for box in node._inbox.values() if 3 in box) == T + 1
 
 
 def test_node_counts_a_sender_that_is_not_the_key_and_an_obs_for_another_agent(rig):

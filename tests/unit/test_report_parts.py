@@ -103,9 +103,11 @@ def test_the_readme_table_is_the_reports():
     """README.md's claims table is generated (swarm report ... --readme-table README.md)."""
     text = (Path(__file__).parents[2] / "README.md").read_text()
     table = text.split("<!-- claims-table:start -->")[1].split("<!-- claims-table:end -->")[0]
-    assert table.strip().startswith("| claim | dissertation | ours | verdict | reason |")
+    head, rest = table.strip().split("\n", 1)
+    assert head.startswith("_Generated ") and "from the full report (`--reproduce`, up to 5 seeds" in head  # which report
+    assert rest.strip().startswith("| claim | dissertation | ours | verdict | reason |")
     ids = re.findall(r"^\| (C\d\.\d) \|", table, re.M)
-    assert ids == [c for c in CLAIMS if c in ids] and {"C2.1", "C3.2", "C4.1"} <= set(ids)
+    assert ids == list(CLAIMS)  # every claim, in the registry's order
 
 
 def test_estimated_radio_gate_widens_the_radio_only_when_asked():
