@@ -632,7 +632,8 @@ class Node:
         agent = part.agent
         return {"events": part.events_started, "rounds": part.rounds,
                 "messages": part.messages,
-                "joined": int(bool(part.joined_events)), "seed": int(bool(agent is not None and agent.is_seed))}
+                "joined": int(bool(part.joined_events)), "seed": int(bool(agent is not None and agent.is_seed)),
+                "rejected": part.rejected}
 
     def stop(self) -> None:
         if self._obs.full():

@@ -184,6 +184,7 @@ def partition_stats(parts: list[Partitioner]) -> dict[str, object]:
                              for k in sorted({k for a in agents for k in a.sent_by_kind})},
         "seed": next((a.id for a in agents if a.is_seed), None),
         "seeds": sorted(a.id for a in agents if a.is_seed),
+        "rejected": sum(p.rejected for p in parts),
         "selected": sorted(p.id for p in parts if p.joined_events),
     }
 

@@ -399,6 +399,7 @@ class WorldServer:
             "messages": sum(p.get("messages", 0) for p in parts.values()),
             "seed": next((j for j, p in sorted(parts.items()) if p.get("seed")), None),
             "seeds": sorted(j for j, p in parts.items() if p.get("seed")),
+            "rejected": sum(p.get("rejected", 0) for p in parts.values()),
             "selected": sorted(j for j, p in parts.items() if p.get("joined")),
         }}
 

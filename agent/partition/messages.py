@@ -29,7 +29,8 @@ import msgspec
 
 from agent.protocol import RoundMsg, register_round
 
-__all__ = ["Cand", "Echo", "Grow", "Count", "Admit", "Message", "kind_name", "SggpRound", "CHANNEL", "NO_ID"]
+__all__ = ["Cand", "Echo", "Grow", "Count", "Admit", "Message", "kind_name", "well_formed", "SggpRound", "CHANNEL",
+           "NO_ID"]
 
 NO_ID = -1
 """Placeholder id (no parent / no father / no seed yet)."""
@@ -98,6 +99,33 @@ Message = Cand | Echo | Grow | Count | Admit
 
 def kind_name(msg: Message) -> str:
     return type(msg).__name__
+
+
+def well_formed(msg: Message, sender: int, n_agents: int) -> bool:
+    """Whether ``msg``, heard in ``sender``'s round, can be a real protocol message of a swarm of
+    ``n_agents``: its ``src`` is the sender, every id it names is an agent or NO_ID, generations
+    and counts are non-negative and no larger than the swarm. The decoder checks the round's own
+    id and tick (agent/protocol.py); this checks what is inside, so a garbled or forged message
+    cannot win an election for an agent that does not exist or stall the counting."""
+    def agent(i: int) -> bool:
+        return NO_ID <= i < n_agents
+
+    if msg.src != sender:
+        return False
+    if isinstance(msg, Cand):
+        return msg.rank in (0, 1) and msg.dist_m >= 0.0 and agent(msg.cand) and msg.cand != NO_ID and agent(msg.parent)
+    if isinstance(msg, Echo):
+        return agent(msg.cand) and msg.cand != NO_ID and agent(msg.dst)
+    if isinstance(msg, Grow):
+        return (agent(msg.seed) and msg.seed != NO_ID and 0 <= msg.gen < n_agents and agent(msg.pfather)
+                and 0 <= msg.theta_s <= n_agents)
+    if isinstance(msg, Count):
+        return (agent(msg.dst) and 0 < len(msg.counts) <= n_agents and all(0 <= c <= n_agents for c in msg.counts)
+                and sum(msg.counts) <= n_agents)
+    if isinstance(msg, Admit):
+        return (agent(msg.seed) and msg.seed != NO_ID and 0 <= msg.cut_gen <= n_agents
+                and all(agent(son) and son != NO_ID and 0 <= k <= n_agents for son, k in msg.shares))
+    return False
 
 
 CHANNEL = "sggp"

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.partition.messages import CHANNEL, Message, SggpRound
+from agent.partition.messages import CHANNEL, Message, SggpRound, well_formed
 from agent.partition.reference import random_selection
 from agent.partition.sggp import SggpAgent
 
@@ -57,6 +57,8 @@ class Partitioner:
     """Protocol messages broadcast, over all events."""
     events_started: int = 0
     joined_events: list[int] = field(default_factory=list)
+    rejected: int = 0
+    """Protocol messages left out as malformed (messages.well_formed), over all events."""
     applied: int = -1
     """The event whose group switch has been applied."""
 
@@ -101,10 +103,15 @@ class Partitioner:
         return sorted(self.peers)
 
     def incoming(self, got: dict[int, SggpRound]) -> None:
-        """Messages of this round from the peers, in sender id order."""
+        """Messages of this round from the peers, in sender id order (a malformed one is left out
+        and counted in ``rejected``: messages.well_formed)."""
         inbox: list[Message] = []
         for j in sorted(got):
-            inbox += got[j].msgs
+            for m in got[j].msgs:
+                if well_formed(m, j, self.cfg.n_agents):
+                    inbox.append(m)
+                else:
+                    self.rejected += 1
             if not got[j].more:
                 self.peers.discard(j)
         self.inbox = inbox

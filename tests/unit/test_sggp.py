@@ -372,3 +372,35 @@ def test_merge_sends_members_to_the_nearer_target_and_one_group_takes_all():
     assert set(merge_reference(merge_table(positions, range(10), {1: (0.0, 0.0)})).values()) == {1}
     with pytest.raises(ValueError):
         merge_reference({1: {}})
+
+
+def test_malformed_or_forged_inner_messages_are_left_out_and_counted():
+    """A round whose sender is genuine but whose messages name agents outside the swarm (a
+    candidacy of agent 10**6 at distance 0 would win the election for nobody and stall it) or
+    speak for another sender: left out, counted, and the split is the honest one."""
+    from agent.partition.messages import Cand, Count, SggpRound, well_formed
+    from agent.partition.runtime import PartitionConfig, Partitioner
+
+    n = 6
+    nbrs = {i: [j for j in (i - 1, i + 1) if 0 <= j < n] for i in range(n)}  # a path 0-1-2-3-4-5
+    dists = {i: float(n - i) for i in range(n)}
+    parts = {i: Partitioner(i, PartitionConfig("sggp", n)) for i in range(n)}
+    for i, p in parts.items():
+        p.start(1, 2, dists[i], nbrs[i])
+    assert not well_formed(Cand(2, 0, 0.0, 10**6, -1), 2, n) and not well_formed(Cand(3, 0, 0.0, 3, -1), 2, n)
+    assert not well_formed(Count(2, 1, (1, 99)), 2, n) and well_formed(Cand(2, 0, 1.0, 2, -1), 2, n)
+    for k in range(60):
+        if not any(p.active for p in parts.values()):
+            break
+        out = {i: p.outgoing(k) for i, p in parts.items() if p.active}
+        if k == 0:  # agent 2's round also carries a forged candidacy and a message in agent 3's name
+            r = out[2]
+            out[2] = SggpRound(r.tick, r.id, r.round, [*r.msgs, Cand(2, 0, 0.0, 10**6, -1), Cand(3, 0, 0.0, 3, -1)],
+                               r.more)
+        for i, p in parts.items():
+            if p.active:
+                p.incoming({j: out[j] for j in p.expected() if j in out})
+    assert not any(p.active for p in parts.values())
+    selected = {i for i, p in parts.items() if p.joined_events}
+    assert selected == set(run_sggp(nbrs, dists, n // 2).selected)
+    assert parts[1].rejected == 2 and parts[3].rejected == 2 and sum(p.rejected for p in parts.values()) == 4
