@@ -562,7 +562,9 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
                    "'the total travel distance between all sensors in the each group and its target'). The text puts "
                    "target 2's appearance at t = 1.26 s and at iteration 840 (1.68 s at dt = 0.002): ch3_sggp.toml "
                    "uses the time; SGGP assumes a connected network, and at 1.26 s the swarm (random start at t = 0) "
-                   "may still have stragglers, each its own component; the run at iteration 840 is beside it",
+                   "may still have stragglers, each its own component; the run at iteration 840 is beside it. SGGP keeps the "
+                   "selected group connected, not the rest: at iteration 840 group 1 (the agents left) falls into 3-5 "
+                   "pieces in seeds 1-3 (0.3 s after the split), so its t_F, which needs a connected group, never comes",
                    parts=parts, numbers=numbers)
 
 
