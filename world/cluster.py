@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 __all__ = ["Where", "Outcome", "ClusterError", "run_tasks", "code_fingerprint", "machine_workers",
-           "failure_summary"]
+           "failure_summary", "folder_files", "write_files"]
 
 
 class ClusterError(RuntimeError):
@@ -274,6 +274,19 @@ def run_tasks(fn: Callable[[Any], Any], payloads: Sequence[Any], labels: Sequenc
     if where.in_process(len(payloads)):
         return _serial(fn, payloads, labels, bar)
     return _on_dask(fn, payloads, labels, where, bar)
+
+
+def folder_files(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` as {relative path: bytes}: how a task on a worker sends the run
+    folder it wrote back to the caller (a worker's disk is not the caller's)."""
+    return {str(f.relative_to(folder)): f.read_bytes() for f in sorted(folder.rglob("*")) if f.is_file()}
+
+
+def write_files(files: dict[str, bytes], dest: Path) -> None:
+    """The other end of ``folder_files``: write them under ``dest``."""
+    for rel, data in files.items():
+        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+        (dest / rel).write_bytes(data)
 
 
 def failure_summary(verb: str, total: int, failed: Sequence[tuple[str, str]]) -> str:

@@ -53,13 +53,14 @@ def run_one(task: dict) -> dict[str, Any]:
     import msgspec
 
     from world.cli import _run
+    from world.cluster import folder_files
     from world.scenario import Scenario
 
     sc = msgspec.msgpack.decode(task["spec"], type=Scenario)
     with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp:
         doc = _run(sc, task["engine"], Path(tmp), quiet=True, plots=False, args=None,
                    overrides=task.get("overrides"))
-        files = {str(f.relative_to(tmp)): f.read_bytes() for f in sorted(Path(tmp).rglob("*")) if f.is_file()}
+        files = folder_files(Path(tmp))
     return {"doc": doc, "files": files}
 
 
@@ -72,7 +73,7 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
     Raises RuntimeError when no run finished."""
     import msgspec
 
-    from world.cluster import Where, run_tasks
+    from world.cluster import Where, run_tasks, write_files
 
     where = where or Where()
     if engine != "batch":
@@ -87,9 +88,7 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
         if not o.ok:
             failed.append({"value": v, "run": str(d), "error": o.error})
             continue
-        for rel, data in o.value["files"].items():
-            (d / rel).parent.mkdir(parents=True, exist_ok=True)
-            (d / rel).write_bytes(data)
+        write_files(o.value["files"], d)
         docs.append(o.value["doc"])
         kept_dirs.append(d)
         kept_values.append(v)

@@ -278,7 +278,7 @@ def build_report(dirs: list[Path], out: Path, quick: bool = False, wall_s: float
     path = out / "report.md"
     path.write_text(md)
     (out / "report.html").write_text(_html(head, outcomes, runs, out, quick))
-    table = readme_table(outcomes, runs, quick)
+    table = readme_table(outcomes, runs, quick, n_seeds)
     (out / "readme_table.md").write_text(table)
     if readme is not None:
         update_readme(readme, table)
@@ -426,16 +426,16 @@ def _html(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, 
             + run_rows + "</table></body></html>\n")
 
 
-def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: bool = False) -> str:
+def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: bool = False,
+                 n_seeds: int = 0) -> str:
     """The README's claims table, made from the report (``swarm report ... --readme-table README.md``),
     under one line saying which report it is (full or quick, seeds, commit, date)."""
     lines = []
     if runs is not None:
-        n = max((o.n for o in outcomes if o.claim.per_seed), default=0)
         commits = sorted({str(c) for r in runs if (c := (r.doc.get("provenance") or {}).get("commit"))})
         lines += [f"_Generated {time.strftime('%Y-%m-%d')} by `swarm report` from "
                   + ("the quick report (`--reproduce --quick`, shrunk runs" if quick else "the full report (`--reproduce`")
-                  + f", up to {n} seed{'s' if n != 1 else ''} per claim) of {len(runs)} runs"
+                  + f", up to {n_seeds} seed{'s' if n_seeds != 1 else ''} per claim) of {len(runs)} runs"
                   + (f" at commit {', '.join(c[:12] + ('+dirty' if c.endswith('+dirty') else '') for c in commits)}"
                      if commits else "") + "._", ""]
     lines += ["| claim | dissertation | ours | verdict | reason |", "|---|---|---|---|---|"]

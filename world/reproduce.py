@@ -87,13 +87,14 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
     write. A learning task also returns its per-seed ``summary``."""
     import msgspec
 
+    from world.cluster import folder_files
     from world.scenario import Scenario
 
     sc = msgspec.msgpack.decode(payload["spec"], type=Scenario)
     if dest is None:
         with tempfile.TemporaryDirectory(prefix="swarm-reproduce-") as tmp:
             out = run_task(payload, Path(tmp), progress)
-            out["files"] = {str(f.relative_to(tmp)): f.read_bytes() for f in sorted(Path(tmp).rglob("*")) if f.is_file()}
+            out["files"] = folder_files(Path(tmp))
             return out
     t0 = time.perf_counter()
     if payload["kind"] == "learn":
@@ -186,7 +187,7 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     docstring); ``where`` (world/cluster.py ``Where``; None: in this process) says where the runs
     go. Returns the run folders made. On a cluster a run that fails is left out and the others
     are written; then ``ReproduceFailed`` names the failed ones and carries the folders made."""
-    from world.cluster import Where, failure_summary, run_tasks
+    from world.cluster import Where, failure_summary, run_tasks, write_files
     from world.report import FULL_SEEDS, QUICK_SEEDS
 
     n_seeds = seeds or (QUICK_SEEDS if quick else FULL_SEEDS)
@@ -205,9 +206,7 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
             if not o.ok:
                 failed.append((t.label, o.error))
                 continue
-            for rel, data in o.value.pop("files").items():
-                (t.dest / rel).parent.mkdir(parents=True, exist_ok=True)
-                (t.dest / rel).write_bytes(data)
+            write_files(o.value.pop("files"), t.dest)
             results[t.dest] = o.value
     _write_learning_summaries(out, specs, tasks, results, quick)
     dirs = []
