@@ -156,9 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
     from agent.config import load_agent_config, node_settings
-    from agent.connect import ConnectTimeout, connected
-    from agent.node import HandshakeMismatch, Host
-    from agent.transport import make_config, tls_files
+    from agent.runtime.connect import ConnectTimeout, connected
+    from agent.runtime.node import HandshakeMismatch, Host
+    from agent.runtime.transport import make_config, tls_files
     from zenoh import ZError
 
     try:

@@ -24,7 +24,7 @@ import msgspec
 
 from agent.control.decide import DecideConfig
 from agent.control.flocking import FlockingParams, gains_of
-from agent.control.registry import LAW_NAMES, NEEDS_GLOBAL_COM
+from agent.laws import LAW_NAMES, NEEDS_GLOBAL_COM
 from agent.core.radio import LinkLoss, MessageLoss, build_radio_model, delay_problem, partition_problem
 from agent.mapping.law import MAPPING_LAWS
 from agent.core.rng import agent_rng
@@ -32,7 +32,7 @@ from agent.learning.params import LearningParams
 from agent.mapping.params import Grid, MappingParams
 
 if TYPE_CHECKING:
-    from agent.node import NodeSettings
+    from agent.runtime.node import NodeSettings
 
 __all__ = [
     "AgentConfig", "AgentControl", "LawConfig", "SchedulePhase", "PartitionSpec", "ConfigError", "CELL_MARGIN",
@@ -243,7 +243,7 @@ def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:
 
 def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
     """The runtime settings of node ``agent_id`` of run ``run``."""
-    from agent.node import NodeSettings
+    from agent.runtime.node import NodeSettings
     from agent.partition.runtime import PartitionConfig
 
     if not 0 <= agent_id < cfg.n_agents:

@@ -1,7 +1,7 @@
 """The wire schema: every message on the Zenoh network and every key expression.
 
 This module is the only place that knows how bytes on the wire look. It is pure (no
-transport, no clocks): `agent/node.py`, `world/process.py` and the bridges import it.
+transport, no clocks): `agent/runtime/node.py`, `world/engines/server.py` and the bridges import it.
 
 Messages are tagged, array-like msgspec Structs (the tag is the class name, first element of
 the msgpack array). Each channel has one tagged union and one typed `Decoder`

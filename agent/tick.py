@@ -13,7 +13,7 @@ the plan goes on, ending with the command. In order:
 6. the law's command ``law.control``.
 
 Rows are the agents the caller controls: all of them (ids 0..n-1) in the batch engine, a
-process's node actors in the processes engine (lockstep, agent/hostplan.py), one in a node of
+process's node actors in the processes engine (lockstep, agent/runtime/hostplan.py), one in a node of
 its own or in realtime. Every step is written over rows plus a directed edge list, so both engines add the
 same floats in the same order and agree to the last bit.
 """
@@ -30,7 +30,7 @@ import numpy as np
 from agent.control.decide import DecideConfig, Sensed, pre_exchange
 from agent.control.flocking import LawInputs
 from agent.control.law import RowRng
-from agent.control.registry import get_law
+from agent.laws import get_law
 from agent.control.target_info import TargetBeliefs, relay_update
 from agent.exchange import Exchange, Neighbourhood, SparseRound, States, extrapolated
 from agent.partition.runtime import CHANNEL as PARTITION_CHANNEL

@@ -34,8 +34,8 @@ def scenario(n: int, steps: int, law: str):
 def measure(n: int, steps: int, law: str, reps: int) -> dict:
     """Best-of-``reps`` wall and CPU seconds of the engine and the reference over ``steps`` ticks."""
     from bench.reference import Reference
-    from world.batch import run_batch
-    from world.physics import initial_state
+    from world.engines.batch import run_batch
+    from world.sim.physics import initial_state
 
     sc = scenario(n, steps, law)
     ref = Reference(sc)
@@ -60,7 +60,7 @@ def first_run_s() -> float:
     """CPU seconds a fresh process spends on its first (2-step, N = 20) batch run, imports included:
     numba's start-up and loading the cached kernels (the first run after installing also compiles)."""
     code = ("import time; from bench.batch import scenario; "
-            "from world.batch import run_batch; run_batch(scenario(20, 2, 'multi_com'), record_steps=False); "
+            "from world.engines.batch import run_batch; run_batch(scenario(20, 2, 'multi_com'), record_steps=False); "
             "print(time.process_time())")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache if empty
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)

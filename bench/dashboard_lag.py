@@ -40,9 +40,9 @@ def decode(img) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from world.batch import run_batch
-    from world.browser import capture, chromium_path
-    from world.dashboard import LIVE_HZ, open_dashboard
+    from world.engines.batch import run_batch
+    from bench.browser import capture, chromium_path
+    from world.viz.dashboard import LIVE_HZ, open_dashboard
     from world.scenario import load_scenario
 
     ap = argparse.ArgumentParser(prog="python -m bench.dashboard_lag")

@@ -4,7 +4,7 @@ What the processes engine does per tick, and nothing else: the world publishes o
 each agent (its position, velocity and link set), each agent publishes its ``state``, waits for
 the states of exactly its links, sums them and sends a ``cmd`` back; the world waits for all N
 commands and starts the next tick. Same configuration as ``swarm run --engine processes``: a
-Python router (world/router.py), every session a client of it (``agent.transport.make_config``:
+Python router (world/net/router.py), every session a client of it (``agent.runtime.transport.make_config``:
 multicast scouting off, explicit loopback endpoints), BLOCK congestion control on every
 publisher, the launcher's small Zenoh runtimes, node actors packed ``per`` to an OS process
 sharing one session.
@@ -99,7 +99,7 @@ def children_cpu_s(parent: int | None = None) -> dict[int, float]:
 
 
 def _config(connect: str):
-    from agent.transport import make_config
+    from agent.runtime.transport import make_config
 
     return make_config("client", [connect])
 
@@ -237,8 +237,8 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
 def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
               degree: float = DEGREE) -> dict:
     """Router + ceil(n / per) agent processes + the world here; the world's figures."""
-    from world.launch import STAGGER_S, _env, free_port, reap
-    from world.router import Router
+    from world.engines.launch import STAGGER_S, _env, free_port, reap
+    from world.net.router import Router
 
     q, links = layout(n, seed, degree)
     endpoint = f"tcp/127.0.0.1:{free_port()}"

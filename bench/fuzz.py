@@ -358,9 +358,9 @@ class Rig:
 
     def __init__(self, law: str = "multi_com") -> None:
         from agent.config import node_settings
-        from agent.control.registry import get_law
-        from agent.node import Host, Node
-        from world.process import WorldServer
+        from agent.laws import get_law
+        from agent.runtime.node import Host, Node
+        from world.engines.server import WorldServer
         from world.scenario import load_scenario
         from world.to_agent import agent_config
 

@@ -1,6 +1,6 @@
 """`swarm bench`'s mocap row: frame rate, dropout and obs latency of `swarm-bridge mocap`.
 
-An emulated OptiTrack server (world/natnet.py) streams ``bodies`` rigid bodies at ``rate_hz``
+An emulated OptiTrack server (world/emulators/natnet.py) streams ``bodies`` rigid bodies at ``rate_hz``
 through libmotioncapture's NatNet parser (the bridge's reader process) into the bridge, which
 publishes obs over a Zenoh router on 127.0.0.1 to a subscriber in this process. Reported: the
 frame rate the bridge saw, frames it estimates the stream missed, per-body dropout, and two
@@ -28,11 +28,11 @@ def _port() -> int:
 
 def measure(rate_hz: float = 240.0, bodies: int = 10, seconds: float = 5.0, dt_s: float = 0.01) -> dict:
     from agent import protocol as proto
-    from agent.transport import Transport, make_config
+    from agent.runtime.transport import Transport, make_config
     from bridges.mocap import MocapBridge
     from bridges.mocap_config import MocapConfig
-    from world.natnet import NatNetServer
-    from world.router import Router
+    from world.emulators.natnet import NatNetServer
+    from world.net.router import Router
 
     names = {f"rb{i}": i + 1 for i in range(bodies)}
     ep = f"tcp/127.0.0.1:{_port()}"

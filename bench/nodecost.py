@@ -1,6 +1,6 @@
 """CPU per tick of one node actor's own work, without Zenoh: what the processes engine adds.
 
-One ``agent.node.Node`` on a transport stub: each tick it gets an ``obs`` (``links`` of them
+One ``agent.runtime.node.Node`` on a transport stub: each tick it gets an ``obs`` (``links`` of them
 in range) and the states of ``heard`` agents of its 3 x 3 cells (the links among them), exactly
 as the Host would hand them over, and it answers with its ``cmd``. The figure is CPU time per
 tick (``time.process_time``), so it is steady on a busy machine, unlike ticks/s.
@@ -8,7 +8,7 @@ tick (``time.process_time``), so it is steady on a busy machine, unlike ticks/s.
 ``--actors K`` (K > 1): K actors in one ``Host`` (a packed process), on a loopback stub that
 hands every ``nbr`` put straight to the host's listeners (as the session delivers its own
 puts), each actor hearing ``links`` others of a lattice; run twice in one go, with one tick
-plan over the K actors (agent/hostplan.py) and with a one-row plan per actor
+plan over the K actors (agent/runtime/hostplan.py) and with a one-row plan per actor
 (``--per-actor-plan``), and the figure is CPU per tick per agent of each and their ratio.
 
 ``python -m bench.nodecost --law multi_com --ticks 2000 [--profile]``;
@@ -60,7 +60,7 @@ def node_cost(law: str = "multi_com", ticks: int = 2000, links: int = 5, heard: 
     """CPU milliseconds per tick of node 0 of the bench scenario (ch2_sine, 120 agents)."""
     from agent import protocol as proto
     from agent.config import node_settings
-    from agent.node import Host, Node
+    from agent.runtime.node import Host, Node
     from world.scenario import load_scenario
     from world.to_agent import agent_config
 
@@ -158,13 +158,13 @@ class _Loopback(_StubTransport):
 class PackedHost:
     """Node actors ``0..K-1`` in one ``Host`` on the loopback stub, each hearing ``links`` of
     the others (a lattice of spacing 3 m): the harness of ``host_cost`` and of
-    tests/unit/test_hostplan.py. ``shared``: one tick plan over the actors (agent/hostplan.py)."""
+    tests/unit/test_hostplan.py. ``shared``: one tick plan over the actors (agent/runtime/hostplan.py)."""
 
     def __init__(self, law: str, actors: int, links: int, shared: bool, overrides: list[str] = (),
                  settings=None, scenario: str = "ch2_sine") -> None:
         from agent import protocol as proto
         from agent.config import node_settings
-        from agent.node import Host, Node
+        from agent.runtime.node import Host, Node
         from world.scenario import load_scenario
         from world.to_agent import agent_config
 
@@ -190,7 +190,7 @@ class PackedHost:
         self.loop = None
 
     def start(self) -> None:
-        from agent.hostplan import SharedPlan, can_share
+        from agent.runtime.hostplan import SharedPlan, can_share
 
         host = self.host
         if self.shared and can_share(host.nodes):

@@ -8,7 +8,7 @@ slows them alike). Also measured per engine run: launch -> all agents discovered
 inbound ``state`` messages per agent per tick, peak RSS and PSS of each agent process.
 
 ``--plans``: also run idle and Multi-CoM with one tick plan per node actor (``swarm-agent
---per-actor-plan``, the engine before agent/hostplan.py) in each repeat, and print the shared
+--per-actor-plan``, the engine before agent/runtime/hostplan.py) in each repeat, and print the shared
 plan's ratios to it (docs/benchmarks.md, "one tick plan per process").
 
 ``python -m bench.procperf --n 20:1 --n 120:30 --repeats 3 [--plans]`` (N:per).
@@ -69,7 +69,7 @@ def cell_side(ratio: float | None):
         return
     import msgspec
 
-    import world.launch as launch_mod
+    import world.engines.launch as launch_mod
     import world.to_agent as to_agent
 
     orig = to_agent.agent_config
@@ -87,7 +87,7 @@ def cell_side(ratio: float | None):
 
 def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = (), agent_args: list[str] = ()) -> dict:
     """One processes-engine run of the bench scenario (ch2_sine at the bench density)."""
-    from world.launch import launch
+    from world.engines.launch import launch
     from world.scenario import load_scenario
 
     sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n), f"sim.steps={steps}", f"control.law={law!r}",
@@ -117,12 +117,12 @@ def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = ()
 
 def session_inbound(n: int, per: int) -> dict[str, float]:
     """State messages each Zenoh session (OS process) receives per tick at the start positions,
-    per agent, with the actors grouped by id (the old launcher) and spatially (world/launch.py):
+    per agent, with the actors grouped by id (the old launcher) and spatially (world/engines/launch.py):
     a session receives every message of every cell one of its actors listens to, once."""
     from agent import protocol as proto
     from agent.config import node_settings
-    from world.launch import _groups
-    from world.physics import initial_state
+    from world.engines.launch import _groups
+    from world.sim.physics import initial_state
     from world.scenario import load_scenario
     from world.to_agent import agent_config
 
@@ -150,7 +150,7 @@ def _median(rows: list[dict], key: str):
 
 PER_ACTOR = "--per-actor-plan"
 """swarm-agent's switch back to one tick plan per node actor (the processes engine before
-agent/hostplan.py): ``compare(plans=True)`` runs both, side by side."""
+agent/runtime/hostplan.py): ``compare(plans=True)`` runs both, side by side."""
 
 
 def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, int] | None = None,

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from world.physics import TargetPath
+from world.sim.physics import TargetPath
 from world.scenario import Scenario, flocking_params
 
 __all__ = ["Reference", "LAWS"]

@@ -26,7 +26,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from agent.transport import Wake  # noqa: E402
+from agent.runtime.transport import Wake  # noqa: E402
 
 __all__ = ["VehicleLink", "VehicleError", "ConnectionStringError", "open_connection", "PX4", "ARDUPILOT",
            "MASK_ACCEL", "MASK_VELOCITY", "MASK_POSITION"]

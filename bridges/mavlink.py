@@ -34,7 +34,7 @@ import numpy as np
 
 from agent import protocol as proto
 from agent.core.clock import wall_tick
-from agent.transport import Transport
+from agent.runtime.transport import Transport
 
 from bridges.config import BridgeConfig
 from bridges.link import MASK_ACCEL, MASK_POSITION, MASK_VELOCITY, VehicleError, VehicleLink

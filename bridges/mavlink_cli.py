@@ -49,7 +49,7 @@ def main(args) -> int:
     async def go() -> None:
         import zenoh
 
-        from agent.transport import Transport, make_config
+        from agent.runtime.transport import Transport, make_config
         from bridges.mavlink import MavlinkBridge
 
         link = VehicleLink(args.vehicle, sysid=v.system_id, compid=v.component_id, gcs_sysid=v.gcs_system_id,

@@ -29,7 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
+from agent.runtime.transport import Transport, make_config
 from bridges.mocap_config import MOCAP_TYPES, ConfigError, MocapConfig, load_mocap_config, parse_map
 from bridges.mocap_source import MocapSource, SourceError
 from bridges.mocap_track import MocapCore

@@ -12,13 +12,13 @@ from typing import Callable
 
 from agent import protocol as proto
 from agent.core.clock import wall_tick
-from agent.transport import Transport
+from agent.runtime.transport import Transport
 
 __all__ = ["TargetPublisher", "add_arguments", "main"]
 
 
 class TargetPublisher:
-    """Publishes ``paths`` (world.physics.TargetPath) from wall time ``t0`` on."""
+    """Publishes ``paths`` (world.sim.physics.TargetPath) from wall time ``t0`` on."""
 
     def __init__(self, tr: Transport, run: str, paths, t0: float, dt_s: float, rate_hz: float = 20.0,
                  wall: Callable[[], float] = time.time) -> None:
@@ -54,7 +54,7 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    from world.batch import target_paths
+    from world.engines.batch import target_paths
     from world.scenario import load_any_scenario
 
     sc = load_any_scenario(args.scenario, args.overrides)  # ScenarioError: exit 2 in the CLI
@@ -65,7 +65,7 @@ def main(args) -> int:
     t0 = args.start_at if args.start_at is not None else time.time()
 
     async def go() -> None:
-        from agent.transport import make_config
+        from agent.runtime.transport import make_config
 
         async with Transport(make_config("client", args.connect)) as tr:
             await TargetPublisher(tr, args.run, target_paths(sc), t0, sc.sim.dt_s, args.rate_hz).run(args.duration)

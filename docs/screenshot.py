@@ -1,13 +1,13 @@
 """Make docs/images/dashboard.png: ch2_sine (Multi-CoM, 120 agents) in the served web viewer,
-screenshotted by headless Chromium (world/browser.py). Run: .venv/bin/python docs/screenshot.py"""
+screenshotted by headless Chromium (bench/browser.py). Run: .venv/bin/python docs/screenshot.py"""
 
 from pathlib import Path
 
 import numpy as np
 
-from world.batch import run_batch
-from world.browser import capture
-from world.dashboard import AGENT_RGB, open_dashboard
+from world.engines.batch import run_batch
+from bench.browser import capture
+from world.viz.dashboard import AGENT_RGB, open_dashboard
 from world.scenario import load_scenario
 
 out = Path(__file__).parent / "images" / "dashboard.png"

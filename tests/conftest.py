@@ -26,7 +26,7 @@ def free_port() -> int:
 @pytest.fixture
 def router():
     """A Python Zenoh router on a free loopback port; yields its endpoint string."""
-    from world.router import Router
+    from world.net.router import Router
 
     with Router(f"tcp/127.0.0.1:{free_port()}") as r:
         yield r.endpoint

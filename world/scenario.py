@@ -185,7 +185,7 @@ class Sensing(MappingParams, forbid_unknown_fields=True, kw_only=True):
     obstacle_range_m: float = math.inf
     """An agent is told about obstacles whose boundary is within this distance."""
     noise_model: Literal["gaussian", "bounded"] = "gaussian"
-    """Sensor noise (world/noise.py): 'gaussian' uses the *_sigma_* keys, 'bounded' the *_bound_* keys."""
+    """Sensor noise (world/sim/noise.py): 'gaussian' uses the *_sigma_* keys, 'bounded' the *_bound_* keys."""
     noise_pos_sigma_m: NonNeg = 0.0
     """Gaussian: std of each component of the agent's own position error."""
     noise_vel_sigma_mps: NonNeg = 0.0
@@ -254,7 +254,7 @@ class Metrics(_S):
     """Theta_F: a group is formed once the variance of its neighbour distances <= this (t_F)."""
     gate: Gate | None = None
     cf_test_iterations: Annotated[int, msgspec.Meta(ge=0, le=100000)] = 0
-    """> 0: the consensus-filter test of 6.6.1 on the initial deployment (world/cf_test.py),
+    """> 0: the consensus-filter test of 6.6.1 on the initial deployment (world/sim/cf_reference.py),
     this many iterations per filter (summary key ``filters``)."""
 
 
@@ -272,7 +272,7 @@ class Process(_S):
 
 class Fault(_S):
     """One ``[[faults]]`` entry: something that goes wrong at ``at_s`` (simulated time) in a
-    processes-engine run (world/faults.py; docs/scenarios.md). Faults act on OS processes: the
+    processes-engine run (world/engines/faults.py; docs/scenarios.md). Faults act on OS processes: the
     launcher gives the agents of each kill or freeze fault processes of their own."""
 
     kind: Literal["kill", "freeze", "radio_cut", "restart_world", "restart_router"]
@@ -311,7 +311,7 @@ class Scenario(_S):
     metrics: Metrics = msgspec.field(default_factory=Metrics)
     process: Process = msgspec.field(default_factory=Process)
     faults: list[Fault] = msgspec.field(default_factory=list)
-    """Processes engine: faults injected during the run (world/faults.py)."""
+    """Processes engine: faults injected during the run (world/engines/faults.py)."""
 
     @property
     def r_m(self) -> float:
@@ -338,7 +338,7 @@ _REQUIRED = {
 
 
 def _validate(sc: Scenario) -> None:
-    from agent.control import registry
+    import agent.laws as registry
 
     dim = sc.sim.dim
 

@@ -1,7 +1,7 @@
 """Scenario -> AgentConfig: the part of a scenario one agent needs (agent/config.py).
 
-The batch engine's control decision (world/batch.py ``decide_config``), the launcher's
-agent processes (world/launch.py) and ``swarm agent-config`` all go through
+The batch engine's control decision (world/engines/batch.py ``decide_config``), the launcher's
+agent processes (world/engines/launch.py) and ``swarm agent-config`` all go through
 ``agent_config``, so every engine runs the agents with the same values. ``swarm-agent
 --scenario`` finds ``agent_config_from_spec`` through the ``swarmsense.agent_config`` entry
 point (pyproject.toml): agent/ never imports world/.

@@ -1,6 +1,6 @@
 """The plug-in contract of a control law (what the tick plan and the registry rely on).
 
-A law is one object in ``agent.control.registry.LAWS`` with:
+A law is one object in ``agent.laws.LAWS`` with:
 
 * ``name``, ``equation``: its scenario name (``control.law``) and where it comes from;
 * ``needs``: what the tick plan must give it (``global_com``: everyone's state over the

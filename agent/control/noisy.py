@@ -1,7 +1,7 @@
 """Chapter 4: flocking with noisy measurements, Multi-CoM-Shrink (4.16) and -Cohesion (4.18).
 
 Both are Multi-CoM (4.1) evaluated on what the agent has: its own noisy estimates and its
-neighbours' broadcast noisy estimates (the world adds the noise, world/noise.py), so every
+neighbours' broadcast noisy estimates (the world adds the noise, world/sim/noise.py), so every
 ``q``, ``p`` and target below is a hat quantity of the dissertation.
 
 * ``multi_com_shrink`` (4.10)-(4.16): the lattice distance shrinks to d = r - 2 r_w

@@ -13,7 +13,7 @@ positions: the world in lockstep, the receiving node in realtime), ``RadioModel`
 Lockstep: the world removes lost and cut edges from the tick's link set (``deliver``, draws
 seeded with ``(seed, LOSS_TAG, tick)``). Realtime: the node filters inbound neighbour
 messages with ``MessageLoss``, against the positions it knows. Both live here, in the agent
-package, so a node needs nothing from world/ (world/radio.py re-exports them).
+package, so a node needs nothing from world/ (world/sim/radio.py re-exports them).
 """
 
 from __future__ import annotations

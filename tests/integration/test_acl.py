@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from agent.transport import make_config, tls_files
+from agent.runtime.transport import make_config, tls_files
 from tests.conftest import free_port
-from world.certs import acl_config, make_certs
-from world.launch import run_processes
-from world.process import serve_world
-from world.router import Router
+from world.net.certs import acl_config, make_certs
+from world.engines.launch import run_processes
+from world.engines.server import serve_world
+from world.net.router import Router
 from world.scenario import load_scenario
 from world.to_agent import agent_config
 
@@ -147,7 +147,7 @@ def test_acl_full_run_under_mtls_gives_the_same_trajectories(certs, tmp_path):
     spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
     procs = []
     try:
-        router = subprocess.Popen([sys.executable, "-m", "world.router", "--tls", str(certs), "--listen", ep],
+        router = subprocess.Popen([sys.executable, "-m", "world.net.router", "--tls", str(certs), "--listen", ep],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(router)
         assert "listening" in router.stdout.readline()

@@ -14,12 +14,12 @@ import pytest
 
 from agent import protocol as proto
 from agent.config import node_settings
-from agent.node import Host
-from agent.transport import Transport, make_config
-from world.batch import run_batch
-from world.launch import free_port
-from world.process import WorldServer
-from world.router import Router
+from agent.runtime.node import Host
+from agent.runtime.transport import Transport, make_config
+from world.engines.batch import run_batch
+from world.engines.launch import free_port
+from world.engines.server import WorldServer
+from world.net.router import Router
 from world.scenario import load_scenario
 from world.to_agent import agent_config
 

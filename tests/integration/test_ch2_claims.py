@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from world.batch import run_batch
+from world.engines.batch import run_batch
 from world.scenario import load_scenario
 
 

@@ -7,8 +7,8 @@ import csv
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.output import write_outputs
+from world.engines.batch import run_batch
+from world.runs.output import write_outputs
 from world.scenario import load_scenario
 
 

@@ -8,8 +8,8 @@ helps (the claim "overshoot (almost) gone" does not hold with these gains)."""
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.output import metrics_document
+from world.engines.batch import run_batch
+from world.runs.output import metrics_document
 from world.scenario import load_scenario
 
 
@@ -43,7 +43,7 @@ def test_damping_term_reduces_but_does_not_remove_the_overshoot():
 @pytest.mark.integration
 @pytest.mark.parametrize("law", ["mia", "informed_baseline", "mia_relative_damping"])
 def test_processes_engine_matches_batch_with_schedule_memory_and_informed_sensing(law):
-    from world.launch import run_processes
+    from world.engines.launch import run_processes
 
     sc = load_scenario("ch3_mia_7", [f"control.law={law!r}", "sim.steps=500", "control.schedule.0.until_s=0.4",
                                       "targets.0.disappear_s=0.4", "targets.1.appear_s=0.4",

@@ -13,8 +13,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from agent.partition.reference import sggp_reference
-from world.batch import run_batch
-from world.output import metrics_document
+from world.engines.batch import run_batch
+from world.runs.output import metrics_document
 from world.scenario import load_scenario
 
 
@@ -93,7 +93,7 @@ def test_sggp_with_multi_com_tracks_better_in_the_obstacle_space():
 def test_repeat_averages_random_selection(tmp_path, capsys):
     import json
 
-    from world.cli import main
+    from world.cli.swarm import main
 
     code = main(["run", "ch3_sggp", "--repeat", "3", "--repeat-key", "partition.rs_seed", "--quiet", "--serial",
                  "--set", "partition.method='rs'", "--set", "swarm.n=20", "--set", "swarm.box_max_m=[30.0, 30.0]",

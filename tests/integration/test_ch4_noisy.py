@@ -4,11 +4,11 @@ import csv
 
 import pytest
 
-from world.batch import run_batch
-from world.netstats import noisy_summary
+from world.engines.batch import run_batch
+from world.sim.netstats import noisy_summary
 from world.scenario import load_scenario
-from world.cluster import Where
-from world.sweep import SweepSpec, parse_grid, run_sweep
+from world.runs.cluster import Where
+from world.runs.sweep import SweepSpec, parse_grid, run_sweep
 
 pytestmark = pytest.mark.integration
 

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from agent.control import registry
-from world.batch import run_batch
-from world.cli import main as swarm_main
-from world.launch import run_processes
-from world.learn import run_episodes
+import agent.laws as registry
+from world.engines.batch import run_batch
+from world.cli.swarm import main as swarm_main
+from world.engines.launch import run_processes
+from world.runs.learn import run_episodes
 from world.scenario import ScenarioError, load_scenario
 
 pytestmark = pytest.mark.integration
@@ -139,7 +139,7 @@ def test_a_robot_starts_from_a_learned_table(tmp_path):
     """swarm-agent --q-table: the node's learning memory starts from the table swarm learn wrote."""
     from agent.cli import load_q_table
     from agent.config import node_settings
-    from agent.node import Node
+    from agent.runtime.node import Node
     from world.to_agent import agent_config
 
     sc = load_scenario("ch5_predator", ["swarm.n=8"])

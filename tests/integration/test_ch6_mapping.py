@@ -1,4 +1,4 @@
-"""Chapter 6: mapping with consensus filters and active sensing (agent/mapping, world/field.py)."""
+"""Chapter 6: mapping with consensus filters and active sensing (agent/mapping, world/sim/field.py)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from agent.mapping.filters import reference
-from world.batch import run_batch
-from world.cli import main as swarm_main
-from world.field import FieldModel
-from world.launch import run_processes
+from world.engines.batch import run_batch
+from world.cli.swarm import main as swarm_main
+from world.sim.field import FieldModel
+from world.engines.launch import run_processes
 from world.scenario import ScenarioError, load_scenario
 
 pytestmark = pytest.mark.integration
@@ -37,7 +37,7 @@ def test_cf_test_reports_every_filter_and_matches_the_reference():
     mem = res.rows.memory["mapping_multi_com"]
     obs_q = np.array(sc.swarm.positions_m)
     model = FieldModel(sc.field)
-    from world.field import measure
+    from world.sim.field import measure
 
     obs = measure(model, sc.sensing, obs_q, 0, sc.seed)
     adj = np.linalg.norm(obs_q[:, None] - obs_q[None], axis=2) <= sc.radio_range_m
@@ -73,7 +73,7 @@ def test_every_fusion_runs_and_the_literal_one_discards_information(fusion):
 
 
 def test_active_sensing_law_runs_on_both_engines_with_the_same_map():
-    from agent.control import registry
+    import agent.laws as registry
     from agent.mapping.law import map_digest
 
     name, overrides = registry.get_law("active_attract_repulse").example

@@ -110,7 +110,7 @@ def test_compose_router_world_and_10_agent_containers(docker, tmp_path):
     out.mkdir()
     out.chmod(0o777)  # the containers run as uid 10001
     _scenario(config / "scenario.toml")
-    _sh([sys.executable, "-m", "world.cli", "agent-config", str(config / "scenario.toml"), "--out",
+    _sh([sys.executable, "-m", "world.cli.swarm", "agent-config", str(config / "scenario.toml"), "--out",
          str(config / "agent.toml")], timeout=120)
     project = f"ssci{os.getpid()}"
     env = dict(os.environ, SWARM_RUN=f"ci{os.getpid()}", SWARM_PORT=str(free_port()), SWARM_CONFIG=str(config),
@@ -150,8 +150,8 @@ def test_compose_router_world_and_10_agent_containers(docker, tmp_path):
     assert doc["stats_from_agents"] == N and doc["deadline_drops"] == 0 and doc["dropped"] == {}
     assert doc["messages"]["sent"]["state"] == N * STEPS and doc["messages"]["sent"]["cmd"] == N * STEPS
     # the containers' run is the batch engine's run of the same scenario
-    from world.batch import run_batch
-    from world.output import metrics_document
+    from world.engines.batch import run_batch
+    from world.runs.output import metrics_document
     from world.scenario import load_any_scenario
 
     ref = metrics_document(run_batch(load_any_scenario(str(config / "scenario.toml"))))

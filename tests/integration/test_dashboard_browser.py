@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.browser import capture, chromium_path
-from world.dashboard import AGENT_RGB, open_dashboard
+from world.engines.batch import run_batch
+from bench.browser import capture, chromium_path
+from world.viz.dashboard import AGENT_RGB, open_dashboard
 from world.scenario import load_scenario
 
 

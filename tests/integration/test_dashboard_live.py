@@ -5,8 +5,8 @@ import asyncio
 import pytest
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
-from world.dashboard import open_dashboard, watch_live
+from agent.runtime.transport import Transport, make_config
+from world.viz.dashboard import open_dashboard, watch_live
 from world.scenario import load_scenario
 
 

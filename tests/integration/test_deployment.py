@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from tests.conftest import free_port
-from world.viewer import rerun_cli
+from world.viz.viewer import rerun_cli
 
 pytestmark = pytest.mark.integration
 
@@ -18,11 +18,11 @@ SET = ["--set", "swarm.n=3", "--set", "swarm.box_max_m=[10.0, 10.0]", "--set", "
 
 def _router_and_world(procs: list, ep: str, run: str, *world_args: str) -> subprocess.Popen:
     """Start swarm-router on ``ep`` and swarm-world (ch2_sine with SET) on it; both join ``procs``."""
-    router = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep],
+    router = subprocess.Popen([sys.executable, "-m", "world.net.router", "--listen", ep],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     procs.append(router)
     assert "listening" in router.stdout.readline()
-    world = subprocess.Popen([sys.executable, "-m", "world.process", "--scenario", "ch2_sine", *SET,
+    world = subprocess.Popen([sys.executable, "-m", "world.engines.server", "--scenario", "ch2_sine", *SET,
                               "--connect", ep, "--run", run, *world_args],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs.append(world)
@@ -38,7 +38,7 @@ def test_router_world_and_single_node_agents(tmp_path):
         # Agents 0 and 1 convert the scenario themselves; agent 2 runs from `swarm agent-config`'s
         # file alone: all three must run the same node.
         cfg = tmp_path / "agent.toml"
-        subprocess.run([sys.executable, "-m", "world.cli", "agent-config", "ch2_sine", *SET, "--out", str(cfg)],
+        subprocess.run([sys.executable, "-m", "world.cli.swarm", "agent-config", "ch2_sine", *SET, "--out", str(cfg)],
                        check=True, timeout=60)
         source = [["--scenario", "ch2_sine", *SET]] * 2 + [["--config", str(cfg)]]
         agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep,

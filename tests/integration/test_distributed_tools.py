@@ -22,7 +22,7 @@ def _agent(*args: str) -> ChildProc:
 
 
 def _world(*args: str) -> ChildProc:
-    return ChildProc(sys.executable, "-m", "world.process", *args)
+    return ChildProc(sys.executable, "-m", "world.engines.server", *args)
 
 
 @pytest.mark.parametrize("tool", ["agent", "world"])
@@ -45,7 +45,7 @@ def test_no_router_is_one_line_then_a_clear_error_after_the_timeout(tool):
 
 
 def test_agent_waits_for_the_router_then_says_what_it_waits_for():
-    from world.router import Router
+    from world.net.router import Router
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     p = _agent("--ids", "0-1", "--scenario", "ch2_sine", "--set", "swarm.n=2", "--connect", ep, "--run", "lab",
@@ -111,8 +111,8 @@ def test_agents_of_another_swarm_size_are_refused(router):
 
 def test_a_router_that_refuses_the_session_is_an_error_at_once_not_after_the_timeout(tmp_path):
     # Plain TCP to a TLS router: the port answers, the session is refused; no waiting helps.
-    from world.certs import make_certs
-    from world.router import Router
+    from world.net.certs import make_certs
+    from world.net.router import Router
 
     make_certs(tmp_path, 1)
     port = free_port()

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from agent.control import registry
-from world.batch import run_batch
-from world.launch import run_processes
+import agent.laws as registry
+from world.engines.batch import run_batch
+from world.engines.launch import run_processes
 from world.scenario import load_scenario
 
 pytestmark = pytest.mark.integration
@@ -91,7 +91,7 @@ def test_interpreted_and_compiled_nodes_give_the_batch_engines_bits(per, args):
 
 @pytest.mark.parametrize("law", ["single_com", "consensus_rendezvous"])
 def test_one_plan_per_process_and_one_per_actor_give_the_batch_engines_bits(law):
-    """A packed process decides its actors as the rows of one tick plan (agent/hostplan.py; every
+    """A packed process decides its actors as the rows of one tick plan (agent/runtime/hostplan.py; every
     multi-actor case above runs that way) or, with ``swarm-agent --per-actor-plan``, one plan per
     actor: the same bits either way, and the same messages sent per channel (what each actor
     receives also counts messages of cells it listens to beyond its links, which depends on
@@ -188,7 +188,7 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     for i in range(sc.swarm.n):
         assert got[i] == map_digest(mem, i), i
     rounds = sc.sensing.cf_rounds + 1
-    from world.batch import decide_config
+    from world.engines.batch import decide_config
 
     cfg = decide_config(sc)
     steps = sum(1 for k in range(0, sc.sim.steps, sc.sensing.measure_every) if cfg.law_at(k) == law)

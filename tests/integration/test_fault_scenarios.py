@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.launch import run_processes
-from world.metrics import connectivity
-from world.output import metrics_document
+from world.engines.batch import run_batch
+from world.engines.launch import run_processes
+from world.sim.metrics import connectivity
+from world.runs.output import metrics_document
 from world.scenario import flocking_params, load_scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]

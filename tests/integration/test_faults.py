@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from agent import protocol as proto
-from agent.node import Host
+from agent.runtime.node import Host
 from agent.config import node_settings
-from agent.transport import Transport, make_config
-from world.batch import run_batch
-from world.launch import LaunchError, free_port, run_processes
-from world.process import WorldServer
-from world.router import Router
+from agent.runtime.transport import Transport, make_config
+from world.engines.batch import run_batch
+from world.engines.launch import LaunchError, free_port, run_processes
+from world.engines.server import WorldServer
+from world.net.router import Router
 from world.scenario import load_scenario
 from world.to_agent import agent_config
 
@@ -124,7 +124,7 @@ def test_lost_round_messages_are_recovered_round_by_round():
     """Multi-round protocol under injected loss: every 13th consensus message a host receives is
     dropped; the receivers ask the sender's history for that (tick, round) and the run stays exact
     (a recovery of the wrong round would change the trajectory)."""
-    from agent.control import registry
+    import agent.laws as registry
 
     name, overrides = registry.get_law("consensus_rendezvous").example
     sc = load_scenario(name, [*overrides, "swarm.n=8", "sim.steps=12", "control.consensus_rounds=5",

@@ -24,7 +24,7 @@ class _Swarm(ChildProc):
     """`swarm run ...` as a child process; its progress bar read from stderr as it comes."""
 
     def __init__(self, *args: str) -> None:
-        super().__init__(sys.executable, "-m", "world.cli", "run", *args)
+        super().__init__(sys.executable, "-m", "world.cli.swarm", "run", *args)
 
     def step(self) -> int:
         found = STEP.findall(self.text)

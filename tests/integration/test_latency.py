@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from agent.config import ConfigError, parse_agent_config
-from world.batch import run_batch
-from world.launch import run_processes
+from world.engines.batch import run_batch
+from world.engines.launch import run_processes
 from world.scenario import ScenarioError, load_scenario
 
 pytestmark = pytest.mark.integration

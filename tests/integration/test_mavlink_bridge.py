@@ -1,4 +1,4 @@
-"""`swarm-bridge mavlink` as a process against the simulated fleet (world/mavsim.py), through a
+"""`swarm-bridge mavlink` as a process against the simulated fleet (world/emulators/mavsim.py), through a
 real Zenoh router on 127.0.0.1: the failsafe when the agent is killed, bad input of every kind
 counted and survived, clear errors for a vehicle that cannot be flown, and a 10-vehicle Chapter 2
 flight through the whole deployment path (`--engine vehicles`)."""
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
+from agent.runtime.transport import Transport, make_config
 from bridges.link import MASK_ACCEL, MASK_POSITION, MASK_VELOCITY
 from tests.conftest import free_port, free_udp_port
-from world.mavsim import Fleet
-from world.router import Router
+from world.emulators.mavsim import Fleet
+from world.net.router import Router
 
 pytestmark = pytest.mark.integration
 
@@ -82,7 +82,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 async def _failsafe(tmp: Path) -> None:
     from bridges.target import TargetPublisher
-    from world.physics import TargetPath
+    from world.sim.physics import TargetPath
     from world.scenario import Target
 
     port, ep, run = free_udp_port(), f"tcp/127.0.0.1:{free_port()}", "fs"
@@ -227,7 +227,7 @@ def test_mavlink_fleet_flies_a_chapter2_scenario_realtime(tmp_path):
     import json
 
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "world.cli", "run", "ch2_sine", "--engine", "vehicles", "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "world.cli.swarm", "run", "ch2_sine", "--engine", "vehicles", "--out", str(out),
                         "--quiet", "--no-plots", *(w for o in FLEET for w in ("--set", o))],
                        capture_output=True, text=True, timeout=280, stdin=subprocess.DEVNULL)
     assert r.returncode == 0, r.stderr[-2000:]

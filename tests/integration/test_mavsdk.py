@@ -1,5 +1,5 @@
 """Conformance: MAVSDK (an independent MAVLink implementation, its C++ core) flies a vehicle of
-the simulated fleet (world/mavsim.py) through arm, takeoff, offboard velocity setpoints and
+the simulated fleet (world/emulators/mavsim.py) through arm, takeoff, offboard velocity setpoints and
 land, unchanged, as it would fly PX4 SITL."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import free_udp_port
-from world.mavsim import PX4_MODES, Fleet
+from world.emulators.mavsim import PX4_MODES, Fleet
 
 pytestmark = pytest.mark.integration
 

@@ -1,5 +1,5 @@
 """`swarm-bridge mocap` against the real `motioncapture` client library: its mock backend and
-our emulated OptiTrack server (world/natnet.py), which libmotioncapture's own NatNet parser
+our emulated OptiTrack server (world/emulators/natnet.py), which libmotioncapture's own NatNet parser
 reads. Bridge and agents run as the processes a lab runs; all traffic on 127.0.0.1."""
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from agent import protocol as proto
-from agent.transport import Transport, make_config
+from agent.runtime.transport import Transport, make_config
 from tests.conftest import free_port
-from world.mocap_fleet import MocapFleet, body_name
-from world.natnet import NatNetServer
-from world.router import Router
+from world.emulators.mocap_fleet import MocapFleet, body_name
+from world.emulators.natnet import NatNetServer
+from world.net.router import Router
 
 pytestmark = pytest.mark.integration
 

@@ -13,7 +13,7 @@ import pytest
 
 from bench.fuzz import Mutator
 from bridges.mocap_source import MocapSource
-from world.natnet import BodyPose, NatNetServer, frame_of_data
+from world.emulators.natnet import BodyPose, NatNetServer, frame_of_data
 
 pytestmark = pytest.mark.integration
 

@@ -121,12 +121,12 @@ def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
         return logs[name]
 
     try:
-        router = hosts.run("r", [PY, "-m", "world.router", *listen, *LEASE], stdout=subprocess.PIPE,
+        router = hosts.run("r", [PY, "-m", "world.net.router", *listen, *LEASE], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
         procs.append(router)
         assert "listening" in router.stdout.readline()
         out = tmp_path / "out"
-        world = hosts.run("w", [PY, "-m", "world.process", "--scenario", "ch2_sine", *SET, "--run", "netns",
+        world = hosts.run("w", [PY, "-m", "world.engines.server", "--scenario", "ch2_sine", *SET, "--run", "netns",
                                 "--connect", f"tcp/{hosts.addr['w'][0]}:7447", "--out", str(out), "--progress",
                                 *LEASE], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         procs.append(world)

@@ -3,7 +3,7 @@ with the freshest neighbour states heard within range, nobody waits for anybody.
 
 import pytest
 
-from world.launch import run_processes
+from world.engines.launch import run_processes
 from world.scenario import load_scenario
 
 pytestmark = pytest.mark.integration

@@ -6,8 +6,8 @@ import re
 
 import pytest
 
-from world.claims import CLAIMS, run_specs
-from world.cli import main
+from world.report.claims import CLAIMS, run_specs
+from world.cli.swarm import main
 
 # The quick variant runs one seed per scenario: these are that seed's verdicts (the full report runs 5).
 # C2.1 partly: small for good only from iteration 41, not ~33 (the speed cap), literal and exact command alike.

@@ -1,4 +1,4 @@
-"""`swarm sweep` and `swarm run --repeat` on Dask (world/cluster.py): the same bytes as the serial
+"""`swarm sweep` and `swarm run --repeat` on Dask (world/runs/cluster.py): the same bytes as the serial
 run, failed runs reported with their cause and the others kept, a killed worker's run too."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from world.cli import main
-from world.cluster import Where, run_tasks
+from world.cli.swarm import main
+from world.runs.cluster import Where, run_tasks
 
 pytestmark = pytest.mark.integration
 
@@ -157,9 +157,9 @@ def test_reproduce_on_a_cluster_writes_what_the_serial_reproduce_writes(tmp_path
     """`swarm report --reproduce` hands each run (a batch run per seed, a learning history per seed) to
     the workers; the files that come back equal the serial run's, and the learning summary over the
     seeds is the same. recording.rrd holds its recording id and time, so it is only checked to exist."""
-    from world.claims import CLAIMS
-    from world.cluster import Where
-    from world.reproduce import reproduce
+    from world.report.claims import CLAIMS
+    from world.runs.cluster import Where
+    from world.report.reproduce import reproduce
 
     specs = [*CLAIMS["C2.3"].runs, CLAIMS["C5.2"].runs[0]]
     a = reproduce(tmp_path / "serial", quick=True, specs=specs, seeds=2, quiet=True)

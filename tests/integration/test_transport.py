@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from agent import protocol as p
-from agent.transport import RecentRing, Transport, make_config
+from agent.runtime.transport import RecentRing, Transport, make_config
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(30)]
 
@@ -165,7 +165,7 @@ async def test_peer_mode_through_router_needs_gossip_and_listen(router):
 
 CHILD = textwrap.dedent("""
     import asyncio, sys
-    from agent.transport import Transport, RecentRing, make_config
+    from agent.runtime.transport import Transport, RecentRing, make_config
     async def main(ep):
         async with Transport(make_config("client", [ep]) if ep else None) as t:
             t.subscribe("swarm/exit/**", lambda k, v: None)
@@ -194,7 +194,7 @@ def test_router_cli_serves_and_stops_on_sigterm():
     from conftest import free_port
 
     ep = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "world.router", "--listen", ep], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "world.net.router", "--listen", ep], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:

@@ -9,7 +9,7 @@ from agent.config import (
     AgentConfig, ConfigError, decide_config, dump_agent_config, load_agent_config, node_settings,
     parse_agent_config,
 )
-from world.batch import decide_config as batch_decide_config
+from world.engines.batch import decide_config as batch_decide_config
 from world.scenario import load_scenario, scenario_names
 from world.to_agent import agent_config
 
@@ -91,7 +91,7 @@ def test_overrides_apply_to_a_config_file(tmp_path):
 
 
 def test_swarm_agent_config_verb(tmp_path, capsys):
-    from world.cli import main
+    from world.cli.swarm import main
 
     out = tmp_path / "agent.toml"
     assert main(["agent-config", "ch2_sine", "--set", "swarm.n=3", "--seed", "5", "--out", str(out)]) == 0

@@ -7,7 +7,7 @@ import sys
 
 CODE = """
 import logging
-from world.cli import _log_to_stderr
+from world.cli.swarm import _log_to_stderr
 _log_to_stderr()
 _log_to_stderr()  # idempotent: one line per record, not two
 logging.getLogger("swarm.world").warning("agent 3 lost at tick 7")

@@ -1,11 +1,11 @@
-"""world/cluster.py without a cluster: the flags' one-line errors, the serial path's outcomes and
+"""world/runs/cluster.py without a cluster: the flags' one-line errors, the serial path's outcomes and
 progress lines, and the refusal of workers that would not reproduce a serial run."""
 
 from __future__ import annotations
 
 import pytest
 
-from world.cluster import (ClusterError, VersionMismatch, Where, _check_workers, _guarded, _versions, failure_summary,
+from world.runs.cluster import (ClusterError, VersionMismatch, Where, _check_workers, _guarded, _versions, failure_summary,
                            run_tasks)
 from world.scenario import ScenarioError
 
@@ -79,7 +79,7 @@ def test_workers_with_other_code_or_versions_or_none_are_refused():
 
 
 def test_a_task_refuses_to_run_on_other_versions():
-    """What a worker that joins after the check does with a task (world/cluster.py _guarded)."""
+    """What a worker that joins after the check does with a task (world/runs/cluster.py _guarded)."""
     assert _guarded(_half, _versions(), 4) == 2.0
     with pytest.raises(VersionMismatch, match=r"this worker runs other versions: numpy .* \(here 0.0\)"):
         _guarded(_half, {**_versions(), "numpy": "0.0"}, 4)

@@ -5,12 +5,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from world.batch import Frame, run_batch
-from world.claims import CLAIMS, run_specs
-from world.cli import main
-from world.dashboard import DashboardLogger, blueprint, open_dashboard
+from world.engines.batch import Frame, run_batch
+from world.report.claims import CLAIMS, run_specs
+from world.cli.swarm import main
+from world.viz.dashboard import DashboardLogger, blueprint, open_dashboard
 from world.scenario import load_scenario, scenario_names
-from world.viewer import rerun_cli
+from world.viz.viewer import rerun_cli
 
 TINY = ["swarm.n=12", "sim.steps=60", "sim.record_every=10"]
 
@@ -79,7 +79,7 @@ def test_every_claim_names_bundled_scenarios_and_is_silent_without_runs(tmp_path
 def test_served_viewer_binds_loopback_and_leaves_no_process_behind():
     import os
 
-    from world.viewer import serve_viewer
+    from world.viz.viewer import serve_viewer
 
     v = serve_viewer()
     pid = v.proc.pid
@@ -101,7 +101,7 @@ def _pgid(pid: int) -> int | None:
 def test_learning_runs_show_the_safe_places_and_colour_agents_by_their_choice(tmp_path):
     """Chapter 5: the frames carry each agent's law report; the logger draws the safe places most
     agents know and colours every agent by the safe place it chose."""
-    from agent.control import registry
+    import agent.laws as registry
 
     name, over = registry.get_law("predator_avoidance").example
     sc = load_scenario(name, list(over))
@@ -120,7 +120,7 @@ def test_learning_runs_show_the_safe_places_and_colour_agents_by_their_choice(tm
 def test_mapping_runs_show_the_built_map_and_its_confidence_under_the_agents(tmp_path):
     """Chapter 6 (batch engine): frames carry the law's per-cell layers; the logger draws them
     as images placed over the field's grid."""
-    from agent.control import registry
+    import agent.laws as registry
 
     name, over = registry.get_law("mapping_multi_com").example
     sc = load_scenario(name, list(over))
@@ -137,7 +137,7 @@ def test_mapping_runs_show_the_built_map_and_its_confidence_under_the_agents(tmp
 
 
 def test_other_metrics_charts_never_put_two_units_on_one_axis():
-    from world.dashboard import MAIN_SERIES, metric_unit, other_metric_charts
+    from world.viz.dashboard import MAIN_SERIES, metric_unit, other_metric_charts
 
     cols = ["step", "t", "com_error", "connectivity", "velocity_mismatch", "min_distance", "min_obstacle_clearance",
             "deviation_energy", "near_obstacle", "past_gap", "target_past_gap", "neighbours_mean", "rms_radius",
@@ -179,7 +179,7 @@ class _FakeRec:
 def test_live_feed_sends_at_most_hz_scenes_per_second_and_every_metrics_row():
     """100 frames in 10 s of (fake) wall time at 2 Hz: 20 scenes, the last frame among them, and all
     100 rows of each metric in a few column calls; the file logger meanwhile logs all 100 frames."""
-    from world.dashboard import LiveFeed
+    from world.viz.dashboard import LiveFeed
 
     sc = load_scenario("ch2_sine", ["swarm.n=5"])
     now = [0.0]

@@ -1,7 +1,7 @@
 """The demo does what docs/scenarios.md says: the flock passes the gap and gathers at the stopped target."""
 
-from world.batch import run_batch
-from world.output import metrics_document
+from world.engines.batch import run_batch
+from world.runs.output import metrics_document
 from world.scenario import load_scenario
 
 

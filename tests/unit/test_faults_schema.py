@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from world.cli import main
-from world.faults import fault_ids, process_groups
+from world.cli.swarm import main
+from world.engines.faults import fault_ids, process_groups
 from world.scenario import ScenarioError, load_scenario
 
 BASE = ["swarm.n=20", "sim.steps=100"]  # ch2_sine: dt = 0.002 s, the run ends at 0.2 s

@@ -19,7 +19,7 @@ from agent.control.flocking import (
     local_com,
 )
 from agent.control.primitives import sigma_norm_scalar
-from world.radio import link_edges, neighbour_lists
+from world.sim.radio import link_edges, neighbour_lists
 
 PRM = FlockingParams(d_m=7.5)
 

@@ -1,4 +1,4 @@
-"""One tick plan per Host (agent/hostplan.py): a packed process's actors as the rows of one plan
+"""One tick plan per Host (agent/runtime/hostplan.py): a packed process's actors as the rows of one plan
 give every actor the command its own one-row plan gives, to the last bit, also when an actor's
 obs is missing or late (the others do not wait for it)."""
 

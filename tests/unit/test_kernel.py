@@ -1,4 +1,4 @@
-"""The flocking kernels (agent/control/kernel.py) and the radio's cell list (world/radio.py).
+"""The flocking kernels (agent/control/kernel.py) and the radio's cell list (world/sim/radio.py).
 
 * compiled == interpreted, bit for bit: the batch engine runs the kernels compiled, a node
   interpreted, and the engines must agree to the last bit;
@@ -19,7 +19,7 @@ from agent.control.decide import Sensed, pre_exchange
 from agent.control.flocking import LAWS, Edges, FlockingParams, LawInputs, alpha_term, beta_term, local_com
 from agent.control.primitives import beta_agents, bump, phi_alpha, phi_beta, sigma_grad, sigma_norm
 from agent.control.target_info import TargetBeliefs, relay_update
-from world.radio import link_edges
+from world.sim.radio import link_edges
 
 PRM = FlockingParams(d_m=7.5)
 

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from agent import protocol as proto
-from agent.control import registry
+import agent.laws as registry
 from agent.control.law import LawBase, RowRng
 from agent.exchange import DenseRound, SparseRound, answer_batch
 from agent.tick import Rows, Sensing, plan, run_sync
-from world.batch import decide_config, target_paths
-from world.observe import Sensors
-from world.physics import initial_state, obstacle_arrays
+from world.engines.batch import decide_config, target_paths
+from world.sim.sensors import Sensors
+from world.sim.physics import initial_state, obstacle_arrays
 from world.scenario import load_scenario
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from world.cli import main
+from world.cli.swarm import main
 from world.scenario import ScenarioError, load_scenario, scenario_names
 from world.words import packing, plural, seconds
 
@@ -88,13 +88,14 @@ def test_readme_usage_names_every_verb_and_the_table_every_bundled_scenario(caps
 
 def test_gitignore_keeps_generated_folders_out():
     ignored = (ROOT / ".gitignore").read_text().split()
-    assert {"runs/", "report/", ".venv/"} <= set(ignored)
+    # anchored at the root: world/runs/ and world/report/ are source folders
+    assert {"/runs/", "/report/", ".venv/"} <= set(ignored)
 
 
 def test_sweep_heatmap_colours_a_tiny_spread_from_zero_and_says_so():
     import matplotlib.pyplot as plt
 
-    from world.sweep import SweepSpec, heatmap_figure, heatmap_scale
+    from world.runs.sweep import SweepSpec, heatmap_figure, heatmap_scale
 
     lo, hi, note = heatmap_scale("com_error_mean", np.array([[175.5, 175.7]]))
     assert (lo, hi) == (0.0, 175.7) and note == "all cells within 0.2 m (0.11 %)"

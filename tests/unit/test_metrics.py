@@ -1,4 +1,4 @@
-"""Run metrics (world/metrics.py, docs/metrics.md) on hand-built configurations."""
+"""Run metrics (world/sim/metrics.py, docs/metrics.md) on hand-built configurations."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world.metrics import (
+from world.sim.metrics import (
     Recorder,
     close_pairs,
     com_error,

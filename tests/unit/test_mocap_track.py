@@ -13,7 +13,7 @@ import pytest
 from agent.core.clock import wall_tick
 from bridges.mocap_config import ConfigError, FrameConfig, MocapConfig, load_mocap_config, parse_map
 from bridges.mocap_track import FrameTransform, MocapCore
-from world.natnet import NAT_FRAMEOFDATA, NAT_SERVERINFO, frame_of_data, server_info
+from world.emulators.natnet import NAT_FRAMEOFDATA, NAT_SERVERINFO, frame_of_data, server_info
 
 T0 = 1_800_000_000.0  # a wall time [Unix s]
 
@@ -134,7 +134,7 @@ def test_natnet_packets_have_the_layout_the_client_reads():
     info = server_info(5555)
     assert len(info) == 284 and struct.unpack_from("<H", info)[0] == NAT_SERVERINFO
     assert info[264:268] == bytes([4, 1, 0, 0]) and struct.unpack_from("<H", info, 276)[0] == 5555
-    from world.natnet import BodyPose
+    from world.emulators.natnet import BodyPose
     pkt = frame_of_data(7, [BodyPose(3, (1.0, 2.0, 3.0))], (3, 1))
     msg, nbytes, frame, n_sets, n_other, n_rb, rb_id = struct.unpack_from("<HHiiiii", pkt)
     assert (msg, nbytes, frame, n_sets, n_other, n_rb, rb_id) == (NAT_FRAMEOFDATA, len(pkt) - 4, 7, 0, 0, 1, 3)

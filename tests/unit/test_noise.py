@@ -1,14 +1,14 @@
-"""Sensor noise and the radio model (world/noise.py, world/radio.py) as configured."""
+"""Sensor noise and the radio model (world/sim/noise.py, world/sim/radio.py) as configured."""
 
 import numpy as np
 import pytest
 
 from agent.control.flocking import FlockingParams, LawInputs, LAWS
 from agent.control.noisy import NOISY_LAWS, shrunk_params
-from world.noise import NoiseSpec, SensorNoise
-from world.observe import Sensors
-from world.batch import target_paths
-from world.radio import RadioModel, link_edges
+from world.sim.noise import NoiseSpec, SensorNoise
+from world.sim.sensors import Sensors
+from world.engines.batch import target_paths
+from world.sim.radio import RadioModel, link_edges
 from world.scenario import ScenarioError, load_scenario
 
 N, DIM, TICKS = 40, 2, 600
@@ -139,7 +139,7 @@ def test_cohesion_with_c_pos_equal_c1_l_is_no_com_with_summed_gains():
 
 
 def test_realtime_message_loss_applies_the_same_settings_at_the_receiver():
-    from world.radio import MessageLoss, Split
+    from world.sim.radio import MessageLoss, Split
 
     model = RadioModel(range_m=19.0, loss=0.25, seed=0)
     rx = MessageLoss(model, own_id=0, dt_s=0.002, rng=np.random.default_rng(9), own_pos=np.zeros(2))
@@ -153,7 +153,7 @@ def test_realtime_message_loss_applies_the_same_settings_at_the_receiver():
 def test_noise_aliases_are_sweep_only():
     """noise.sigma / noise.bound expand to real keys in a sweep; a scenario rejects them by name."""
     from world.scenario import ScenarioError, load_scenario
-    from world.sweep import SweepSpec, expand, parse_grid
+    from world.runs.sweep import SweepSpec, expand, parse_grid
 
     with pytest.raises(ScenarioError, match=r"^noise\.sigma: unknown key \(noise.sigma and noise.bound are aliases"):
         load_scenario("ch4_sine", ["noise.sigma=1"])

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.observe import target_truth
-from world.physics import TargetPath, agent_rng, initial_state, integrate, obstacle_arrays
+from world.engines.batch import run_batch
+from world.sim.sensors import target_truth
+from world.sim.physics import TargetPath, agent_rng, initial_state, integrate, obstacle_arrays
 from world.scenario import Target, load_scenario
 
 # --- integrate -------------------------------------------------------------------------------

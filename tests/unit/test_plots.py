@@ -1,4 +1,4 @@
-"""world/plots.py: figures of a finished run are written, are PNGs, and are not blank."""
+"""world/viz/plots.py: figures of a finished run are written, are PNGs, and are not blank."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from world.batch import RunResult, run_batch
-from world.plots import compare_plot, make_plots, snapshot_indices
+from world.engines.batch import RunResult, run_batch
+from world.viz.plots import compare_plot, make_plots, snapshot_indices
 from world.scenario import load_scenario
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -87,7 +87,7 @@ def test_snapshot_legend_names_every_group_any_panel_shows_numbered_from_one(tin
 
     import matplotlib.pyplot as plt
 
-    from world.plots import group_label, snapshots_figure
+    from world.viz.plots import group_label, snapshots_figure
 
     n = tiny.positions[0].shape[0]
     split = np.r_[np.zeros(n // 2, int), np.ones(n - n // 2, int)]
@@ -103,7 +103,7 @@ def test_snapshot_legend_names_every_group_any_panel_shows_numbered_from_one(tin
 def test_snapshot_titled_obstacle_window_only_when_an_agent_reached_an_obstacle(tiny: RunResult) -> None:
     import matplotlib.pyplot as plt
 
-    from world.plots import snapshot_titles, snapshots_figure
+    from world.viz.plots import snapshot_titles, snapshots_figure
 
     # the tiny ch2_sine run stops (0.2 s) long before the swarm reaches the gap
     assert snapshot_titles(tiny)[2] == "middle (no agent reached an obstacle)"

@@ -12,8 +12,8 @@ import pytest
 
 from agent import protocol as proto
 from agent.cli import parse_ids
-from agent.transport import Transport, Wake
-from world.launch import _groups, _ids_arg
+from agent.runtime.transport import Transport, Wake
+from world.engines.launch import _groups, _ids_arg
 
 
 def _spread(q: np.ndarray, groups: list[list[int]]) -> float:
@@ -124,7 +124,7 @@ def test_scan_checks_every_float_in_nested_messages():
 
 
 def test_world_reports_each_new_count_of_agents_up():
-    from world.process import WorldServer
+    from world.engines.server import WorldServer
     from world.scenario import load_scenario
 
     sc = load_scenario("ch2_sine", ["swarm.n=3"])
@@ -142,7 +142,7 @@ def test_world_reports_each_new_count_of_agents_up():
 
 
 def test_progress_bar_appears_at_the_first_step_only(capsys):
-    from world.cli import _Bar
+    from world.cli.swarm import _Bar
 
     bar = _Bar(10, "x", quiet=False)
     assert bar._bar is None  # start-up (before the first step) is outside its clock

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from bench.reference import Reference
-from world.batch import run_batch
-from world.physics import initial_state
+from world.engines.batch import run_batch
+from world.sim.physics import initial_state
 from world.scenario import load_scenario
 
 

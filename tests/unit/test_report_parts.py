@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from world.claims import CLAIMS, Claim, RunSpec, Verdict
-from world.cli import main
-from world.report import Outcome, spec_seeds, update_readme
+from world.report.claims import CLAIMS, Claim, RunSpec, Verdict
+from world.cli.swarm import main
+from world.report.build import Outcome, spec_seeds, update_readme
 from world.scenario import ScenarioError, load_scenario
 
 
 def test_metrics_json_records_provenance_with_the_overrides_as_typed(tmp_path):
-    from world.provenance import scenario_hash
+    from world.runs.provenance import scenario_hash
 
     out = tmp_path / "r"
     assert main(["run", "ch2_single_sensor", "--set", "sim.steps=20", "--seed", "4", "--quiet", "--no-plots",
@@ -80,7 +80,7 @@ def test_seeds_start_with_the_scenarios_own_and_are_recorded():
 
 
 def test_every_claim_quotes_the_briefs_text_and_docs_claims_md_says_the_same():
-    from world.claims_text import CLAIM_TEXT
+    from world.report.text import CLAIM_TEXT
 
     docs = re.sub(r"\s+", " ", (Path(__file__).parents[2] / "docs" / "claims.md").read_text())
     assert set(CLAIMS) <= set(CLAIM_TEXT)
@@ -121,7 +121,7 @@ def test_estimated_radio_gate_widens_the_radio_only_when_asked():
 
 def test_exact_velocity_command_moves_the_sensor_by_p_r_dt():
     from agent.control.potential_field import potential_field_accel, potential_field_velocity
-    from world.physics import integrate
+    from world.sim.physics import integrate
 
     q, p = np.array([[0.0, 0.0]]), np.array([[3.0, -1.0]])
     qt, pt, known = np.array([[50.0, 20.0]]), np.array([[5.0, 5.0]]), np.array([True])
@@ -134,7 +134,7 @@ def test_exact_velocity_command_moves_the_sensor_by_p_r_dt():
 
 
 def test_d_tt_is_reported_four_ways():
-    from world.groups import group_summary
+    from world.sim.groups import group_summary
 
     # 2 agents, one group, moving 1 m per step in x towards a target at x = 10 (tracked within 3 m)
     t = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
@@ -152,7 +152,7 @@ def test_d_tt_is_reported_four_ways():
 def test_a_vanished_rendezvous_point_is_forgotten_the_tick_it_goes():
     """ch3_mia: the rendezvous point disappears at 3 s; one tick later no uninformed agent still
     steers at it (belief_timeout_s = 0; the former 0.01 s kept it 5 ticks)."""
-    from world.batch import run_batch
+    from world.engines.batch import run_batch
 
     sc = load_scenario("ch3_mia", ["sim.steps=1502", "sim.record_every=500"])
     res = run_batch(sc)

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from world.batch import run_batch
-from world.cli import main
+from world.engines.batch import run_batch
+from world.cli.swarm import main
 from world.scenario import ScenarioError, apply_override, load_scenario, scenario_names
 
 SUMMARY_KEYS = (

@@ -23,8 +23,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.control.potential_field import potential_field_velocity
-from world.batch import run_batch
-from world.physics import TargetPath
+from world.engines.batch import run_batch
+from world.sim.physics import TargetPath
 from world.scenario import load_scenario
 
 LAMBDA1 = 9.0

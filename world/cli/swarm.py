@@ -1,0 +1,580 @@
+"""`swarm`: run scenarios on either engine, the embedded demo, list scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
+from world.words import seconds as fmt_s
+
+__all__ = ["main"]
+
+
+class _Bar:
+    """A terminal progress bar (tqdm) that is silent when asked.
+
+    The bar appears at the first report, not before: what comes before it (the processes
+    engine's start-up) stays out of its rate and ETA and never shares its line.
+    """
+
+    def __init__(self, total: int, desc: str, quiet: bool, unit: str = "step", from_zero: bool = False) -> None:
+        self._bar = None
+        self._quiet, self._desc, self._unit = quiet, desc, unit
+        self._last = -1 if from_zero else 0
+        """``from_zero``: a report of 0 done already shows the bar (start-up: 0/30 agents up)."""
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._quiet or done <= self._last:
+            return
+        self._last = max(self._last, 0)
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc=self._desc, unit=self._unit, file=sys.stderr, dynamic_ncols=True,
+                             mininterval=0.5)
+        self._bar.update(done - self._last)
+        self._last = done
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _add_dashboard_args(p: argparse.ArgumentParser, default_serve: bool = False) -> None:
+    g = p.add_argument_group("dashboard (Rerun)")
+    if not default_serve:
+        g.add_argument("--dashboard", action="store_true",
+                       help="serve the live Rerun web viewer on 127.0.0.1 and print its URL")
+    g.add_argument("--spawn", action="store_true", help="open the native Rerun viewer instead (needs a display)")
+    g.add_argument("--dashboard-expose", action="store_true",
+                   help="bind the viewer's servers to all interfaces (0.0.0.0): reachable from other hosts")
+    g.add_argument("--web-port", type=int, default=0, help="web viewer HTTP port (default: a free one)")
+    g.add_argument("--grpc-port", type=int, default=0, help="Rerun gRPC port (default: a free one)")
+    g.add_argument("--dashboard-hz", type=float, default=None, metavar="HZ",
+                   help="scene frames per second sent to the viewer (default 2; recording.rrd keeps every frame)")
+    g.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
+                   help="keep serving S seconds after the run (default 0; on a terminal: until Enter)")
+
+
+def _add_cluster_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("where the runs go (world/runs/cluster.py, docs/deployment.md)")
+    g.add_argument("--workers", type=int, default=None, metavar="W",
+                   help="size of the local Dask cluster on 127.0.0.1 (default: one worker per core; 1: in this process)")
+    g.add_argument("--cluster", default=None, metavar="tcp://HOST:8786",
+                   help="an existing Dask scheduler: its workers, on any machines, run the runs")
+    g.add_argument("--serial", action="store_true", help="run the runs one after the other in this process")
+
+
+def _open_dashboard(sc: Scenario, rrd: Path, args: argparse.Namespace, serve_default: bool = False):
+    from world.viz.dashboard import open_dashboard
+
+    serve = None
+    if getattr(args, "spawn", False):
+        serve = "native"
+    elif serve_default or getattr(args, "dashboard", False):
+        serve = "web"
+    bind = "0.0.0.0" if getattr(args, "dashboard_expose", False) else "127.0.0.1"
+    hz = getattr(args, "dashboard_hz", None)
+    if hz is not None and not hz > 0:
+        raise ScenarioError("--dashboard-hz: must be > 0")
+    return open_dashboard(sc, rrd, serve=serve, bind=bind, web_port=getattr(args, "web_port", 0),
+                          grpc_port=getattr(args, "grpc_port", 0), **({"live_hz": hz} if hz else {}))
+
+
+def _linger(dash, seconds: float) -> None:
+    """Keep the viewer up after the run: until Enter on a terminal, else ``seconds`` (never hangs
+    without a terminal)."""
+    if dash.viewer is None or dash.viewer.web_url is None:
+        return
+    try:
+        if sys.stdin is not None and sys.stdin.isatty():
+            print(f"swarm: the viewer keeps serving at {dash.viewer.web_url} ; press Enter to stop", file=sys.stderr)
+            sys.stdin.readline()
+        elif seconds > 0:
+            print(f"swarm: the viewer keeps serving for {fmt_s(seconds)} at {dash.viewer.web_url}", file=sys.stderr)
+            time.sleep(seconds)
+    except KeyboardInterrupt:
+        pass
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM after its partial results were written."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+@contextlib.contextmanager
+def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar):
+    """On an interruption or an error inside: write the partial results, say so on stderr in one
+    line, re-raise (a signal as ``Interrupted`` carrying the exit code: 130 SIGINT, 143 SIGTERM)."""
+    from world.runs.partial import interruption_reason, write_partial
+
+    try:
+        yield
+    except (KeyboardInterrupt, Exception) as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        bar.close()
+        reason = interruption_reason(exc, capture)
+        doc = write_partial(capture, out, reason, sc, engine)
+        if doc is not None:
+            print(f"swarm: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in {out}/ "
+                  f"(metrics.json \"complete\": false)", file=sys.stderr)
+        if isinstance(exc, KeyboardInterrupt):
+            raise Interrupted(143 if capture.signal == "SIGTERM" else 130) from None
+        raise
+
+
+def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
+         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
+    from world.runs.output import write_outputs
+    from world.runs.partial import Capture, sigterm_as_sigint
+
+    out.mkdir(parents=True, exist_ok=True)
+    if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
+        from world.engines.vehicles import vehicle_scenario
+
+        sc = vehicle_scenario(sc)
+    if sc.faults and engine != "processes":
+        raise ScenarioError(f"faults: [[faults]] act on agent processes; run with --engine processes (not {engine})")
+    dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
+    bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
+    capture = Capture()
+    try:
+        with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
+            if engine == "batch":
+                from world.engines.batch import run_batch
+
+                res = run_batch(sc, progress=bar, observers=[dash, capture])
+            elif engine == "vehicles":
+                from world.engines.vehicles import run_vehicles
+
+                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                                   observers=[dash, capture])
+            else:
+                from world.engines.launch import run_processes
+
+                up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
+                try:
+                    res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                        observers=[dash, capture], startup=up)
+                finally:
+                    up.close()
+        bar.close()
+        dash.close(keep_viewer=True)
+        if overrides is not None:  # metrics.json provenance: the --set overrides as typed
+            res.extra["overrides"] = list(overrides)
+        doc = write_outputs(res, out, plots=plots)
+        _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
+    finally:
+        bar.close()
+        dash.close()
+    return doc
+
+
+def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: Path) -> int:
+    from world.runs.cluster import Where, failure_summary
+    from world.runs.repeat import run_repeat
+
+    if args.repeat < 1:
+        raise ScenarioError("--repeat: must be >= 1")
+    where = Where(cluster=args.cluster, workers=args.workers, serial=args.serial)
+    where.check()
+    if args.engine != "batch" and (args.cluster is not None or (args.workers or 1) > 1):
+        raise ScenarioError(f"--cluster/--workers: --engine {args.engine} repeats run one after the other in this "
+                            "process (each run starts its own OS processes); use the batch engine on a cluster")
+    base = sc.seed if args.repeat_key == "seed" else 0
+    load_scenario(args.scenario, overrides + [f"{args.repeat_key}={base}"], seed=None)  # a bad key fails now
+    seed_over = [f"seed={args.seed}"] if args.seed is not None and args.repeat_key != "seed" else []
+    doc = run_repeat(lambda o: load_scenario(args.scenario, o), overrides + seed_over, args.repeat_key, base,
+                     args.repeat, args.engine, out, where=where, quiet=args.quiet)
+    s = doc["summary"]
+    show = [k for k in ("com_error_mean", "connected_fraction", "collisions") if s.get(k) and s[k]["mean"] is not None]
+    print(f"{doc['scenario']} x{doc['repeat']} ({doc['repeat_key']} = {doc['repeat_values'][0]}..): " +
+          ", ".join(f"{k}={s[k]['mean']:.3g}+-{s[k]['std']:.2g}" for k in show))
+    for g in doc["groups"]:
+        tt, tf = g["tracking_time_s"], g["formation_time_s"]
+        print(f"  group {g['id'] + 1}: t_T mean {tt['mean']} ({tt['missing']} never), t_F mean {tf['mean']} "
+              f"({tf['missing']} never), D_tt mean {g['travel_distance']['mean']}")
+    print(f"results in {out}/ (metrics.json with mean and spread, run-*/)")
+    if doc["failed"]:
+        print(failure_summary("swarm run --repeat", args.repeat,
+                              [(f"{args.repeat_key}={f['value']}", f["error"]) for f in doc["failed"]]), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _default_out(sc: Scenario, engine: str) -> Path:
+    return Path("runs") / f"{sc.name}-{sc.control.law}-{engine}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _print_summary(doc: dict, out: Path) -> None:
+    s = doc["summary"]
+    keys = ("com_error_mean", "com_error_obstacle_mean", "connectivity_min", "connected_fraction",
+            "collisions", "min_inter_agent_distance", "past_gap_obstacle_mean")
+    line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
+    print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
+    print(results_line(out))
+
+
+def results_line(out: Path) -> str:
+    """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
+    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
+    if (out / "plots").is_dir() and any((out / "plots").iterdir()):
+        names.append("plots/")
+    return f"results in {out}/ ({', '.join(names)})"
+
+
+def _report(args: argparse.Namespace) -> int:
+    from world.runs.cluster import Where
+    from world.report.build import ReproduceFailed, build_report, reproduce
+
+    if not args.reproduce and not args.dirs:
+        raise ScenarioError("swarm report: give run folders, or --reproduce")
+    if args.quick and not args.reproduce:
+        raise ScenarioError("swarm report: --quick only goes with --reproduce")
+    if args.seeds is not None and (args.seeds < 1 or not args.reproduce):
+        raise ScenarioError("swarm report: --seeds K goes with --reproduce and needs K >= 1")
+    where = Where(cluster=args.cluster, workers=args.workers, serial=args.serial)
+    if not args.reproduce and (args.cluster is not None or args.workers is not None or args.serial):
+        raise ScenarioError("swarm report: --cluster, --workers and --serial go with --reproduce")
+    where.check()
+    t0 = time.perf_counter()
+    dirs = list(args.dirs)
+    for d in dirs:  # before any run: a typo fails at once
+        if not d.exists():
+            raise ScenarioError(f"swarm report: {d}: no such folder")
+    out = args.out
+    if args.reproduce:
+        out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
+        try:
+            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds, where=where)
+        except ReproduceFailed as exc:
+            failed = str(exc)
+            dirs += exc.dirs
+        else:
+            failed = ""
+    path = build_report(dirs, out or Path("report"), quick=args.quick,
+                        wall_s=time.perf_counter() - t0 if args.reproduce else None,
+                        readme=args.readme_table)
+    print(f"swarm report: {path} ({time.perf_counter() - t0:.0f} s)")
+    if args.reproduce and failed:
+        print(failed, file=sys.stderr)
+        return 1
+    return 0
+
+
+def _agent_config(args: argparse.Namespace) -> int:
+    """``swarm agent-config``: the agent config of a scenario, as TOML, for ``swarm-agent --config``."""
+    import shlex
+
+    from agent.config import dump_agent_config
+    from world.to_agent import agent_config
+
+    sc = load_scenario(args.scenario, args.overrides, seed=args.seed)
+    words = ["swarm", "agent-config", args.scenario, *(w for o in args.overrides for w in ("--set", o))]
+    if args.seed is not None:
+        words += ["--seed", str(args.seed)]
+    header = (f"Agent config of scenario {sc.name!r}, made by: {shlex.join(words)}\n"
+              f"Run a node with: swarm-agent --id K --connect tcp/ROUTER:7447 --run RUN --config FILE\n"
+              "Every agent of the swarm needs the same file (and the world the same scenario).")
+    text = dump_agent_config(agent_config(sc), header=header)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text)
+        print(f"swarm agent-config: wrote {args.out} ({sc.swarm.n} agents, law {sc.control.law})", file=sys.stderr)
+    return 0
+
+
+def _learn(args: argparse.Namespace) -> int:
+    """``swarm learn``: Chapter 5's learning episodes (batch or processes engine)."""
+    import numpy as np
+
+    from world.runs.learn import run_episodes, run_episodes_processes, write_learning_outputs
+
+    overrides = list(args.overrides)
+    if args.method is not None:
+        overrides.append(f"learning.method={args.method!r}")
+    sc = load_scenario(args.scenario, overrides, seed=args.seed)
+    if sc.control.law != "predator_avoidance":
+        raise ScenarioError(f"control.law: swarm learn runs the learning law predator_avoidance, not {sc.control.law!r}")
+    episodes = args.episodes or sc.episodes.count
+    if episodes < 1:
+        raise ScenarioError("--episodes: must be >= 1")
+    q0 = None
+    if args.load_q is not None:
+        files = sorted(args.load_q.glob("agent-*.npy"), key=lambda f: int(f.stem.split("-")[1]))
+        if len(files) != sc.swarm.n:
+            raise ScenarioError(f"--load-q: {args.load_q} holds {len(files)} agent tables, the scenario has "
+                                f"{sc.swarm.n} agents")
+        q0 = np.stack([np.load(f) for f in files])
+    out = args.out or Path("runs") / f"{sc.name}-learn-{sc.learning.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, unit="episode", file=sys.stderr, dynamic_ncols=True)
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        if args.engine == "processes":
+            if q0 is not None:
+                from agent.learning.predator import learned_memory
+
+                try:  # the batch engine's check, before any process starts
+                    learned_memory(q0, sc.sim.dim, sc.learning, sc.swarm.n)
+                except ValueError as exc:
+                    raise ValueError(f"--load-q: {exc}") from None
+            res = run_episodes_processes(sc, episodes, progress=progress, q0_dir=args.load_q,
+                                         log=lambda m: print(m, file=sys.stderr))
+        else:
+            res = run_episodes(sc, episodes, progress=progress, q0=q0)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots)
+    s = meta["summary"]
+    print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
+          f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
+          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
+    print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
+    return 0
+
+
+def _dashboard(args: argparse.Namespace) -> int:
+    import asyncio
+
+    import msgspec
+
+    from world.viz.dashboard import watch_live
+    from world.scenario import Scenario as _Sc
+
+    sc = load_scenario(args.scenario, args.overrides) if args.scenario else msgspec.convert({"name": "live"}, _Sc)
+    out = args.out or Path("runs") / f"dashboard-{args.run}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from agent.runtime.transport import tls_files
+
+    tls = tls_files(str(args.tls), "dashboard") if args.tls is not None else None  # before the viewer opens
+    dash = _open_dashboard(sc, out / "recording.rrd", args, serve_default=True)
+    try:
+        n = asyncio.run(watch_live(args.connect, args.run, sc, dash, duration_s=args.duration,
+                                   stop_on_end=not args.keep_after_stop, tls=tls))
+        dash.close(keep_viewer=True)
+        print(f"swarm dashboard: {n} frames; recording in {out / 'recording.rrd'}")
+        _linger(dash, args.dashboard_linger)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        dash.close()
+    return 0
+
+
+def _log_to_stderr() -> None:
+    """The world's warnings (an agent lost, a fault fired) as one ``swarm:`` line each on stderr;
+    other libraries' log records keep Python's default handling."""
+    sw = logging.getLogger("swarm")
+    if not sw.handlers and not logging.getLogger().handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("swarm: %(message)s"))
+        sw.addHandler(h)
+        sw.setLevel(logging.WARNING)
+        sw.propagate = False
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="swarm", description="swarmsense: distributed mobile sensor networks over Zenoh")
+    sub = ap.add_subparsers(dest="verb", required=True)
+
+    run = sub.add_parser("run", help="run a scenario and write metrics.json, timeseries.csv, plots/")
+    run.add_argument("scenario", help="scenario name (see `swarm scenarios`) or path to a .toml file")
+    run.add_argument("--engine", choices=("batch", "processes", "vehicles"), default="batch",
+                     help="vehicles: the world as simulated MAVLink vehicles, one swarm-bridge mavlink per "
+                          "vehicle, realtime agents (world/engines/vehicles.py)")
+    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<law>-<engine>-<time>)")
+    run.add_argument("--seed", type=int, default=None)
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario key, e.g. --set swarm.n=60 --set control.law=no_com")
+    run.add_argument("--repeat", type=int, default=None, metavar="R",
+                     help="run R times varying --repeat-key; metrics.json gets mean and spread")
+    run.add_argument("--repeat-key", default="seed", metavar="KEY",
+                     help="the key varied by --repeat (default seed; e.g. partition.rs_seed)")
+    _add_cluster_args(run)
+    run.add_argument("--agents-per-process", type=int, default=None,
+                     help="processes engine: node actors per OS process (each still a separate Zenoh node)")
+    run.add_argument("--no-plots", action="store_true")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_dashboard_args(run)
+
+    demo = sub.add_parser("demo", help="the embedded demo: 30 Zenoh agent nodes, Multi-CoM through a gap")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"))
+    demo.add_argument("--engine", choices=("batch", "processes"), default="processes")
+    demo.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    demo.add_argument("--no-plots", action="store_true")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_dashboard_args(demo)
+
+    dash = sub.add_parser("dashboard", help="watch a live deployment: subscribe to its truth and beliefs over Zenoh")
+    dash.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
+                      help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447")
+    dash.add_argument("--run", required=True, help="the run id (key prefix swarm/<run>/)")
+    dash.add_argument("--scenario", default=None, help="scenario of the run (obstacles, r = k d, metrics)")
+    dash.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    dash.add_argument("--out", type=Path, default=None, help="folder for recording.rrd (default runs/dashboard-<run>-<time>)")
+    dash.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    dash.add_argument("--keep-after-stop", action="store_true", help="do not end when the world broadcasts stop")
+    dash.add_argument("--tls", type=Path, default=None, metavar="DIR",
+                      help="mutual TLS with DIR/ca.crt and DIR/dashboard.crt/.key (`swarm certs`); tls/ endpoints")
+    _add_dashboard_args(dash, default_serve=True)
+
+    rep = sub.add_parser("report", help="figures and report.md comparing run folders with the claims of docs/claims.md")
+    rep.add_argument("dirs", nargs="*", type=Path, help="run folders (or folders holding them)")
+    rep.add_argument("--out", type=Path, default=None, help="report folder (default report/ or the --reproduce folder)")
+    rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
+    rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
+    rep.add_argument("--seeds", type=int, default=None, metavar="K",
+                     help="with --reproduce: run each scenario at K seeds, its own first (default 5; --quick: 1)")
+    rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
+                     help="also write the claims table into README (between its claims-table markers)")
+    rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_cluster_args(rep)
+
+    sub.add_parser("scenarios", help="list the bundled scenarios")
+    ac = sub.add_parser("agent-config", help="write the agent config of a scenario (TOML for swarm-agent --config)")
+    ac.add_argument("scenario", help="scenario name or .toml path")
+    ac.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario key first, as for swarm run")
+    ac.add_argument("--seed", type=int, default=None)
+    ac.add_argument("--out", type=Path, default=None, help="file to write (default: standard output)")
+    sw = sub.add_parser("sweep", help="grid of noise/radio settings x laws x repeats (batch engine, parallel)")
+    sw.add_argument("scenario", help="scenario name or .toml path")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="a scenario key and its values (repeatable); or a sweep-only alias, not a scenario key: "
+                         "noise.sigma (every sensing.noise_*sigma* key, gaussian) or noise.bound "
+                         "(sensing.noise_bound_m, bounded)")
+    sw.add_argument("--laws", default="no_com,multi_com_shrink,multi_com_cohesion", help="comma-separated laws")
+    sw.add_argument("--repeat", type=int, default=1, metavar="R", help="seeds seed..seed+R-1 per cell")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    sw.add_argument("--out", type=Path, default=None, help="folder (default runs/sweep-<name>-<time>)")
+    sw.add_argument("--quiet", action="store_true", help="only failed runs on the progress lines")
+    _add_cluster_args(sw)
+    learn = sub.add_parser("learn", help="Chapter 5 learning episodes: episodes.csv, metrics.json, q/")
+    learn.add_argument("scenario", help="a scenario whose law is predator_avoidance, e.g. ch5_predator")
+    learn.add_argument("--episodes", type=int, default=None, help="episodes to run (default: [episodes] count)")
+    learn.add_argument("--method", default=None, choices=["independent", "independent_maf", "cooperative_literal",
+                                                          "cooperative_sum", "cooperative_average"])
+    learn.add_argument("--engine", choices=["batch", "processes"], default="batch",
+                       help="batch: every agent in this process; processes: one Zenoh node per agent through "
+                            "all episodes (the same numbers, slower)")
+    learn.add_argument("--out", type=Path, default=None)
+    learn.add_argument("--seed", type=int, default=None)
+    learn.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    learn.add_argument("--load-q", type=Path, default=None, metavar="DIR",
+                       help="start from the Q tables of an earlier run (its q/ folder)")
+    learn.add_argument("--quiet", action="store_true")
+    learn.add_argument("--no-plots", action="store_true")
+    certs = sub.add_parser("certs", help="a private CA and mutual-TLS certificates for the router, world, "
+                                         "bridge, dashboard and each agent (docs/security.md)")
+    certs.add_argument("--out", type=Path, required=True, help="folder to write (keys mode 0600)")
+    certs.add_argument("--agents", type=int, required=True, metavar="N", help="certificates agent-0 .. agent-N-1")
+    certs.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
+                       help="another name or address the router is reached at (repeatable; "
+                            "localhost and 127.0.0.1 are always in)")
+    bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
+    bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
+    bench.add_argument("--out", type=Path, default=None, help="JSON file; the table (.md) and the plot (.png) "
+                       "are written beside it (default bench/results/bench-<time>.json)")
+    bench.add_argument("--only", action="append", default=None, metavar="PART",
+                       help="run only this part of the suite (repeatable; e.g. batch, runtime)")
+    bench.add_argument("--fuzz", action="store_true",
+                       help="instead: fuzz every decoder and channel (bench/fuzz.py), crashes and rejections per channel")
+    bench.add_argument("--payloads", type=int, default=100_000, metavar="N", help="--fuzz: payloads per channel")
+    args = ap.parse_args(argv)
+    _log_to_stderr()
+
+    try:
+        if args.verb == "scenarios":
+            for name in scenario_names():
+                print(f"{name:24s} {load_scenario(name).description}")
+            return 0
+        if args.verb == "agent-config":
+            return _agent_config(args)
+        if args.verb == "certs":
+            from world.net.certs import make_certs
+
+            files = make_certs(args.out, args.agents, args.host)
+            print(f"swarm certs: {len(files)} files in {args.out} (CA, router, world, bridge, dashboard, "
+                  f"agent-0 .. agent-{args.agents - 1}); give each machine ca.crt and its own .crt/.key only")
+            return 0
+        if args.verb == "sweep":
+            from world.runs.sweep import main as sweep_main
+
+            return sweep_main(args)
+        if args.verb == "bench" and args.fuzz:
+            if args.payloads < 1:
+                raise ScenarioError(f"--payloads must be >= 1, got {args.payloads}")
+            from bench.fuzz import main as fuzz_main
+
+            return fuzz_main(payloads=args.payloads, out=args.out)
+        if args.verb == "bench":
+            from bench.suite import main as bench_main
+
+            return bench_main(quick=args.quick, out=args.out, only=args.only)
+        if args.verb == "report":
+            return _report(args)
+        if args.verb == "learn":
+            return _learn(args)
+        if args.verb == "dashboard":
+            return _dashboard(args)
+        if args.verb == "demo":
+            sc = load_scenario("demo", args.overrides)
+            print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
+            doc = _run(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                       overrides=args.overrides)
+            _print_summary(doc, args.out)
+            if not args.no_plots:
+                print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
+            return 0
+        overrides = list(args.overrides)
+        if args.agents_per_process is not None:
+            if args.agents_per_process < 1:
+                raise ScenarioError("--agents-per-process: must be >= 1")
+            overrides.append(f"process.agents_per_process={args.agents_per_process}")
+        sc = load_scenario(args.scenario, overrides, seed=args.seed)
+        out = args.out or _default_out(sc, args.engine)
+        if args.repeat is not None:
+            return _repeat(args, sc, overrides, out)
+        if args.cluster is not None or args.workers is not None or args.serial:
+            raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
+        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
+        _print_summary(doc, out)
+        return 0
+    except ValueError as exc:  # ScenarioError, CertError, TlsError
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # LaunchError: a node failed to come up or died
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return 1
+    except Interrupted as exc:  # the partial results are written and said so
+        return exc.code
+    except KeyboardInterrupt:
+        print("swarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

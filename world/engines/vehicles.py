@@ -1,0 +1,372 @@
+"""The world as MAVLink vehicles, and ``swarm run SCENARIO --engine vehicles``: the full
+deployment path on one machine.
+
+``VehicleWorld`` puts a scenario's agents on the ground as a simulated fleet (world/emulators/mavsim.py) at
+their initial positions, waits for one bridge per vehicle to have it airborne and waiting for
+commands (``BridgeStatus`` state ``hold``), then starts the run: t = 0, the virtual target
+(bridges/target.py) moves on the scenario's path, the world records the metrics from the
+vehicles' true positions (the same recorder as the other engines) and publishes ``world/truth``
+for the dashboard. After the scenario's duration it broadcasts ``ctl`` stop: the agents stop and
+the bridges land their vehicles.
+
+The engine (`run_vehicles`) starts a router, the world in this process, one ``swarm-bridge
+mavlink`` process per vehicle and the agents (``swarm-agent``, realtime clock) as processes.
+Ticks are wall-clock ticks of ``1 / sim.realtime_hz`` s (agent.core.clock.wall_tick); the run
+lasts the scenario's ``sim.steps * sim.dt_s`` seconds of wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import logging
+import math
+import os
+import secrets
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import msgspec
+import numpy as np
+
+from agent import protocol as proto
+from agent.runtime.transport import Transport, Wake, make_config
+from bridges.frames import Frame
+from bridges.target import TargetPublisher
+from world.engines.batch import RunResult, make_recorder, record, target_paths
+from world.emulators.mavsim import Fleet, VehicleLimits
+from world.sim.physics import initial_state
+from world.scenario import Scenario
+from world.words import seconds
+
+__all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles", "main"]
+
+log = logging.getLogger("swarm.vehicles")
+
+
+@dataclass(frozen=True)
+class VehicleOptions:
+    heading_deg: float = 90.0
+    """Compass heading of world +x in the fleet's shared NED frame."""
+    autopilot: str = "px4"
+    gcs_port: int = 0
+    """Vehicle i sends to 127.0.0.1:gcs_port + i (where its bridge listens; 0: a free block)."""
+    listen_port: int = 0
+    """Vehicle i listens on listen_port + i (0: a free port each)."""
+    takeoff_alt_m: float = 2.5
+    max_speed_mps: float = 5.0
+    """The bridges' speed limit (the simulated vehicles allow 1.5x that)."""
+    max_accel_mps2: float = 5.0
+    startup_timeout_s: float = 90.0
+    land_timeout_s: float = 40.0
+    bridge_overrides: tuple[str, ...] = ()
+    """Extra ``--set`` for every bridge config."""
+
+
+def vehicle_scenario(sc: Scenario) -> Scenario:
+    """The scenario on the wall clock: realtime, ticks of 1 / realtime_hz, the same duration."""
+    hz = sc.sim.realtime_hz
+    duration = sc.sim.steps * sc.sim.dt_s
+    steps = max(1, round(duration * hz))
+    record_every = max(1, round(sc.sim.record_every * sc.sim.dt_s * hz))
+    sim = msgspec.structs.replace(sc.sim, clock="realtime", dt_s=1.0 / hz, steps=steps, record_every=record_every)
+    return msgspec.structs.replace(sc, sim=sim)
+
+
+def _fence(sc: Scenario, margin_m: float = 30.0) -> tuple[list[float], list[float]]:
+    """A geofence box around the start box and the target paths."""
+    pts = [np.asarray(sc.swarm.box_min_m, float), np.asarray(sc.swarm.box_max_m, float)]
+    dur = sc.sim.steps * sc.sim.dt_s
+    for path in target_paths(sc):
+        pts += [path.position(t) for t in np.linspace(0.0, dur, 50)]
+    arr = np.array(pts)[:, :sc.sim.dim]
+    return (arr.min(axis=0) - margin_m).round(1).tolist(), (arr.max(axis=0) + margin_m).round(1).tolist()
+
+
+def bridge_config_for(sc: Scenario, i: int, start_ned: np.ndarray, opts: VehicleOptions) -> dict:
+    """The bridge.toml (as a dict) of vehicle i of the simulated fleet."""
+    lo, hi = _fence(sc)
+    return {
+        "swarm": {"dt_s": sc.sim.dt_s, "dim": sc.sim.dim, "target_range_m": sc.sensing.target_range_m,
+                  "obstacle_range_m": sc.sensing.obstacle_range_m},
+        "vehicle": {"autopilot": opts.autopilot, "system_id": i + 1, "takeoff_alt_m": opts.takeoff_alt_m,
+                    "setpoint": "accel", "telemetry_hz": sc.sim.realtime_hz},
+        "frame": {"origin_ned_m": (-np.asarray(start_ned, float)).tolist(), "x_heading_deg": opts.heading_deg},
+        "safety": {"max_speed_mps": opts.max_speed_mps, "max_accel_mps2": opts.max_accel_mps2,
+                   "fence_min_m": lo, "fence_max_m": hi},
+        "obstacles": [{"center_m": list(o.center_m), "radius_m": o.radius_m} for o in sc.obstacles],
+    }
+
+
+def _toml(data: dict) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(data)
+
+
+@dataclass
+class VehicleWorld:
+    """The fleet plus the world's bookkeeping; ``sc`` is already `vehicle_scenario`'d."""
+
+    tr: Transport
+    sc: Scenario
+    run: str
+    opts: VehicleOptions = field(default_factory=VehicleOptions)
+    progress: Callable[[int, int], None] | None = None
+    observers: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        q0, _ = initial_state(self.sc)
+        self.frame = Frame((0.0, 0.0, 0.0), self.opts.heading_deg)
+        w3 = np.zeros((len(q0), 3))
+        w3[:, :q0.shape[1]] = q0
+        if q0.shape[1] == 3:
+            w3[:, 2] = 0.0  # vehicles start on the ground; dim 3 flies relative to the take-off height
+        self.starts_ned = np.array([self.frame.pos_to_ned(p) for p in w3])
+        lim = VehicleLimits(max_speed_mps=1.5 * self.opts.max_speed_mps, max_accel_mps2=1.5 * self.opts.max_accel_mps2)
+        self.fleet = Fleet(self.starts_ned, gcs_port=self.opts.gcs_port, listen_port=self.opts.listen_port,
+                           autopilot=self.opts.autopilot, limits=lim)
+        self.status: dict[int, proto.BridgeStatus] = {}
+        self._wake = Wake()
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        st = proto.decode_bridge_status(payload, None, known_ids=range(self.sc.swarm.n), key_id=proto.bridge_key_id(key))
+        if st is None:
+            return
+        self.status[st.id] = st
+        self._wake.set()
+
+    def world_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True positions and velocities in the world frame (sim.dim columns)."""
+        d = self.sc.sim.dim
+        q = np.array([self.frame.pos_to_world(p) for p in self.fleet.shared_ned()])
+        p = np.array([self.frame.vec_to_world(v) for v in self.fleet.velocities_ned()])
+        return q[:, :d], p[:, :d]
+
+    async def _wait(self, pred: Callable[[], bool], timeout_s: float, check: Callable[[], None] | None) -> bool:
+        return await self._wake.until(pred, timeout_s, check=check)
+
+    async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:
+        sc, n = self.sc, self.sc.swarm.n
+        self.tr.subscribe(proto.bridge_status_sub(self.run), self._on_status)
+        await self.fleet.start()
+        try:
+            return await self._flight(sc, n, check)
+        finally:
+            await self.fleet.close()
+
+    async def _flight(self, sc: Scenario, n: int, check) -> RunResult:
+        ready = lambda: all(self.status.get(i) is not None and self.status[i].state in ("hold", "flying")  # noqa: E731
+                            for i in range(n))
+        if not await self._wait(ready, self.opts.startup_timeout_s, check):
+            states = {i: (self.status[i].state if i in self.status else "silent") for i in range(n)}
+            raise RuntimeError(f"vehicles engine: not every bridge had its vehicle airborne within "
+                               f"{seconds(self.opts.startup_timeout_s)}: {states}")
+        paths = target_paths(sc)
+        res = RunResult(scenario=sc, engine="vehicles", wall_s=0.0, recorder=make_recorder(sc),
+                        observers=self.observers)
+        t0 = time.time()
+        target = TargetPublisher(self.tr, self.run, paths, t0, sc.sim.dt_s, rate_hz=min(50.0, sc.sim.realtime_hz))
+        start = time.perf_counter()
+        dt, steps = sc.sim.dt_s, sc.sim.steps
+        for k in range(steps):
+            await asyncio.sleep(max(0.0, t0 + k * dt - time.time()))
+            target.publish_once()
+            if k % sc.sim.record_every == 0:
+                q, p = self.world_state()
+                t = time.time() - t0
+                record(res, k, t, q, p, paths)
+                self._publish_truth(k, t, q, p, paths)
+            if self.progress is not None:
+                self.progress(k + 1, steps)
+        q, p = self.world_state()
+        record(res, steps, time.time() - t0, q, p, paths)
+        res.final_q, res.final_p = q, p
+        res.wall_s = time.perf_counter() - start
+        last_stop = [-math.inf]
+
+        def stop_again() -> None:  # a stop is idempotent: say it again until everyone is down
+            if time.monotonic() - last_stop[0] >= 1.0:
+                last_stop[0] = time.monotonic()
+                self.tr.put(proto.ctl_key(self.run), proto.encode(proto.Control("stop", -1)))
+
+        landed = lambda: all(i in self.status and self.status[i].state in ("landed", "stopped", "gone")  # noqa: E731
+                             for i in range(n))
+        stop_again()
+        if not await self._wait(landed, self.opts.land_timeout_s, stop_again):
+            log.warning("vehicles engine: not every vehicle landed within %.0f s", self.opts.land_timeout_s)
+        res.extra.update(self.bridge_summary())
+        return res
+
+    def _publish_truth(self, k: int, t: float, q: np.ndarray, p: np.ndarray, paths) -> None:
+        targets = [np.concatenate([tp.position(t), tp.velocity(t)]).tolist() if tp.active(t) else [] for tp in paths]
+        self.tr.put(proto.truth_key(self.run), proto.encode(
+            proto.Truth(k, t, list(range(self.sc.swarm.n)), q.tolist(), p.tolist(), targets)))
+
+    def bridge_summary(self) -> dict:
+        """What the bridges reported: latency over all of them, refusals, limits, states."""
+        sts = [self.status[i] for i in sorted(self.status)]
+        refused: dict[str, int] = {}
+        limited: dict[str, int] = {}
+        for st in sts:
+            for k, v in st.refused.items():
+                refused[k] = refused.get(k, 0) + v
+            for k, v in st.limited.items():
+                limited[k] = limited.get(k, 0) + v
+        lat = [st.latency_ms for st in sts if st.latency_ms.get("n")]
+        return {"bridges": {
+            "states": {str(st.id): st.state for st in sts},
+            "refused": refused, "limited": limited,
+            "failsafes": sum(st.counts.get("failsafes", 0) for st in sts),
+            "setpoints": sum(st.counts.get("setpoints", 0) for st in sts),
+            "obs": sum(st.counts.get("obs", 0) for st in sts),
+            "latency_p50_ms_median": float(np.median([x["p50"] for x in lat])) if lat else None,
+            "latency_p99_ms_max": max(x["p99"] for x in lat) if lat else None,
+            "internal_p50_ms_median": float(np.median([x["internal_p50"] for x in lat])) if lat else None,
+            "internal_p99_ms_max": max(x["internal_p99"] for x in lat) if lat else None,
+        }}
+
+
+def _free_udp_block(n: int) -> int:
+    """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
+    import random
+    import socket
+
+    for _ in range(200):
+        base = random.randint(20000, 60000 - n)
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no block of free UDP ports on 127.0.0.1")
+
+
+def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Callable[[int, int], None] | None = None,
+                 log_fn: Callable[[str], None] | None = None, agents_per_process: int = 5,
+                 observers: list | None = None) -> RunResult:
+    """``swarm run --engine vehicles``: router, fleet world, one bridge per vehicle, agents."""
+    from world.engines.launch import _env, free_port, reap
+    from world.net.router import Router
+    from world.to_agent import agent_config
+
+    sc = vehicle_scenario(sc)
+    opts = opts or VehicleOptions()
+    say = log_fn or (lambda _m: None)
+    n = sc.swarm.n
+    if not opts.gcs_port:
+        opts = dataclasses.replace(opts, gcs_port=_free_udp_block(n))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    run = f"{sc.name}-veh-{secrets.token_hex(3)}"
+    procs: list[tuple[str, subprocess.Popen]] = []
+    env = _env()
+    with tempfile.TemporaryDirectory(prefix="swarm-veh-") as tmp, Router([endpoint]):
+        logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
+        logs.mkdir(parents=True, exist_ok=True)
+        spec = Path(tmp) / "agent.msgpack"
+        spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
+
+        def start(name: str, cmd: list[str]) -> None:
+            out = open(logs / f"{name}.log", "wb")
+            procs.append((name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, env=env)))
+
+        def check() -> None:
+            for name, pr in procs:
+                if pr.poll() is not None:
+                    tail = (logs / f"{name}.log").read_text(errors="replace")[-800:]
+                    raise RuntimeError(f"vehicles engine: {name} exited with status {pr.returncode}:\n{tail}")
+
+        async def body() -> RunResult:
+            async with Transport(make_config("client", [endpoint])) as tr:
+                world = VehicleWorld(tr, sc, run, opts, progress, list(observers or []))
+                say(f"swarm: router on {endpoint}; {n} simulated vehicles (UDP {opts.gcs_port}..), "
+                    f"{n} bridges, {n} agents, run {run!r}")
+                for i in range(n):
+                    cfg_path = Path(tmp) / f"bridge-{i}.toml"
+                    cfg_path.write_text(_toml(bridge_config_for(sc, i, world.starts_ned[i], opts)))
+                    start(f"bridge-{i}", [sys.executable, "-m", "bridges.cli", "mavlink", "--id", str(i),
+                                          "--vehicle", f"udpin:127.0.0.1:{opts.gcs_port + i}", "--connect", endpoint,
+                                          "--run", run, "--config", str(cfg_path), "--log-level", "INFO",
+                                          *(w for o in opts.bridge_overrides for w in ("--set", o))])
+                for a in range(0, n, agents_per_process):
+                    ids = f"{a}-{min(a + agents_per_process, n) - 1}"
+                    start(f"agent-{a}", [sys.executable, "-m", "agent.cli", "--ids", ids, "--connect", endpoint,
+                                         "--run", run, "--config", str(spec)])
+                return await world.run_flight(check)
+
+        try:
+            res = asyncio.run(body())
+        finally:
+            reap([pr for _, pr in procs], term_s=5.0)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``swarm-world --mavlink``: the scenario's agents as a simulated MAVLink fleet."""
+    from world.scenario import ScenarioError, load_any_scenario
+
+    ap = argparse.ArgumentParser(prog="swarm-world --mavlink",
+                                 description="a scenario's agents as simulated MAVLink vehicles on 127.0.0.1")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--mavlink-port", type=int, default=14540,
+                    help="vehicle i sends to 127.0.0.1:PORT+i, where its bridge or ground station listens")
+    ap.add_argument("--mavlink-listen-port", type=int, default=14580, help="vehicle i listens on PORT+i")
+    ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    ap.add_argument("--heading-deg", type=float, default=90.0, help="compass heading of world +x")
+    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                    help="with a router: run the scenario once the bridges are ready (metrics, truth, target)")
+    ap.add_argument("--run", default="default")
+    ap.add_argument("--out", default=None, help="with --connect: write metrics.json etc. here")
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help="without --connect: stop after S s")
+    args = ap.parse_args(argv)
+    try:
+        sc = vehicle_scenario(load_any_scenario(args.scenario, args.overrides))
+    except ScenarioError as exc:
+        print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 2
+    opts = VehicleOptions(heading_deg=args.heading_deg, autopilot=args.autopilot, gcs_port=args.mavlink_port,
+                          listen_port=args.mavlink_listen_port)
+
+    async def fleet_only() -> None:
+        q0, _ = initial_state(sc)
+        frame = Frame((0.0, 0.0, 0.0), opts.heading_deg)
+        starts = [frame.pos_to_ned(np.concatenate([p, np.zeros(3 - len(p))])) for p in q0]
+        async with Fleet(np.array(starts), gcs_port=opts.gcs_port, listen_port=opts.listen_port,
+                         autopilot=opts.autopilot):
+            print(f"swarm-world: {len(starts)} vehicles, system ids 1..{len(starts)}, sending to 127.0.0.1:"
+                  f"{opts.gcs_port}.., listening on 127.0.0.1:{opts.listen_port}..", file=sys.stderr)
+            await asyncio.sleep(args.duration if args.duration is not None else 1e9)
+
+    async def with_world() -> RunResult:
+        async with Transport(make_config("client", args.connect)) as tr:
+            return await VehicleWorld(tr, sc, args.run, opts).run_flight()
+
+    try:
+        if not args.connect:
+            asyncio.run(fleet_only())
+            return 0
+        res = asyncio.run(with_world())
+    except KeyboardInterrupt:
+        return 130
+    except (RuntimeError, OSError) as exc:
+        print(f"swarm-world: error: {exc}", file=sys.stderr)
+        return 1
+    if args.out:
+        from world.runs.output import write_outputs
+
+        write_outputs(res, Path(args.out))
+    return 0

@@ -1,0 +1,84 @@
+"""Run outputs (contract): metrics.json, timeseries.csv, plots/*.png in the run folder."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from agent.laws import EQUATION
+from world.engines.batch import RunResult
+from world.runs.provenance import provenance
+
+__all__ = ["metrics_document", "write_outputs"]
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def metrics_document(res: RunResult) -> dict[str, Any]:
+    sc = res.scenario
+    doc: dict[str, Any] = {
+        "scenario": sc.name,
+        "engine": res.engine,
+        "agents": sc.swarm.n,
+        "steps": sc.sim.steps,
+        "dt": sc.sim.dt_s,
+        "seed": sc.seed,
+        "wall_s": round(res.wall_s, 3),
+        "law": sc.control.law,
+        "equation": EQUATION.get(sc.control.law),
+        "summary": res.recorder.summary(),
+        "groups": [],
+        "complete": True,  # False, with "reason" and "steps_done": an interrupted run (world/runs/partial.py)
+    }
+    doc.update({k: v for k, v in res.extra.items() if k not in ("informed", "partition", "map_summary", "map_arrays", "law_final", "cf_test_arrays", "overrides")})
+    doc["provenance"] = provenance(sc, res.engine, res.extra.get("overrides"))  # world/runs/provenance.py
+    doc["summary"].update(res.extra.get("map_summary", {}))  # Chapter 6 keys (docs/metrics.md)
+    informed = res.extra.get("informed")
+    if informed:
+        from world.sim.groups import informed_summary
+
+        k = next((i for i, t in enumerate(sc.targets) if t.sensed_by == "informed"), 0)
+        doc["informed"] = informed_summary(res.t_s, res.positions, res.targets, list(informed), k)
+    if res.groups and any(len(set(g.tolist())) > 1 for g in res.groups):
+        from world.sim.groups import group_summary
+
+        # Groups are measured from the end of the split: the first recorded step after the first
+        # appearing target's partition finished (appear time + the protocol's rounds).
+        appear = min((t.appear_s for t in sc.targets if t.appear_s > 0), default=0.0)
+        done_t = appear + res.extra.get("partition", {}).get("rounds", 0) * sc.sim.dt_s
+        split = next((k for k, t in enumerate(res.t_s) if t > done_t + 1e-9), len(res.t_s) - 1)
+        prm = sc.control
+        doc["groups"] = group_summary(res.t_s, res.positions, res.targets, res.groups, prm.k * prm.d_m,
+                                      sc.metrics.tracking_threshold_m, sc.metrics.formation_threshold_m2, split)
+        doc["partition"] = {**res.extra.get("partition", {}), "split_t_s": res.t_s[split]}
+    return _clean(doc)
+
+
+def write_outputs(res: RunResult, out: Path, plots: bool = True) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    doc = metrics_document(res)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+    rows = res.recorder.rows
+    if rows:
+        cols = list(dict.fromkeys(k for r in rows for k in r))  # columns some rows add later
+        with (out / "timeseries.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()})
+    if plots:
+        from world.viz.plots import make_plots
+
+        make_plots(res, out / "plots")
+    return doc
