@@ -13,6 +13,15 @@ with ``t_s`` the wall time [Unix s] at which ``waitForNextFrame`` returned and `
 of ``[name, x, y, z, qw, qx, qy, qz]``. The backends' own console output (libmotioncapture
 prints to stdout) is sent to /dev/null so it cannot corrupt that stream.
 
+The child caps its own address space (`READER_HEADROOM_BYTES` above what it uses once the library
+is imported). libmotioncapture's NatNet parser trusts a packet's element counts: it resizes its
+vectors to them (value-initialising every element) before it reads the elements, past the packet's
+end. A count of 20 million rigid bodies made the reader zero-fill 800 MB for 16 s before it
+segfaulted, 100 million 3 GB for 21 s; on a loaded machine that outlasts any frame deadline, and
+the bridge saw a live reader that "sent no frame". With the cap such a resize fails at once
+(``std::bad_alloc``, MemoryError here): the packet is counted as malformed and the reader reads
+on. A real frame fits in one UDP datagram (64 KiB), so its vectors never come near the cap.
+
 Run as ``python -m bridges.mocap_source TYPE OPTIONS_JSON``.
 """
 
@@ -29,7 +38,8 @@ import time
 
 import msgspec
 
-__all__ = ["MocapSource", "SourceError", "ReaderDied", "RESTARTS_PER_MINUTE", "main", "parse_frame"]
+__all__ = ["MocapSource", "SourceError", "ReaderDied", "RESTARTS_PER_MINUTE", "READER_HEADROOM_BYTES", "main",
+           "parse_frame"]
 
 log = logging.getLogger("swarm.bridge.mocap")
 
@@ -51,7 +61,31 @@ bridge stops with `ReaderDied` (libmotioncapture's NatNet parser segfaults on so
 packets: one bad UDP datagram must not end the bridge)."""
 
 
+READER_HEADROOM_BYTES = 256 * 1024 * 1024
+"""Address space the reader child may grow by after importing the backend [bytes]."""
+
+
 # --------------------------------------------------------------------------- child side
+
+def _cap_address_space(headroom_bytes: int) -> None:
+    """Linux: limit this process's address space to its current size plus ``headroom_bytes``
+    (see the module docstring), and write no core file when the parser segfaults (an expected
+    death, restarted by the bridge: a core dump of the reader would only fill the working
+    directory and hold its pipe open while it is written); a no-op where /proc is missing."""
+    try:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_CORE, (0, resource.getrlimit(resource.RLIMIT_CORE)[1]))
+        with open("/proc/self/status") as f:
+            size_kb = next(int(line.split()[1]) for line in f if line.startswith("VmSize:"))
+        limit = size_kb * 1024 + headroom_bytes
+        hard = resource.getrlimit(resource.RLIMIT_AS)[1]
+        if hard != resource.RLIM_INFINITY:
+            limit = min(limit, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+    except (OSError, ValueError, StopIteration, ImportError):
+        pass
+
 
 def _die_with_parent() -> None:
     """Linux: SIGKILL this child when the bridge dies, even by kill -9 (best effort elsewhere)."""
@@ -82,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         send(["error", "the motioncapture package is not installed (pip install 'swarmsense[mocap]')"])
         return 2
+    _cap_address_space(READER_HEADROOM_BYTES)
     send(["ready"])  # the parent's connect deadline starts now, not with Python's start-up
     try:
         mc = motioncapture.connect(kind, options)
@@ -98,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 mc.waitForNextFrame()
             except (BrokenPipeError, OSError):
                 raise
-            except Exception as exc:  # a parser that throws on a malformed packet (NatNet: std::length_error)
+            except Exception as exc:  # a parser that throws on a malformed packet (NatNet: std::length_error,
+                # or std::bad_alloc at the address-space cap)
                 send(["malformed", f"{type(exc).__name__}: {exc}"[:200]])
                 continue
             t = time.time()

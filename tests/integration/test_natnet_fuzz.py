@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import random
+import struct
 
 import pytest
 
@@ -62,3 +63,41 @@ def test_malformed_natnet_packets_never_end_the_mocap_source():
     assert all(sorted(b[0] for b in bodies) == ["cf1", "cf2"] for _, bodies in after)
     assert src.restarted <= 5 and src.restarted + src.malformed >= 0
     print(f"reader restarts {src.restarted}, packets its parser threw on {src.malformed}")
+
+
+def _frame_claiming(n_bodies: int) -> bytes:
+    """A NatNet 4.1 frame of data whose rigid-body count says ``n_bodies`` but holds none."""
+    body = struct.pack("<i", 1) + struct.pack("<ii", 0, 0) * 2 + struct.pack("<ii", n_bodies, 0) + bytes(40)
+    return struct.pack("<HH", 7, len(body)) + body
+
+
+async def _huge_count() -> tuple[MocapSource, list]:
+    with NatNetServer({"cf1": 1, "cf2": 2}, rate_hz=100.0) as srv:
+        srv.set_pose("cf1", [0.0, 0.0, 1.0])
+        srv.set_pose("cf2", [1.0, 0.0, 1.0])
+        src = MocapSource("optitrack", {"hostname": "127.0.0.1", "port_command": str(srv.command_port)}, what="test")
+        await src.start(20.0)
+        try:
+            await src.next_frame(20.0)
+            srv.pause()
+            srv.send_raw(_frame_claiming(20_000_000))  # 800 MB of rigid bodies, value-initialised
+            srv.resume()
+            after = []
+            while src.malformed == 0 and len(after) < 5000:  # frames queued before the packet come first
+                after.append(await src.next_frame(60.0))
+            for _ in range(20):
+                after.append(await src.next_frame(30.0))
+            return src, after[-20:]
+        finally:
+            await src.close()
+
+
+def test_a_huge_element_count_is_refused_without_a_restart():
+    """libmotioncapture resizes its vectors to a packet's counts before reading: 20 million rigid
+    bodies cost the reader 16 s of zero-filling 800 MB and then a segfault (longer than a frame
+    deadline on a loaded machine). Under the reader's address-space cap the resize fails at once:
+    one malformed packet, the same reader reads on."""
+    src, after = asyncio.run(_huge_count())
+    assert src.malformed == 1 and "bad_alloc" in src.last_malformed
+    assert src.restarted == 0
+    assert all(sorted(b[0] for b in bodies) == ["cf1", "cf2"] for _, bodies in after)
