@@ -14,6 +14,7 @@ agent's config.
 
 from __future__ import annotations
 
+import difflib
 import math
 from importlib import resources
 from pathlib import Path
@@ -522,12 +523,26 @@ def _read(name_or_path: str) -> tuple[str, str]:
     res = resources.files("world") / "scenarios" / f"{base}.toml"
     if res.is_file():
         return res.read_text(), base
-    raise ScenarioError(f"scenario {name_or_path!r} not found (neither a file nor one of: {', '.join(scenario_names())})")
+    names = scenario_names()
+    close = difflib.get_close_matches(Path(base).name, names, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]}?" if close else ""
+    raise ScenarioError(f"scenario {name_or_path!r} not found{hint} (neither a file nor one of: {', '.join(names)})")
+
+
+def _missing_key(msg: str, source: str) -> str:
+    """msgspec's 'Object missing required field `n`' (at `$.swarm`: 'swarm: Object ...') as
+    'SOURCE: swarm.n: missing (a required key)'; any other message unchanged."""
+    head, sep, rest = msg.partition("Object missing required field `")
+    if not sep or not (head == "" or head.endswith(": ")):
+        return msg
+    field = rest.split("`", 1)[0]
+    where = head[:-2] + "." if head else ""
+    return f"{source}: {where}{field}: missing (a required key)"
 
 
 def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None = None) -> Scenario:
     """Load a named scenario (package data) or a TOML path, apply overrides, validate."""
-    text, _ = _read(name_or_path)
+    text, source = _read(name_or_path)
     try:
         data = toml_with_overrides(text, list(overrides), name_or_path)
     except ConfigError as exc:
@@ -541,7 +556,7 @@ def load_scenario(name_or_path: str, overrides: list[str] = (), seed: int | None
     try:
         sc = convert_strict(data, Scenario, override_keys(overrides))
     except ConfigError as exc:
-        raise ScenarioError(str(exc)) from None
+        raise ScenarioError(_missing_key(str(exc), source)) from None
     _validate(sc)
     return sc
 

@@ -83,6 +83,24 @@ def test_unknown_scenario_and_missing_equals():
         load_scenario("ch2_sine", ["swarm.n"])
 
 
+def test_a_misspelt_scenario_name_gets_the_closest_one(tmp_path):
+    with pytest.raises(ScenarioError, match=r"^scenario 'ch2_sinee' not found; did you mean ch2_sine\? "):
+        load_scenario("ch2_sinee")
+    with pytest.raises(ScenarioError, match="did you mean demo[?]"):
+        load_scenario("dmeo")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("zzz")
+    assert "did you mean" not in str(info.value)
+
+
+def test_an_empty_scenario_file_names_the_file_and_the_key(tmp_path):
+    path = tmp_path / "empty.toml"
+    path.write_text("")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(str(path))
+    assert str(info.value) == f"{path}: name: missing (a required key)"
+
+
 def test_scenario_from_a_toml_path(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text('name = "mine"\n[swarm]\nn = 3\n[[targets]]\nkind = "static"\npos_m = [1.0, 2.0]\n')
