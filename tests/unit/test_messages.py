@@ -86,6 +86,37 @@ def test_readme_usage_names_every_verb_and_the_table_every_bundled_scenario(caps
     assert [s for s in scenario_names() if f"`{s}`" not in rows] == []
 
 
+def test_readme_error_examples_are_what_swarm_prints(capsys, tmp_path):
+    """The README's error examples (the known-laws list among them) are the CLI's own output:
+    a law added to the registry and not to the README fails here."""
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("Errors: a scenario that cannot be used", 1)[1].split("```", 2)[1]
+    examples = re.findall(r"^\$ swarm (.+)\n(swarm: error: .+)$", block, re.M)
+    assert len(examples) >= 2
+    for command, line in examples:
+        assert main([*command.split(), "--out", str(tmp_path / "x"), "--quiet"]) == 2
+        assert capsys.readouterr().err.strip() == line
+
+
+def test_docs_scenarios_law_row_names_every_registered_law():
+    from agent.laws import LAW_NAMES
+
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `law` |"))
+    assert [n for n in LAW_NAMES if f"`{n}`" not in row] == []
+
+
+def test_readme_and_deployment_docs_name_every_bridge_and_never_say_there_is_none():
+    from bridges.cli import KINDS
+
+    kinds = [*KINDS, "mocap"]
+    for doc in ("README.md", "docs/deployment.md", "docs/robots.md"):
+        text = (ROOT / doc).read_text()
+        assert [k for k in kinds if f"swarm-bridge {k}" not in text and f"`{k}`" not in text] == [], doc
+        for stale in ("not written yet", "`bridges/` is empty", "until hardware bridges exist"):
+            assert stale not in text, (doc, stale)
+
+
 def test_gitignore_keeps_generated_folders_out():
     ignored = (ROOT / ".gitignore").read_text().split()
     # anchored at the root: world/runs/ and world/report/ are source folders
