@@ -237,7 +237,7 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
 def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
               degree: float = DEGREE) -> dict:
     """Router + ceil(n / per) agent processes + the world here; the world's figures."""
-    from world.engines.launch import STAGGER_S, _env, free_port, reap
+    from world.engines.spawn import STAGGER_S, child_env, free_port, reap
     from world.net.router import Router
 
     q, links = layout(n, seed, degree)
@@ -251,7 +251,7 @@ def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 12
                 ids = f"{a}-{min(a + per, n) - 1}"
                 procs.append(subprocess.Popen([sys.executable, "-m", "bench.floor", "agent", "--ids", ids,
                                                "--connect", endpoint, "--run", run],
-                                              stdin=subprocess.DEVNULL, env=_env()))
+                                              stdin=subprocess.DEVNULL, env=child_env()))
                 time.sleep(STAGGER_S)
             row = _world(endpoint, run, q, links, steps, timeout_s, t_launch)
         finally:

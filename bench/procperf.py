@@ -121,7 +121,7 @@ def session_inbound(n: int, per: int) -> dict[str, float]:
     a session receives every message of every cell one of its actors listens to, once."""
     from agent import protocol as proto
     from agent.config import node_settings
-    from world.engines.launch import _groups
+    from world.engines.launch import spatial_groups
     from world.sim.physics import initial_state
     from world.scenario import load_scenario
     from world.to_agent import agent_config
@@ -134,7 +134,7 @@ def session_inbound(n: int, per: int) -> dict[str, float]:
         c = proto.cell_of(x, s.cell_side_m)
         in_cell[c] = in_cell.get(c, 0) + 1
     out = {}
-    for name, groups in (("by_id", _groups(n, per)), ("spatial", _groups(n, per, q))):
+    for name, groups in (("by_id", spatial_groups(n, per)), ("spatial", spatial_groups(n, per, q))):
         total = 0
         for g in groups:
             cells = set().union(*(proto.cells_covering(q[i].tolist(), s.listen_radius_m, s.cell_side_m) for i in g))

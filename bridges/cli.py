@@ -19,7 +19,7 @@ __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
-    "target": ("bridges.target", "a virtual target moving on a scenario's path, for hardware runs"),
+    "target": ("bridges.target", "a virtual target at fixed points or through timed waypoints, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""
 

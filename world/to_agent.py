@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from agent.config import AgentConfig, AgentControl, LawConfig, PartitionSpec
+from agent.config import decide_config as from_agent_config
+from agent.control.decide import DecideConfig
 from agent.core.radio import LinkLoss
 from agent.mapping.params import Grid, MappingParams
 from world.scenario import Scenario, load_any_scenario
@@ -51,3 +53,8 @@ def agent_config(sc: Scenario) -> AgentConfig:
 def agent_config_from_spec(spec: str, overrides: list[str] = ()) -> AgentConfig:
     """``swarm-agent --scenario SPEC --set ...``: a scenario name, .toml or .msgpack path."""
     return agent_config(load_any_scenario(spec, list(overrides)))
+
+
+def decide_config(sc: Scenario) -> DecideConfig:
+    """The nodes' own DecideConfig (agent/config.py via ``agent_config``): one mapping for both engines."""
+    return from_agent_config(agent_config(sc))

@@ -17,7 +17,7 @@ from agent.config import node_settings
 from agent.runtime.node import Host
 from agent.runtime.transport import Transport, make_config
 from world.engines.batch import run_batch
-from world.engines.launch import free_port
+from world.engines.spawn import free_port
 from world.engines.server import WorldServer
 from world.net.router import Router
 from world.scenario import load_scenario

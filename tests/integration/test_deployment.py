@@ -22,7 +22,7 @@ def _router_and_world(procs: list, ep: str, run: str, *world_args: str) -> subpr
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     procs.append(router)
     assert "listening" in router.stdout.readline()
-    world = subprocess.Popen([sys.executable, "-m", "world.engines.server", "--scenario", "ch2_sine", *SET,
+    world = subprocess.Popen([sys.executable, "-m", "world.cli.swarm_world", "--scenario", "ch2_sine", *SET,
                               "--connect", ep, "--run", run, *world_args],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs.append(world)

@@ -22,7 +22,7 @@ def _agent(*args: str) -> ChildProc:
 
 
 def _world(*args: str) -> ChildProc:
-    return ChildProc(sys.executable, "-m", "world.engines.server", *args)
+    return ChildProc(sys.executable, "-m", "world.cli.swarm_world", *args)
 
 
 @pytest.mark.parametrize("tool", ["agent", "world"])

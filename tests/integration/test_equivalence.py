@@ -188,7 +188,7 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     for i in range(sc.swarm.n):
         assert got[i] == map_digest(mem, i), i
     rounds = sc.sensing.cf_rounds + 1
-    from world.engines.batch import decide_config
+    from world.to_agent import decide_config
 
     cfg = decide_config(sc)
     steps = sum(1 for k in range(0, sc.sim.steps, sc.sensing.measure_every) if cfg.law_at(k) == law)

@@ -126,7 +126,7 @@ def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
         procs.append(router)
         assert "listening" in router.stdout.readline()
         out = tmp_path / "out"
-        world = hosts.run("w", [PY, "-m", "world.engines.server", "--scenario", "ch2_sine", *SET, "--run", "netns",
+        world = hosts.run("w", [PY, "-m", "world.cli.swarm_world", "--scenario", "ch2_sine", *SET, "--run", "netns",
                                 "--connect", f"tcp/{hosts.addr['w'][0]}:7447", "--out", str(out), "--progress",
                                 *LEASE], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         procs.append(world)

@@ -9,7 +9,7 @@ from agent.config import (
     AgentConfig, ConfigError, decide_config, dump_agent_config, load_agent_config, node_settings,
     parse_agent_config,
 )
-from world.engines.batch import decide_config as batch_decide_config
+from world.to_agent import decide_config as batch_decide_config
 from world.scenario import load_scenario, scenario_names
 from world.to_agent import agent_config
 

@@ -5,7 +5,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from world.engines.batch import Frame, run_batch
+from world.sim.record import Frame
+from world.engines.batch import run_batch
 from world.report.claims import CLAIMS, run_specs
 from world.cli.swarm import main
 from world.viz.dashboard import DashboardLogger, blueprint, open_dashboard

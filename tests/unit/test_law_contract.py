@@ -10,7 +10,8 @@ import agent.laws as registry
 from agent.control.law import LawBase, RowRng
 from agent.exchange import DenseRound, SparseRound, answer_batch
 from agent.tick import Rows, Sensing, plan, run_sync
-from world.engines.batch import decide_config, target_paths
+from world.to_agent import decide_config
+from world.sim.physics import target_paths
 from world.sim.sensors import Sensors
 from world.sim.physics import initial_state, obstacle_arrays
 from world.scenario import load_scenario

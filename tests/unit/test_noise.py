@@ -7,7 +7,7 @@ from agent.control.flocking import FlockingParams, LawInputs, LAWS
 from agent.control.noisy import NOISY_LAWS, shrunk_params
 from world.sim.noise import NoiseSpec, SensorNoise
 from world.sim.sensors import Sensors
-from world.engines.batch import target_paths
+from world.sim.physics import target_paths
 from world.sim.radio import RadioModel, link_edges
 from world.scenario import ScenarioError, load_scenario
 

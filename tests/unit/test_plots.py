@@ -8,7 +8,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from world.engines.batch import RunResult, run_batch
+from world.sim.record import RunResult
+from world.engines.batch import run_batch
 from world.viz.plots import compare_plot, make_plots, snapshot_indices
 from world.scenario import load_scenario
 

@@ -13,7 +13,7 @@ import pytest
 from agent import protocol as proto
 from agent.cli import parse_ids
 from agent.runtime.transport import Transport, Wake
-from world.engines.launch import _groups, _ids_arg
+from world.engines.launch import spatial_groups, ids_arg
 
 
 def _spread(q: np.ndarray, groups: list[list[int]]) -> float:
@@ -23,10 +23,10 @@ def _spread(q: np.ndarray, groups: list[list[int]]) -> float:
 
 def test_spatial_groups_cover_every_agent_once_and_are_compact():
     q = np.random.default_rng(3).uniform(0.0, 90.0, size=(120, 2))
-    groups = _groups(120, 30, q)
+    groups = spatial_groups(120, 30, q)
     assert [len(g) for g in groups] == [30, 30, 30, 30]
     assert sorted(sum(groups, [])) == list(range(120))
-    by_id = _groups(120, 30)
+    by_id = spatial_groups(120, 30)
     assert by_id == [list(range(a, a + 30)) for a in range(0, 120, 30)]
     # Four quadrants of the square: a quarter of the area each, vs the whole square by id.
     assert _spread(q, groups) < 0.3 * _spread(q, by_id)
@@ -34,16 +34,16 @@ def test_spatial_groups_cover_every_agent_once_and_are_compact():
 
 def test_spatial_groups_respect_the_size_bound_for_uneven_counts():
     q = np.random.default_rng(1).uniform(0.0, 50.0, size=(103, 3))
-    groups = _groups(103, 10, q)
+    groups = spatial_groups(103, 10, q)
     assert max(len(g) for g in groups) <= 10 and len(groups) == 11
     assert sorted(sum(groups, [])) == list(range(103))
-    assert _groups(5, 1, q[:5]) == [[0], [1], [2], [3], [4]]
+    assert spatial_groups(5, 1, q[:5]) == [[0], [1], [2], [3], [4]]
 
 
 @pytest.mark.parametrize("ids", [[0], [0, 1, 2], [0, 1, 2, 7, 9, 10], [3, 5, 7], list(range(50))])
 def test_ids_argument_round_trips_through_the_agent_cli(ids):
-    assert parse_ids(_ids_arg(ids)) == ids
-    assert _ids_arg([0, 1, 2, 7, 9, 10]) == "0-2,7,9-10"
+    assert parse_ids(ids_arg(ids)) == ids
+    assert ids_arg([0, 1, 2, 7, 9, 10]) == "0-2,7,9-10"
 
 
 def test_wake_returns_true_when_set_and_false_on_timeout():
@@ -142,9 +142,9 @@ def test_world_reports_each_new_count_of_agents_up():
 
 
 def test_progress_bar_appears_at_the_first_step_only(capsys):
-    from world.cli.swarm import _Bar
+    from world.runs.single import Bar
 
-    bar = _Bar(10, "x", quiet=False)
+    bar = Bar(10, "x", quiet=False)
     assert bar._bar is None  # start-up (before the first step) is outside its clock
     bar(0, 10)
     assert bar._bar is None
@@ -152,12 +152,12 @@ def test_progress_bar_appears_at_the_first_step_only(capsys):
     assert bar._bar is not None and bar._bar.n == 3
     bar(10, 10)
     bar.close()
-    up = _Bar(4, "agents up", quiet=False, unit="agent", from_zero=True)
+    up = Bar(4, "agents up", quiet=False, unit="agent", from_zero=True)
     up(0, 4)  # start-up shows from its first report, 0 of 4
     assert up._bar is not None and up._bar.n == 0
     up(3, 4)
     assert up._bar.n == 3
     up.close()
-    quiet = _Bar(10, "x", quiet=True)
+    quiet = Bar(10, "x", quiet=True)
     quiet(5, 10)
     assert quiet._bar is None

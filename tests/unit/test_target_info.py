@@ -11,7 +11,9 @@ from agent.exchange import answer_batch
 from agent.tick import Rows, Sensing, plan, run_sync
 from agent.control.flocking import Edges, alpha_term, beta_term
 from agent.control.target_info import NO_STAMP, TargetBeliefs, relay_update
-from world.engines.batch import decide_config, run_batch, target_paths
+from world.to_agent import decide_config
+from world.engines.batch import run_batch
+from world.sim.physics import target_paths
 from world.sim.sensors import Sensors
 from world.sim.physics import integrate, obstacle_arrays
 from world.sim.radio import link_edges

@@ -8,44 +8,16 @@ import json
 import logging
 import sys
 import time
+from importlib.metadata import entry_points
 from pathlib import Path
 
+from world.cli.target import add_arguments as add_target_arguments
+from world.cli.target import main as target_main
+from world.runs.single import Bar, Interrupted, linger, open_run_dashboard, results_line, run_single
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.words import seconds as fmt_s
 
 __all__ = ["main"]
-
-
-class _Bar:
-    """A terminal progress bar (tqdm) that is silent when asked.
-
-    The bar appears at the first report, not before: what comes before it (the processes
-    engine's start-up) stays out of its rate and ETA and never shares its line.
-    """
-
-    def __init__(self, total: int, desc: str, quiet: bool, unit: str = "step", from_zero: bool = False) -> None:
-        self._bar = None
-        self._quiet, self._desc, self._unit = quiet, desc, unit
-        self._last = -1 if from_zero else 0
-        """``from_zero``: a report of 0 done already shows the bar (start-up: 0/30 agents up)."""
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._quiet or done <= self._last:
-            return
-        self._last = max(self._last, 0)
-        if self._bar is None:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc=self._desc, unit=self._unit, file=sys.stderr, dynamic_ncols=True,
-                             mininterval=0.5)
-        self._bar.update(done - self._last)
-        self._last = done
-        if done >= total:
-            self.close()
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
 
 
 def _add_dashboard_args(p: argparse.ArgumentParser, default_serve: bool = False) -> None:
@@ -71,115 +43,6 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--cluster", default=None, metavar="tcp://HOST:8786",
                    help="an existing Dask scheduler: its workers, on any machines, run the runs")
     g.add_argument("--serial", action="store_true", help="run the runs one after the other in this process")
-
-
-def _open_dashboard(sc: Scenario, rrd: Path, args: argparse.Namespace, serve_default: bool = False):
-    from world.viz.dashboard import open_dashboard
-
-    serve = None
-    if getattr(args, "spawn", False):
-        serve = "native"
-    elif serve_default or getattr(args, "dashboard", False):
-        serve = "web"
-    bind = "0.0.0.0" if getattr(args, "dashboard_expose", False) else "127.0.0.1"
-    hz = getattr(args, "dashboard_hz", None)
-    if hz is not None and not hz > 0:
-        raise ScenarioError("--dashboard-hz: must be > 0")
-    return open_dashboard(sc, rrd, serve=serve, bind=bind, web_port=getattr(args, "web_port", 0),
-                          grpc_port=getattr(args, "grpc_port", 0), **({"live_hz": hz} if hz else {}))
-
-
-def _linger(dash, seconds: float) -> None:
-    """Keep the viewer up after the run: until Enter on a terminal, else ``seconds`` (never hangs
-    without a terminal)."""
-    if dash.viewer is None or dash.viewer.web_url is None:
-        return
-    try:
-        if sys.stdin is not None and sys.stdin.isatty():
-            print(f"swarm: the viewer keeps serving at {dash.viewer.web_url} ; press Enter to stop", file=sys.stderr)
-            sys.stdin.readline()
-        elif seconds > 0:
-            print(f"swarm: the viewer keeps serving for {fmt_s(seconds)} at {dash.viewer.web_url}", file=sys.stderr)
-            time.sleep(seconds)
-    except KeyboardInterrupt:
-        pass
-
-
-class Interrupted(KeyboardInterrupt):
-    """A run stopped by SIGINT or SIGTERM after its partial results were written."""
-
-    def __init__(self, code: int) -> None:
-        super().__init__(code)
-        self.code = code
-
-
-@contextlib.contextmanager
-def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar):
-    """On an interruption or an error inside: write the partial results, say so on stderr in one
-    line, re-raise (a signal as ``Interrupted`` carrying the exit code: 130 SIGINT, 143 SIGTERM)."""
-    from world.runs.partial import interruption_reason, write_partial
-
-    try:
-        yield
-    except (KeyboardInterrupt, Exception) as exc:
-        if isinstance(exc, ScenarioError):
-            raise
-        bar.close()
-        reason = interruption_reason(exc, capture)
-        doc = write_partial(capture, out, reason, sc, engine)
-        if doc is not None:
-            print(f"swarm: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in {out}/ "
-                  f"(metrics.json \"complete\": false)", file=sys.stderr)
-        if isinstance(exc, KeyboardInterrupt):
-            raise Interrupted(143 if capture.signal == "SIGTERM" else 130) from None
-        raise
-
-
-def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
-    from world.runs.output import write_outputs
-    from world.runs.partial import Capture, sigterm_as_sigint
-
-    out.mkdir(parents=True, exist_ok=True)
-    if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
-        from world.engines.vehicles import vehicle_scenario
-
-        sc = vehicle_scenario(sc)
-    if sc.faults and engine != "processes":
-        raise ScenarioError(f"faults: [[faults]] act on agent processes; run with --engine processes (not {engine})")
-    dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
-    bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
-    capture = Capture()
-    try:
-        with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
-            if engine == "batch":
-                from world.engines.batch import run_batch
-
-                res = run_batch(sc, progress=bar, observers=[dash, capture])
-            elif engine == "vehicles":
-                from world.engines.vehicles import run_vehicles
-
-                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
-                                   observers=[dash, capture])
-            else:
-                from world.engines.launch import run_processes
-
-                up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
-                try:
-                    res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture], startup=up)
-                finally:
-                    up.close()
-        bar.close()
-        dash.close(keep_viewer=True)
-        if overrides is not None:  # metrics.json provenance: the --set overrides as typed
-            res.extra["overrides"] = list(overrides)
-        doc = write_outputs(res, out, plots=plots)
-        _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
-    finally:
-        bar.close()
-        dash.close()
-    return doc
 
 
 def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: Path) -> int:
@@ -225,14 +88,6 @@ def _print_summary(doc: dict, out: Path) -> None:
     line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
     print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
     print(results_line(out))
-
-
-def results_line(out: Path) -> str:
-    """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
-    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
-    if (out / "plots").is_dir() and any((out / "plots").iterdir()):
-        names.append("plots/")
-    return f"results in {out}/ ({', '.join(names)})"
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -370,18 +225,27 @@ def _dashboard(args: argparse.Namespace) -> int:
     from agent.runtime.transport import tls_files
 
     tls = tls_files(str(args.tls), "dashboard") if args.tls is not None else None  # before the viewer opens
-    dash = _open_dashboard(sc, out / "recording.rrd", args, serve_default=True)
+    dash = open_run_dashboard(sc, out / "recording.rrd", args, serve_default=True)
     try:
         n = asyncio.run(watch_live(args.connect, args.run, sc, dash, duration_s=args.duration,
                                    stop_on_end=not args.keep_after_stop, tls=tls))
         dash.close(keep_viewer=True)
         print(f"swarm dashboard: {n} frames; recording in {out / 'recording.rrd'}")
-        _linger(dash, args.dashboard_linger)
+        linger(dash, args.dashboard_linger)
     except KeyboardInterrupt:
         pass
     finally:
         dash.close()
     return 0
+
+
+def _bench_entry(name: str):
+    """``swarm bench``'s code lives in bench/, above world/: found through the ``swarmsense.bench``
+    entry points (pyproject.toml), never imported from here."""
+    found = [ep for ep in entry_points(group="swarmsense.bench") if ep.name == name]
+    if not found:
+        raise ScenarioError("swarm bench: the bench package is not installed (install swarmsense from a source checkout)")
+    return found[0].load()
 
 
 def _log_to_stderr() -> None:
@@ -503,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--fuzz", action="store_true",
                        help="instead: fuzz every decoder and channel (bench/fuzz.py), crashes and rejections per channel")
     bench.add_argument("--payloads", type=int, default=100_000, metavar="N", help="--fuzz: payloads per channel")
+    target = sub.add_parser("target", help="publish a scenario's [[targets]] paths as a virtual target (hardware runs)")
+    add_target_arguments(target)
     args = ap.parse_args(argv)
     _log_to_stderr()
 
@@ -527,13 +393,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "bench" and args.fuzz:
             if args.payloads < 1:
                 raise ScenarioError(f"--payloads must be >= 1, got {args.payloads}")
-            from bench.fuzz import main as fuzz_main
-
-            return fuzz_main(payloads=args.payloads, out=args.out)
+            return _bench_entry("fuzz")(payloads=args.payloads, out=args.out)
         if args.verb == "bench":
-            from bench.suite import main as bench_main
-
-            return bench_main(quick=args.quick, out=args.out, only=args.only)
+            return _bench_entry("suite")(quick=args.quick, out=args.out, only=args.only)
+        if args.verb == "target":
+            return target_main(args)
         if args.verb == "report":
             return _report(args)
         if args.verb == "learn":
@@ -543,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = _run(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
+            doc = run_single(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
                        overrides=args.overrides)
             _print_summary(doc, args.out)
             if not args.no_plots:
@@ -560,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
+        doc = run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
         _print_summary(doc, out)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError

@@ -11,8 +11,6 @@ from __future__ import annotations
 import asyncio
 import os
 import secrets
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -22,49 +20,24 @@ from typing import Callable
 import msgspec
 
 from agent.control import kernel
-from world.engines.batch import RunResult
+from world.sim.record import RunResult
 from world.engines.faults import FaultRunner, process_groups
 from world.engines.server import StartupError, serve
+from world.engines.spawn import STAGGER_S, Children, free_port
+from world.sim.physics import initial_state
 from world.sim.radio import warm_link_edges
 from world.net.router import Router
 from world.scenario import Scenario
 from world.to_agent import agent_config
 from world.words import packing
 
-__all__ = ["run_processes", "launch", "reap", "LaunchError", "free_port"]
-
-STAGGER_S = 0.02
-"""Pause between starting two agent processes."""
-
+__all__ = ["run_processes", "launch", "LaunchError", "spatial_groups", "ids_arg"]
 
 class LaunchError(RuntimeError):
     pass
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3.0) -> None:
-    """Let ``procs`` exit on their own for ``grace_s`` in all, then terminate the rest, then kill
-    whatever still runs ``term_s`` later."""
-    deadline = time.monotonic() + grace_s
-    for pr in procs:
-        try:
-            pr.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pr.terminate()
-    for pr in procs:
-        try:
-            pr.wait(timeout=term_s)
-        except subprocess.TimeoutExpired:
-            pr.kill()
-            pr.wait()
-
-
-def _groups(n: int, per: int, q=None) -> list[list[int]]:
+def spatial_groups(n: int, per: int, q=None) -> list[list[int]]:
     """Agent ids per OS process, ``per`` at most. With start positions ``q`` (n, dim): spatial
     groups (recursive bisection along the widest axis), so that the actors of a process listen to
     the same cells and its session receives each cell's messages once for all of them. By id
@@ -85,7 +58,7 @@ def _groups(n: int, per: int, q=None) -> list[list[int]]:
     return split(np.arange(n))
 
 
-def _ids_arg(ids: list[int]) -> str:
+def ids_arg(ids: list[int]) -> str:
     """``[0, 1, 2, 7, 9, 10]`` -> ``"0-2,7,9-10"`` (what ``swarm-agent --ids`` parses)."""
     runs: list[list[int]] = []
     for i in ids:
@@ -94,20 +67,6 @@ def _ids_arg(ids: list[int]) -> str:
         else:
             runs.append([i, i])
     return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["SWARM_LAUNCHER_PID"] = str(os.getpid())  # agents die with the launcher (agent/cli.py)
-    # Small Zenoh runtimes: many sessions share 2 cores (TECH-NOTES: ~10% faster lockstep).
-    env.setdefault("ZENOH_RUNTIME", "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1))")
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    if env.pop("PYTHONDONTWRITEBYTECODE", None) and "PYTHONPYCACHEPREFIX" not in env:
-        # Without bytecode every agent process compiles every module again (~0.2 s of CPU each, 30 s
-        # for 120 processes on 2 cores): keep the bytecode, but out of the source tree.
-        env["PYTHONPYCACHEPREFIX"] = str(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-                                         / "swarmsense" / "pycache")
-    return env
 
 
 def _lease_args(sc: Scenario) -> list[str]:
@@ -141,33 +100,29 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run = f"{sc.name}-{secrets.token_hex(3)}"
-    procs: list[tuple[list[int], subprocess.Popen]] = []
+    procs: list[tuple[list[int], object]] = []  # (ids, Popen) per agent process: the faults act on them
     with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]) as router:
         spec = Path(tmp) / "agent.msgpack"  # the agents get an agent config, not the scenario
         spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
-        logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
-        logs.mkdir(parents=True, exist_ok=True)
+        children = Children(Path(os.environ.get("SWARM_LOG_DIR") or tmp))
         try:
-            from world.sim.physics import initial_state
-
             groups = (process_groups(sc, per) if sc.faults  # fault targets in processes of their own
-                      else _groups(sc.swarm.n, per, initial_state(sc)[0]))
+                      else spatial_groups(sc.swarm.n, per, initial_state(sc)[0]))
             say(f"swarm: router on {endpoint}; starting {packing(groups)}, run {run!r}")
             t0 = time.perf_counter()
             for ids in groups:
-                err = open(logs / f"agent-{ids[0]}.log", "wb")
-                cmd = [sys.executable, "-m", "agent.cli", "--ids", _ids_arg(ids), "--connect", endpoint,
+                cmd = [sys.executable, "-m", "agent.cli", "--ids", ids_arg(ids), "--connect", endpoint,
                        "--run", run, "--config", str(spec), *_lease_args(sc), *(extra_agent_args or [])]
-                procs.append((ids, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err, env=_env())))
+                procs.append((ids, children.start(f"agent-{ids[0]}", cmd)))
                 time.sleep(STAGGER_S)
 
+            def exited(name: str, code: int, tail: str) -> LaunchError:
+                ids = next(ids for ids, _ in procs if f"agent-{ids[0]}" == name)
+                return LaunchError(f"agent process for ids {ids_arg(ids)} exited with status {code} "
+                                   f"during start-up:\n{tail}")
+
             def check() -> None:
-                for ids, pr in procs:
-                    code = pr.poll()
-                    if code is not None:
-                        tail = (logs / f"agent-{ids[0]}.log").read_text(errors="replace")[-800:]
-                        raise LaunchError(f"agent process for ids {_ids_arg(ids)} exited with status {code} "
-                                          f"during start-up:\n{tail}")
+                children.check(exited)
 
             up_at: list[float] = []
 
@@ -187,4 +142,4 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         finally:
-            reap([pr for _, pr in procs])
+            children.reap()

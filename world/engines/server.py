@@ -20,13 +20,14 @@ import numpy as np
 
 from agent import protocol as proto
 from agent.runtime.transport import Transport, Wake, make_config
-from world.engines.batch import RunResult, make_recorder, record, target_paths
+from world.sim.record import RunResult, make_recorder, record
+from world.sim.physics import target_paths
 from world.sim.sensors import Sensors, target_truth
 from world.sim.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 from world.words import seconds
 
-__all__ = ["WorldServer", "serve", "serve_world", "main", "HandshakeError"]
+__all__ = ["WorldServer", "serve", "serve_world", "HandshakeError", "StartupError"]
 
 log = logging.getLogger("swarm.world")
 
@@ -463,111 +464,3 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
                             "(lower sim.realtime_hz, or give them more CPU)", skipped, sc.swarm.n * sc.sim.steps,
                             sc.sim.realtime_hz)
         return res
-
-
-def _recording(sc: Scenario, out: str | None):
-    """swarm-world --out: the run's Rerun recording in OUT/recording.rrd (file only, no viewer)."""
-    if not out:
-        return None
-    from pathlib import Path
-
-    from world.viz.dashboard import open_dashboard
-
-    return open_dashboard(sc, Path(out) / "recording.rrd")
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if "--mavlink" in argv:  # the scenario's agents as simulated MAVLink vehicles (world/engines/vehicles.py)
-        from world.engines.vehicles import main as mavlink_main
-
-        return mavlink_main([a for a in argv if a != "--mavlink"])
-    from world.scenario import load_any_scenario
-    from world.scenario import ScenarioError
-
-    ap = argparse.ArgumentParser(prog="swarm-world", description="the swarmsense world simulator as a Zenoh process")
-    ap.add_argument("--scenario", required=True)
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
-    ap.add_argument("--run", default="default")
-    ap.add_argument("--out", default=None, help="write metrics.json, timeseries.csv, recording.rrd, plots/ here")
-    ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
-    ap.add_argument("--tls", metavar="DIR", default=None,
-                    help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
-    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
-    ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
-    ap.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
-                    help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
-    args = ap.parse_args(argv)
-    from zenoh import ZError
-
-    from agent.runtime.connect import ConnectTimeout
-    from agent.runtime.transport import TlsError, tls_files
-    from world.runs.partial import Capture, interruption_reason, sigterm_as_sigint, write_partial
-
-    if not logging.getLogger().handlers:  # warnings (an agent lost, the end summary) as one stderr line each
-        logging.basicConfig(level=logging.WARNING, format="swarm-world: %(message)s")
-
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
-    try:
-        sc = load_any_scenario(args.scenario, args.overrides)
-        tls = tls_files(args.tls, args.identity) if args.tls is not None else None
-        zconfig = make_config("client", connect, lease_ms=args.lease_ms, tls=tls)
-    except (ScenarioError, TlsError) as exc:
-        print(f"swarm-world: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
-    capture = Capture()
-
-    dash = None
-
-    def partial(exc: BaseException) -> None:
-        if dash is not None:  # flush what the recording has
-            dash.close()
-        if args.out and capture.res is not None:
-            from pathlib import Path
-
-            reason = interruption_reason(exc, capture)
-            doc = write_partial(capture, Path(args.out), reason, sc, "processes")
-            if doc is not None:
-                print(f"swarm-world: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in "
-                      f"{args.out} (metrics.json \"complete\": false)", file=sys.stderr)
-
-    try:
-        every = max(1, sc.sim.steps // 20)
-        progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
-                                                               flush=True)) if args.progress else None
-        dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
-        with sigterm_as_sigint(capture):
-            res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig,
-                                          observers=[capture] + ([dash] if dash is not None else []),
-                                          connect_timeout_s=max(0.0, args.connect_timeout)))
-    except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
-        print(f"swarm-world: error: {exc}", file=sys.stderr)
-        return 1
-    except ZError as exc:  # the router refused us (TLS) or is not there
-        print(f"swarm-world: error: cannot connect to {' '.join(connect)}: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt as exc:
-        partial(exc)
-        return 143 if capture.signal == "SIGTERM" else 130
-    except RuntimeError as exc:  # a world error (e.g. every agent gone, a restart fault that failed)
-        partial(exc)
-        print(f"swarm-world: error: {exc}", file=sys.stderr)
-        return 1
-    except Exception as exc:  # a bug: keep what was done, then fail loudly
-        partial(exc)
-        raise
-    if args.out:
-        from pathlib import Path
-
-        from world.runs.output import write_outputs
-
-        dash.close()
-        write_outputs(res, Path(args.out))
-        print(f"swarm-world: results in {args.out}", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

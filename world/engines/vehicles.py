@@ -24,7 +24,6 @@ import logging
 import math
 import os
 import secrets
-import subprocess
 import sys
 import tempfile
 import time
@@ -39,13 +38,17 @@ from agent import protocol as proto
 from agent.runtime.transport import Transport, Wake, make_config
 from bridges.frames import Frame
 from bridges.target import TargetPublisher
-from world.engines.batch import RunResult, make_recorder, record, target_paths
+from world.sim.record import RunResult, make_recorder, record
+from world.sim.physics import target_paths
 from world.emulators.mavsim import Fleet, VehicleLimits
+from world.engines.spawn import Children, free_port
+from world.net.router import Router
+from world.to_agent import agent_config
 from world.sim.physics import initial_state
 from world.scenario import Scenario
 from world.words import seconds
 
-__all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles", "main"]
+__all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles"]
 
 log = logging.getLogger("swarm.vehicles")
 
@@ -259,10 +262,6 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
                  log_fn: Callable[[str], None] | None = None, agents_per_process: int = 5,
                  observers: list | None = None) -> RunResult:
     """``swarm run --engine vehicles``: router, fleet world, one bridge per vehicle, agents."""
-    from world.engines.launch import _env, free_port, reap
-    from world.net.router import Router
-    from world.to_agent import agent_config
-
     sc = vehicle_scenario(sc)
     opts = opts or VehicleOptions()
     say = log_fn or (lambda _m: None)
@@ -271,23 +270,15 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
         opts = dataclasses.replace(opts, gcs_port=_free_udp_block(n))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run = f"{sc.name}-veh-{secrets.token_hex(3)}"
-    procs: list[tuple[str, subprocess.Popen]] = []
-    env = _env()
     with tempfile.TemporaryDirectory(prefix="swarm-veh-") as tmp, Router([endpoint]):
-        logs = Path(os.environ.get("SWARM_LOG_DIR") or tmp)
-        logs.mkdir(parents=True, exist_ok=True)
+        children = Children(Path(os.environ.get("SWARM_LOG_DIR") or tmp))
         spec = Path(tmp) / "agent.msgpack"
         spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
-
-        def start(name: str, cmd: list[str]) -> None:
-            out = open(logs / f"{name}.log", "wb")
-            procs.append((name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, env=env)))
+        start = children.start
 
         def check() -> None:
-            for name, pr in procs:
-                if pr.poll() is not None:
-                    tail = (logs / f"{name}.log").read_text(errors="replace")[-800:]
-                    raise RuntimeError(f"vehicles engine: {name} exited with status {pr.returncode}:\n{tail}")
+            children.check(lambda name, code, tail: RuntimeError(
+                f"vehicles engine: {name} exited with status {code}:\n{tail}"))
 
         async def body() -> RunResult:
             async with Transport(make_config("client", [endpoint])) as tr:
@@ -310,63 +301,5 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
         try:
             res = asyncio.run(body())
         finally:
-            reap([pr for _, pr in procs], term_s=5.0)
+            children.reap(term_s=5.0)
     return res
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``swarm-world --mavlink``: the scenario's agents as a simulated MAVLink fleet."""
-    from world.scenario import ScenarioError, load_any_scenario
-
-    ap = argparse.ArgumentParser(prog="swarm-world --mavlink",
-                                 description="a scenario's agents as simulated MAVLink vehicles on 127.0.0.1")
-    ap.add_argument("--scenario", required=True)
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--mavlink-port", type=int, default=14540,
-                    help="vehicle i sends to 127.0.0.1:PORT+i, where its bridge or ground station listens")
-    ap.add_argument("--mavlink-listen-port", type=int, default=14580, help="vehicle i listens on PORT+i")
-    ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    ap.add_argument("--heading-deg", type=float, default=90.0, help="compass heading of world +x")
-    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                    help="with a router: run the scenario once the bridges are ready (metrics, truth, target)")
-    ap.add_argument("--run", default="default")
-    ap.add_argument("--out", default=None, help="with --connect: write metrics.json etc. here")
-    ap.add_argument("--duration", type=float, default=None, metavar="S", help="without --connect: stop after S s")
-    args = ap.parse_args(argv)
-    try:
-        sc = vehicle_scenario(load_any_scenario(args.scenario, args.overrides))
-    except ScenarioError as exc:
-        print(f"swarm-world: error: {exc}", file=sys.stderr)
-        return 2
-    opts = VehicleOptions(heading_deg=args.heading_deg, autopilot=args.autopilot, gcs_port=args.mavlink_port,
-                          listen_port=args.mavlink_listen_port)
-
-    async def fleet_only() -> None:
-        q0, _ = initial_state(sc)
-        frame = Frame((0.0, 0.0, 0.0), opts.heading_deg)
-        starts = [frame.pos_to_ned(np.concatenate([p, np.zeros(3 - len(p))])) for p in q0]
-        async with Fleet(np.array(starts), gcs_port=opts.gcs_port, listen_port=opts.listen_port,
-                         autopilot=opts.autopilot):
-            print(f"swarm-world: {len(starts)} vehicles, system ids 1..{len(starts)}, sending to 127.0.0.1:"
-                  f"{opts.gcs_port}.., listening on 127.0.0.1:{opts.listen_port}..", file=sys.stderr)
-            await asyncio.sleep(args.duration if args.duration is not None else 1e9)
-
-    async def with_world() -> RunResult:
-        async with Transport(make_config("client", args.connect)) as tr:
-            return await VehicleWorld(tr, sc, args.run, opts).run_flight()
-
-    try:
-        if not args.connect:
-            asyncio.run(fleet_only())
-            return 0
-        res = asyncio.run(with_world())
-    except KeyboardInterrupt:
-        return 130
-    except (RuntimeError, OSError) as exc:
-        print(f"swarm-world: error: {exc}", file=sys.stderr)
-        return 1
-    if args.out:
-        from world.runs.output import write_outputs
-
-        write_outputs(res, Path(args.out))
-    return 0

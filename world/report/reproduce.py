@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from world.report.claims import RunSpec, run_specs
+from world.runs.single import run_task as single_task
 
 __all__ = ["reproduce", "run_task", "Task", "plan_tasks", "ReproduceFailed"]
 
@@ -109,23 +110,9 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
                   for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
                              "dq_mean", "q_abs_max")})
         return {"summary": s, "wall_s": time.perf_counter() - t0}
-    from world.engines.batch import run_batch
-    from world.runs.output import write_outputs
-
-    if payload["record"]:  # the scenario's own seed: recording and plots, as `swarm run` makes them
-        from world.viz.dashboard import open_dashboard
-
-        dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None)
-        try:
-            res = run_batch(sc, progress=progress, observers=[dash])
-        finally:
-            dash.close()
-    else:
-        res = run_batch(sc, progress=progress)
-    res.extra["reproduce"] = {"quick": payload["quick"], "overrides": payload["overrides"][1:]}
-    res.extra["overrides"] = payload["overrides"]
-    write_outputs(res, dest, plots=payload["record"])
-    return {"wall_s": time.perf_counter() - t0}
+    return single_task({"spec": payload["spec"], "record": payload["record"], "overrides": payload["overrides"],
+                        "extra": {"reproduce": {"quick": payload["quick"], "overrides": payload["overrides"][1:]}}},
+                       dest, progress)
 
 
 def _write_learning_summaries(out: Path, specs: list[RunSpec], tasks: list[Task], results: dict[Path, dict],

@@ -24,7 +24,9 @@ import numpy as np
 
 from agent.learning.predator import episode_summary, learned_memory
 from agent.learning.topology import topology_step
-from world.engines.batch import RunResult, decide_config, run_batch
+from world.sim.record import RunResult
+from world.to_agent import decide_config
+from world.engines.batch import run_batch
 from world.sim.radio import link_edges, neighbour_lists
 from world.scenario import Obstacle, Scenario
 

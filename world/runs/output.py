@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.laws import EQUATION
-from world.engines.batch import RunResult
+from world.sim.record import RunResult
 from world.runs.provenance import provenance
 
 __all__ = ["metrics_document", "write_outputs"]

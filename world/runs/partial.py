@@ -17,9 +17,11 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
-from world.engines.batch import Frame, RunResult
+from world.runs.output import write_outputs
+from world.sim.metrics import Recorder
+from world.sim.record import Frame, RunResult, make_recorder
 
-__all__ = ["Capture", "sigterm_as_sigint", "write_partial", "interruption_reason"]
+__all__ = ["Capture", "sigterm_as_sigint", "write_partial", "save_partial", "interruption_reason"]
 
 
 class Capture:
@@ -83,15 +85,10 @@ def _steps_done(res: RunResult) -> int:
 def write_partial(capture: Capture, out: Path, reason: str, sc=None, engine: str = "") -> dict[str, Any] | None:
     """Write metrics.json and timeseries.csv of the steps recorded so far, marked incomplete.
     Returns the metrics document (None if even that failed: the reason is printed)."""
-    from world.sim.metrics import Recorder
-    from world.runs.output import write_outputs
-
     res = capture.res
     if res is None:  # the run never started (e.g. the agents did not come up): an empty result
         if sc is None:
             return None
-        from world.engines.batch import make_recorder
-
         res = RunResult(scenario=sc, engine=engine, wall_s=0.0, recorder=make_recorder(sc))
     assert isinstance(res.recorder, Recorder)
     res.extra["complete"] = False
@@ -106,3 +103,14 @@ def write_partial(capture: Capture, out: Path, reason: str, sc=None, engine: str
     except Exception as exc:  # never hide the original reason behind an output error
         print(f"swarm: could not write the partial results to {out}: {exc}", file=sys.stderr)
         return None
+
+
+def save_partial(capture: Capture, out: Path, exc: BaseException, sc, engine: str, prog: str) -> dict[str, Any] | None:
+    """The one partial-results path of every run (``swarm run``, ``swarm-world --out``): write the
+    steps recorded so far, marked incomplete with the reason, and say so in one stderr line."""
+    reason = interruption_reason(exc, capture)
+    doc = write_partial(capture, out, reason, sc, engine)
+    if doc is not None:
+        print(f"{prog}: {reason}: partial results of {doc['steps_done']}/{sc.sim.steps} steps in {out}/ "
+              f"(metrics.json \"complete\": false)", file=sys.stderr)
+    return doc

@@ -9,7 +9,11 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
+import msgspec
 import numpy as np
+
+from world.runs.cluster import Where, run_tasks, write_files
+from world.runs.single import run_task
 
 __all__ = ["aggregate", "mean_spread"]
 
@@ -43,27 +47,6 @@ def aggregate(docs: list[dict[str, Any]], key: str, values: list[Any], dirs: lis
             "summary": summary, "groups": groups}
 
 
-def run_one(task: dict) -> dict[str, Any]:
-    """Task (in this process or on a Dask worker): one run of the resolved scenario
-    ``task["spec"]`` (msgpack bytes) on ``task["engine"]``, written to a temporary folder as
-    ``swarm run`` writes it; -> {"doc": metrics document, "files": {relative path: bytes}}, for
-    the caller to write where it wants (a worker's disk is not the caller's)."""
-    import tempfile
-
-    import msgspec
-
-    from world.cli.swarm import _run
-    from world.runs.cluster import folder_files
-    from world.scenario import Scenario
-
-    sc = msgspec.msgpack.decode(task["spec"], type=Scenario)
-    with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp:
-        doc = _run(sc, task["engine"], Path(tmp), quiet=True, plots=False, args=None,
-                   overrides=task.get("overrides"))
-        files = folder_files(Path(tmp))
-    return {"doc": doc, "files": files}
-
-
 def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key: str, start: int, count: int,
                engine: str, out: Path, where: Any = None, quiet: bool = False) -> dict[str, Any]:
     """``count`` runs with ``key`` = start, start + 1, ...; each in ``out/run-<i>``, and their
@@ -71,10 +54,6 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
     why). The batch engine's runs go where ``where`` says (world/runs/cluster.py); the processes and
     vehicles engines run one after the other here: each run is many OS processes of its own.
     Raises RuntimeError when no run finished."""
-    import msgspec
-
-    from world.runs.cluster import Where, run_tasks, write_files
-
     where = where or Where()
     if engine != "batch":
         where = Where(serial=True)
@@ -82,7 +61,7 @@ def run_repeat(load: Callable[[list[str]], Any], base_overrides: list[str], key:
     tasks = [{"spec": msgspec.msgpack.encode(load(base_overrides + [f"{key}={v}"])), "engine": engine,
               "overrides": [*base_overrides, f"{key}={v}"]} for v in values]
     dirs = [out / f"run-{i:03d}" for i in range(count)]
-    outs = run_tasks(run_one, tasks, [f"{key}={v}" for v in values], where, f"repeat {key}", quiet=quiet)
+    outs = run_tasks(run_task, tasks, [f"{key}={v}" for v in values], where, f"repeat {key}", quiet=quiet)
     docs, kept_dirs, kept_values, failed = [], [], [], []
     for o, d, v in zip(outs, dirs, values):
         if not o.ok:

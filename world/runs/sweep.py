@@ -31,6 +31,8 @@ import msgspec
 import numpy as np
 
 from world.runs.cluster import Where, failure_summary, run_tasks
+from world.runs.single import run_task
+from world.sim.netstats import noisy_summary
 from world.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "heatmap_figure", "heatmap_scale", "ALIASES", "METRICS"]
@@ -114,10 +116,7 @@ def _label(run: dict) -> str:
 
 def _one(run: dict) -> dict:
     """Task (in this process or on a Dask worker): one batch run -> its Chapter 4 numbers."""
-    from world.engines.batch import run_batch
-    from world.sim.netstats import noisy_summary
-
-    res = run_batch(msgspec.msgpack.decode(run["spec"], type=Scenario))
+    res = run_task({"spec": run["spec"], "outputs": False})["result"]
     return {**{k: v for k, v in run.items() if k not in ("overrides", "spec")}, **noisy_summary(res),
             "wall_s": res.wall_s}
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from world.engines.batch import RunResult, target_paths
+from world.sim.record import RunResult
+from world.sim.physics import target_paths
 from world.sim.sensors import Sensors
 
 __all__ = ["estimated_neighbours", "noisy_summary"]

@@ -9,8 +9,9 @@ import numpy as np
 
 from agent.core.rng import agent_rng  # re-exported: it lives with the agent (nodes draw from it too)
 from world.scenario import Scenario, Target
+from world.sim.field import resolve_boustrophedon
 
-__all__ = ["TargetPath", "integrate", "initial_state", "obstacle_arrays", "agent_rng"]
+__all__ = ["TargetPath", "integrate", "initial_state", "obstacle_arrays", "agent_rng", "target_paths"]
 
 
 @dataclass(frozen=True)
@@ -78,3 +79,9 @@ def obstacle_arrays(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
     if not sc.obstacles:
         return np.zeros((0, dim)), np.zeros(0)
     return np.array([o.center_m for o in sc.obstacles], float), np.array([o.radius_m for o in sc.obstacles], float)
+
+
+def target_paths(sc: Scenario) -> list[TargetPath]:
+    """The scenario's targets as paths (a boustrophedon target resolved over its field first)."""
+    return [TargetPath(resolve_boustrophedon(sc, t) if t.kind == "boustrophedon" else t, sc.sim.dim, sc.sim.dt_s)
+            for t in sc.targets]

@@ -1,7 +1,7 @@
 """Live Rerun dashboard: turns recorded frames (ground truth) and agent beliefs into Rerun data.
 
 It is an observer, never part of an algorithm: it gets a `Frame` at every recorded step
-from either engine's run loop (`world.engines.batch.record`, called by the batch loop and by the
+from either engine's run loop (`world.sim.record.record`, called by the batch loop and by the
 world process), or -- for a live deployment -- decodes ``swarm/<run>/world/truth`` and
 ``swarm/<run>/agent/*/belief`` as a separate Zenoh client (`watch_live`).
 
@@ -54,7 +54,7 @@ from scipy.spatial import cKDTree
 from world.sim.physics import obstacle_arrays
 
 if TYPE_CHECKING:
-    from world.engines.batch import Frame
+    from world.sim.record import Frame
     from world.scenario import Scenario
     from world.viz.viewer import ServedViewer
 
@@ -488,7 +488,7 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
 
     from agent import protocol as proto
     from agent.runtime.transport import Transport, make_config
-    from world.engines.batch import Frame, make_recorder
+    from world.sim.record import Frame, make_recorder
 
     say = say or (lambda m: print(m, file=sys.stderr))
     drops = proto.DropCounter()

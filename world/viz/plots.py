@@ -1,7 +1,7 @@
 """Figures of a finished run (Chapter 2 style), drawn after the engine has stopped.
 
 Nothing here runs inside a simulation loop: every function takes a finished
-:class:`world.engines.batch.RunResult` (or several) and writes PNG files with matplotlib's
+:class:`world.sim.record.RunResult` (or several) and writes PNG files with matplotlib's
 Agg backend (no display needed).
 
 * ``snapshots.png``  — Figure 2.6: initial, forming (~1/4 of the run), in the obstacle
@@ -35,7 +35,7 @@ from world.sim.physics import obstacle_arrays  # noqa: E402
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-    from world.engines.batch import RunResult
+    from world.sim.record import RunResult
 
 __all__ = ["make_plots", "compare_plot", "snapshot_indices", "snapshot_titles", "snapshots_figure", "group_label"]
 

@@ -1,0 +1,33 @@
+"""`swarm target SCENARIO`: the scenario's own [[targets]] paths as a virtual target for hardware runs.
+
+The publisher is the bridge's (bridges/target.py); this verb only builds the simulator's paths.
+"""
+
+from __future__ import annotations
+
+from bridges.target import publish
+from world.scenario import load_any_scenario
+from world.sim.physics import target_paths
+
+__all__ = ["add_arguments", "main"]
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scenario", help="scenario whose [[targets]] paths the target follows")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh router to connect to (repeatable; default tcp/127.0.0.1:7447)")
+    p.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
+    p.add_argument("--rate-hz", type=float, default=20.0)
+    p.add_argument("--start-at", type=float, default=None, metavar="UNIX_S", help="wall time of t = 0 (default now)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="keep retrying to reach the router for up to S seconds (default 30)")
+
+
+def main(args) -> int:
+    sc = load_any_scenario(args.scenario, args.overrides)  # ScenarioError (a ValueError): exit 2
+    if not sc.targets:
+        raise ValueError(f"{args.scenario!r}: has no [[targets]]")
+    return publish(args.connect or ["tcp/127.0.0.1:7447"], args.run, target_paths(sc), sc.sim.dt_s, args.rate_hz,
+                   args.start_at, args.duration, max(0.0, args.connect_timeout))
