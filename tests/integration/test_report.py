@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from world.report.claims import CLAIMS, run_specs
+from world.report.registry import CLAIMS, run_specs
 from world.cli.swarm import main
 
 # The quick variant runs one seed per scenario: these are that seed's verdicts (the full report runs 5).

@@ -157,7 +157,7 @@ def test_reproduce_on_a_cluster_writes_what_the_serial_reproduce_writes(tmp_path
     """`swarm report --reproduce` hands each run (a batch run per seed, a learning history per seed) to
     the workers; the files that come back equal the serial run's, and the learning summary over the
     seeds is the same. recording.rrd holds its recording id and time, so it is only checked to exist."""
-    from world.report.claims import CLAIMS
+    from world.report.registry import CLAIMS
     from world.runs.cluster import Where
     from world.report.reproduce import reproduce
 

@@ -7,7 +7,7 @@ import pytest
 
 from world.sim.record import Frame
 from world.engines.batch import run_batch
-from world.report.claims import CLAIMS, run_specs
+from world.report.registry import CLAIMS, run_specs
 from world.cli.swarm import main
 from world.viz.dashboard import DashboardLogger, blueprint, open_dashboard
 from world.scenario import load_scenario, scenario_names

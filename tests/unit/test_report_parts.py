@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from world.report.claims import CLAIMS, Claim, RunSpec, Verdict
+from world.report.registry import CLAIMS
+from world.report.claims import Claim, RunSpec, Verdict
 from world.cli.swarm import main
-from world.report.build import Outcome, spec_seeds, update_readme
+from world.report.build import Outcome, update_readme
+from world.report.claims import spec_seeds
 from world.scenario import ScenarioError, load_scenario
 
 

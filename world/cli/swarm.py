@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
 import logging
 import sys
 import time
@@ -13,9 +11,8 @@ from pathlib import Path
 
 from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
-from world.runs.single import Bar, Interrupted, linger, open_run_dashboard, results_line, run_single
+from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
-from world.words import seconds as fmt_s
 
 __all__ = ["main"]
 
@@ -92,7 +89,8 @@ def _print_summary(doc: dict, out: Path) -> None:
 
 def _report(args: argparse.Namespace) -> int:
     from world.runs.cluster import Where
-    from world.report.build import ReproduceFailed, build_report, reproduce
+    from world.report.build import build_report
+    from world.report.reproduce import ReproduceFailed, reproduce
 
     if not args.reproduce and not args.dirs:
         raise ScenarioError("swarm report: give run folders, or --reproduce")

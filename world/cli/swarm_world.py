@@ -21,7 +21,7 @@ from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, sigterm_as_sigint
-from world.scenario import ScenarioError, load_any_scenario
+from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard

@@ -9,7 +9,6 @@ with the latest command per agent (zero-order hold, zero when stale).
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import logging
 import sys

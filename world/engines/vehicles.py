@@ -17,7 +17,6 @@ lasts the scenario's ``sim.steps * sim.dt_s`` seconds of wall time.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import dataclasses
 import logging

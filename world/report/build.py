@@ -24,22 +24,15 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
-from itertools import count, islice
 from pathlib import Path
 
 import numpy as np
 
-from world.report.claims import CLAIMS, Claim, Run, RunSpec, Verdict, load_run, match_runs, run_specs
+from world.report.claims import FULL_SEEDS, QUICK_SEEDS, Claim, Run, RunSpec, Verdict, load_run, match_runs, spec_seeds
+from world.report.registry import CLAIMS, run_specs
 from world.report.text import CLAIM_TEXT, notes_for
-from world.report.reproduce import ReproduceFailed, reproduce
 
-__all__ = ["build_report", "reproduce", "ReproduceFailed", "find_runs", "spec_seeds", "evaluate", "Outcome", "readme_table",
-           "update_readme", "FULL_SEEDS", "QUICK_SEEDS"]
-
-FULL_SEEDS = 5
-"""Seeds per run in the full report (``--seeds`` changes it)."""
-QUICK_SEEDS = 1
-"""Seeds per run in ``--quick`` (CI's budget): the scenario's own seed only; the report says so."""
+__all__ = ["build_report", "find_runs", "evaluate", "Outcome", "readme_table", "update_readme"]
 
 STATUS = ("holds", "partly", "does not hold")
 _COLOUR = {"holds": "#1a7f37", "partly": "#b35900", "does not hold": "#cf222e"}
@@ -65,15 +58,6 @@ def find_runs(dirs: list[Path]) -> list[Run]:
             print(f"swarm report: skipping {p}: {exc}", file=sys.stderr)
     learning = {r.path.resolve() for r in runs if r.doc.get("learning")}
     return [r for r in runs if r.path.resolve().parent not in learning]
-
-
-def spec_seeds(spec: RunSpec, n: int) -> list[int | None]:
-    """The seeds ``reproduce`` runs ``spec`` at: the scenario's own seed first, then 1, 2, ... (None:
-    one run at the scenario's seed, for a spec that fixes its seed or has no random state)."""
-    if spec.episodes or not spec.seeded or any(o.startswith("seed=") for o in spec.overrides):
-        return [None]
-    own = spec.resolve().seed
-    return [own, *islice((s for s in count(1) if s != own), max(0, n - 1))]
 
 
 def _command(spec: RunSpec, quick: bool, seed: int | None) -> str:
@@ -269,7 +253,7 @@ def build_report(dirs: list[Path], out: Path, quick: bool = False, wall_s: float
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "figures"
     runs = find_runs(dirs)
-    match_runs(runs)
+    match_runs(runs, run_specs())
     quick = quick or any(r.variant == "quick" for r in runs)
     outcomes = [o for c in CLAIMS.values() if (o := evaluate(c, runs, figdir)) is not None]
     n_seeds = max((o.n for o in outcomes if o.claim.per_seed), default=0)

@@ -1,4 +1,4 @@
-"""Claims C6.1-C6.4 (Chapter 6) for the report registry (world/report/claims.py), over several seeds.
+"""Claims C6.1-C6.4 (Chapter 6) for the report (world/report/registry.py), over several seeds.
 
 Each claim runs its scenario at seeds 1..5 (``--quick``: seeds 1, 2 and shorter runs) and
 reports each part of the claim as "holds in k of n". A claim holds only if every part holds
@@ -12,9 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from world.report.claims import Claim, Run, RunSpec, Verdict, find, register
+from world.report.claims import Claim, Run, RunSpec, Verdict, find
 
-__all__: list[str] = []
+__all__ = ["CLAIMS"]
+
+CLAIMS: list[Claim] = []
+"""This chapter's claims, in the report's order (world/report/registry.py assembles every chapter's)."""
 
 SEEDS = (1, 2, 3, 4, 5)
 QUICK_SEEDS = (1,)
@@ -99,7 +102,7 @@ def _c61(runs: list[Run], figdir: Path) -> Verdict | None:
                    "filter (sensing.filter = 'ratio') is the corrected filter")
 
 
-register(Claim("C6.1", "Consensus filter 1 on a 10-node graph, one cell (truth 50): every node converges to the weighted "
+CLAIMS.append(Claim("C6.1", "Consensus filter 1 on a 10-node graph, one cell (truth 50): every node converges to the weighted "
                "average (6.7); WD2 in ~5 iterations, WD1 in ~300; the node with fewest neighbours is the slowest; "
                "consensus filter 2 (Metropolis) reaches the plain average in ~40 iterations.",
                _specs("ch6_cf_test", "mapping_multi_com", "cf", quick=("metrics.cf_test_iterations=6000",),
@@ -151,7 +154,7 @@ def _c62(runs: list[Run], figdir: Path) -> Verdict | None:
                  "normal average": [v["map_rmse_normal_average"] for v in s.values()]})
 
 
-register(Claim("C6.2", "Mapping a 625-cell field with Algorithm 6 (weighted temporal average) behind a boustrophedon "
+CLAIMS.append(Claim("C6.2", "Mapping a 625-cell field with Algorithm 6 (weighted temporal average) behind a boustrophedon "
                "leader: error close to a centralized fusion and smaller than with a normal average; border cells "
                "have lower confidence and larger error.", _c62_runs(), _c62,
                theirs="error close to centralized fusion, below the normal average; border cells worse", per_seed=False))
@@ -185,7 +188,7 @@ def _c63(runs: list[Run], figdir: Path) -> Verdict | None:
                    "connected at the start and the uninformed agents drift off")
 
 
-register(Claim("C6.3", "Mapping with a minority of informed agents (Algorithm 3 + Algorithm 6), 483 cells: the network "
+CLAIMS.append(Claim("C6.3", "Mapping with a minority of informed agents (Algorithm 3 + Algorithm 6), 483 cells: the network "
                "follows two informed agents, stays connected and builds the map.",
                _specs("ch6_mapping_mia", "mapping_mia", "", quick=("sim.steps=3000", "sim.record_every=500")), _c63,
                theirs="follows the 2 informed agents, stays connected, builds the map", per_seed=False))
@@ -240,7 +243,7 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
                    "lowers the CV 0.65 -> 0.58 and the wasted measurements 2295 -> 1701")
 
 
-register(Claim("C6.4", "Active sensing on a 110-cell field: the Distance Controller (Algorithm 7) and attraction (6.46) "
+CLAIMS.append(Claim("C6.4", "Active sensing on a 110-cell field: the Distance Controller (Algorithm 7) and attraction (6.46) "
                "raise the lowest confidences over normal cooperative sensing; attraction + repulsion (6.48) gives "
                "the most uniform confidence and fewer wasted measurements; higher confidence, lower error.",
                _c64_runs(), _c64,

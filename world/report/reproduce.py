@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from world.report.claims import RunSpec, run_specs
+from world.report.claims import FULL_SEEDS, QUICK_SEEDS, RunSpec, spec_seeds
+from world.report.registry import run_specs
 from world.runs.single import run_task as single_task
 
 __all__ = ["reproduce", "run_task", "Task", "plan_tasks", "ReproduceFailed"]
@@ -57,7 +58,6 @@ def plan_tasks(out: Path, specs: list[RunSpec], quick: bool, n_seeds: int) -> li
     """The tasks of ``specs``, in the order the serial run makes them."""
     import msgspec
 
-    from world.report.build import spec_seeds
 
     tasks = []
     for spec in specs:
@@ -175,7 +175,6 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     go. Returns the run folders made. On a cluster a run that fails is left out and the others
     are written; then ``ReproduceFailed`` names the failed ones and carries the folders made."""
     from world.runs.cluster import Where, failure_summary, run_tasks, write_files
-    from world.report.build import FULL_SEEDS, QUICK_SEEDS
 
     n_seeds = seeds or (QUICK_SEEDS if quick else FULL_SEEDS)
     specs = specs if specs is not None else run_specs()

@@ -33,7 +33,7 @@ import numpy as np
 from world.runs.cluster import Where, failure_summary, run_tasks
 from world.runs.single import run_task
 from world.sim.netstats import noisy_summary
-from world.scenario import Scenario, ScenarioError, load_scenario
+from world.scenario import ScenarioError, load_scenario
 
 __all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "heatmap_figure", "heatmap_scale", "ALIASES", "METRICS"]
 
