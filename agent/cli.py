@@ -157,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from agent.config import load_agent_config, node_settings
     from agent.runtime.connect import ConnectTimeout, connected
-    from agent.runtime.node import HandshakeMismatch, Host
+    from agent.runtime.node import HandshakeMismatch
+    from agent.runtime.host import Host
     from agent.runtime.transport import make_config, tls_files
     from zenoh import ZError
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from agent.control.decide import global_com
 from agent.core.delay import MAX_DELAY_TICKS, delays, source_ticks
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from agent.control.target_info import TargetBeliefs
 from agent.protocol import RoundMsg, Values
 

@@ -359,7 +359,8 @@ class Rig:
     def __init__(self, law: str = "multi_com") -> None:
         from agent.config import node_settings
         from agent.laws import get_law
-        from agent.runtime.node import Host, Node
+        from agent.runtime.host import Host
+        from agent.runtime.node import Node
         from world.engines.server import WorldServer
         from world.scenario import load_scenario
         from world.to_agent import agent_config
@@ -391,8 +392,8 @@ class Rig:
         node._inbox.clear()
         node._latest.clear()
         node._latest_round.clear()
-        while not node._obs.empty():
-            node._obs.get_nowait()
+        while not node.obs_queue.empty():
+            node.obs_queue.get_nowait()
         self.world._cmds.clear()
         self.world._latest_cmd.clear()
 
@@ -406,7 +407,7 @@ class Rig:
         for m in kept:
             if proto._scan(m) is not None or not proto._dims_ok(m, DIM) or m.tick > T + 1:
                 bad += 1
-        for m in list(node._obs._queue):  # an obs may jump ahead (only increasing ticks are required)
+        for m in list(node.obs_queue._queue):  # an obs may jump ahead (only increasing ticks are required)
             if m is not None and (proto._scan(m) is not None or not proto._dims_ok(m, DIM)):
                 bad += 1
         return bad
@@ -419,7 +420,7 @@ class Rig:
         senders = sorted({j for (_, t, _), box in node._inbox.items() if t == T for j in box} - {ME})
         for j in senders:
             if j not in node._inbox.get(("state", T, 0), {}):
-                node._file("state", proto.State(T, j, [1.0 + 0.4 * j, 2.0 - 0.1 * j], [0.0, 0.0], None))
+                node.file("state", proto.State(T, j, [1.0 + 0.4 * j, 2.0 - 0.1 * j], [0.0, 0.0], None))
         self.host.alive = {ME}  # gather takes what is there and drops the missing at once, as dead
         sc = self.sc
         obs = proto.Obs(T, ME, T * sc.sim.dt_s, [1.0, 2.0], [0.1, 0.0], senders,
@@ -486,8 +487,8 @@ def _handler(rig: Rig, channel: str) -> Callable[[bytes, int], tuple[dict[str, i
             drops = proto.DropCounter()
             msg = proto.decode("ctl", payload, drops)
             node.stop()  # drain what a stop queued
-            while not node._obs.empty():
-                node._obs.get_nowait()
+            while not node.obs_queue.empty():
+                node.obs_queue.get_nowait()
             if msg is None:
                 return next(iter(drops.by_reason.values())), 0, 0
             return {}, int(msg.kind == "stop"), int(msg.kind != "stop")

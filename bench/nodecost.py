@@ -60,7 +60,8 @@ def node_cost(law: str = "multi_com", ticks: int = 2000, links: int = 5, heard: 
     """CPU milliseconds per tick of node 0 of the bench scenario (ch2_sine, 120 agents)."""
     from agent import protocol as proto
     from agent.config import node_settings
-    from agent.runtime.node import Host, Node
+    from agent.runtime.host import Host
+    from agent.runtime.node import Node
     from world.scenario import load_scenario
     from world.to_agent import agent_config
 
@@ -83,7 +84,7 @@ def node_cost(law: str = "multi_com", ticks: int = 2000, links: int = 5, heard: 
         obs = proto.Obs(k, 0, k * cfg.dt_s, pos, [1.0, 0.5], link_ids, [], [proto.ObstacleSeen([60.0, 40.0], 5.0)],
                         handshake=k < 0)
         node._on_obs(proto.obs_key(run, 0), proto.encode(obs))
-        step = asyncio.ensure_future(node.step(await node._obs.get()))
+        step = asyncio.ensure_future(node.step(await node.obs_queue.get()))
         await asyncio.sleep(0)  # the node publishes its state and waits for its neighbours
         if k >= 0:
             for j in others:
@@ -164,7 +165,8 @@ class PackedHost:
                  settings=None, scenario: str = "ch2_sine") -> None:
         from agent import protocol as proto
         from agent.config import node_settings
-        from agent.runtime.node import Host, Node
+        from agent.runtime.host import Host
+        from agent.runtime.node import Node
         from world.scenario import load_scenario
         from world.to_agent import agent_config
 

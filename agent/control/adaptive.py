@@ -17,9 +17,8 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
-from agent.control.flocking import (
-    FlockingParams, LawInputs, beta_term, row_sum,
-)
+from agent.control.flocking import FlockingParams, LawInputs, beta_term
+from agent.core.graph import row_sum
 from agent.control.law import LawBase
 from agent.control.primitives import beta_agents, bump, phi, phi_beta, sigma_grad, sigma_norm
 from agent.exchange import DenseRound

@@ -21,7 +21,8 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
-from agent.control.flocking import FlockingParams, LawInputs, alpha_term, row_sum
+from agent.control.flocking import FlockingParams, LawInputs, alpha_term
+from agent.core.graph import row_sum
 from agent.control.law import LawBase, Needs
 from agent.exchange import DenseRound
 from agent.protocol import MAX_ABS_PHYS, Values, register_round

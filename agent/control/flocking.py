@@ -28,11 +28,11 @@ import numpy as np
 from agent.control import kernel
 from agent.control.law import LawBase, Needs
 from agent.control.primitives import sigma_norm_scalar
+from agent.core.graph import Edges
 
 __all__ = [
     "FlockingParams",
     "gains_of",
-    "Edges",
     "LawInputs",
     "Law",
     "LAWS",
@@ -41,7 +41,6 @@ __all__ = [
     "tracking_term",
     "local_com",
     "alpha_neighbours",
-    "row_sum",
 ]
 
 
@@ -178,28 +177,6 @@ class FlockingParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 def gains_of(obj: object) -> dict[str, object]:
     """The FlockingParams fields of ``obj`` (e.g. a scenario's [control] table), by name."""
     return {name: getattr(obj, name) for name in FlockingParams.__struct_fields__}
-
-
-@dataclass(frozen=True)
-class Edges:
-    """Directed neighbour edges: row ``i[e]`` hears agent ``j[e]`` (sorted by (i, j))."""
-
-    i: np.ndarray
-    j: np.ndarray
-
-    @staticmethod
-    def star(k: int) -> "Edges":
-        """Edges of a node's local view [self, k neighbours]: (0, 1), ..., (0, k)."""
-        return Edges(np.zeros(k, dtype=np.intp), np.arange(1, k + 1, dtype=np.intp))
-
-
-def row_sum(rows: np.ndarray, values: np.ndarray, n_out: int) -> np.ndarray:
-    """Sum ``values`` (E, dim) into ``n_out`` rows, sequentially in edge order."""
-    dim = values.shape[1]
-    out = np.empty((n_out, dim))
-    for axis in range(dim):
-        out[:, axis] = np.bincount(rows, weights=values[:, axis], minlength=n_out)[:n_out]
-    return out
 
 
 def _alpha_edges(q: np.ndarray, e: Edges, prm: FlockingParams) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.control import kernel
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 
 __all__ = ["TargetBeliefs", "relay_update", "NO_STAMP"]
 

@@ -24,7 +24,7 @@ from typing import Annotated
 import msgspec
 import numpy as np
 
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 
 __all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG", "RadioPartition", "LinkLoss", "build_radio_model",
            "partition_problem"]

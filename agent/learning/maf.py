@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 
 __all__ = ["maf_round", "maf_reference"]
 

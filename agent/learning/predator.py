@@ -41,9 +41,8 @@ import logging
 import msgspec
 import numpy as np
 
-from agent.control.flocking import (
-    Edges, LawInputs, alpha_neighbours, alpha_term, beta_term, local_com, tracking_term,
-)
+from agent.core.graph import Edges
+from agent.control.flocking import LawInputs, alpha_neighbours, alpha_term, beta_term, local_com, tracking_term
 from agent.control.law import LawBase, Needs
 from agent.exchange import DenseRound, SparseRound
 from agent.learning.maf import maf_round

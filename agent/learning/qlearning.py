@@ -19,7 +19,7 @@ from typing import TypeAlias
 
 import numpy as np
 
-from agent.control.flocking import Edges, row_sum
+from agent.core.graph import Edges, row_sum
 
 __all__ = [
     "QTables", "N_DRAWS", "state_index", "n_states", "reward", "zeros", "q_of_state", "q_of_action",

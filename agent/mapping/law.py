@@ -31,7 +31,8 @@ import msgspec
 import numpy as np
 
 from agent.control.flocking import LAWS as FLOCKING_LAWS
-from agent.control.flocking import FlockingParams, LawInputs, local_com, row_sum, tracking_term
+from agent.control.flocking import FlockingParams, LawInputs, local_com, tracking_term
+from agent.core.graph import row_sum
 from agent.control.informed import INFORMED_LAWS, NavMemory, nav_memory
 from agent.control.law import LawBase, Needs
 from agent.control.primitives import bump, phi_alpha, sigma_grad, sigma_norm

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -40,15 +40,14 @@ from agent.control.decide import Sensed
 from agent.control.flocking import local_com
 from agent.exchange import DenseRound, Exchange, SparseRound, States
 from agent.tick import Rows, Sensing, plan, run_async
+from agent.runtime.node import Node, stack_view
 from agent.runtime.transport import Wake
 
-if TYPE_CHECKING:
-    from agent.runtime.node import Node
 
 __all__ = ["SharedPlan", "can_share", "stack_sensing"]
 
 
-def can_share(nodes: list["Node"]) -> bool:
+def can_share(nodes: list[Node]) -> bool:
     """Whether ``nodes`` can run as one plan's rows: several lockstep actors of one configuration."""
     if len(nodes) < 2:
         return False
@@ -89,7 +88,7 @@ def _merge_obstacles(lists: list[list[proto.ObstacleSeen]]) -> list[proto.Obstac
     return out
 
 
-def stack_sensing(nodes: list["Node"], obss: list[proto.Obs]) -> Sensing:
+def stack_sensing(nodes: list[Node], obss: list[proto.Obs]) -> Sensing:
     """The ``Sensing`` of several actors' obs of one tick, rows in the order of ``nodes``."""
     s = nodes[0].s
     dim = s.dim
@@ -121,7 +120,7 @@ def stack_sensing(nodes: list["Node"], obss: list[proto.Obs]) -> Sensing:
 class SharedPlan:
     """Lockstep: one tick plan per tick over a host's node actors (see the module docstring)."""
 
-    def __init__(self, nodes: list["Node"], wake: Wake) -> None:
+    def __init__(self, nodes: list[Node], wake: Wake) -> None:
         self.nodes = sorted(nodes, key=lambda n: n.s.id)
         self.cfg = self.nodes[0].s.decide
         self.wake = wake
@@ -143,12 +142,12 @@ class SharedPlan:
                 node.rows, node.row = self.shared, r
         return True
 
-    def _split(self, rows: Rows, group: list["Node"]) -> None:
+    def _split(self, rows: Rows, group: list[Node]) -> None:
         """Give each actor of ``group`` its own row of ``rows`` back."""
         for r, node in enumerate(group):
             node.rows, node.row = rows.take(np.array([r])), 0
 
-    def _rows_for(self, group: list["Node"]) -> Rows | None:
+    def _rows_for(self, group: list[Node]) -> Rows | None:
         if len(group) == len(self.nodes):
             return self.shared if self._share() else None
         if self.shared is not None:
@@ -168,8 +167,8 @@ class SharedPlan:
         while active:
             progressed = False
             for node in list(active):
-                while node.s.id not in pending and not node._obs.empty():
-                    obs = node._obs.get_nowait()
+                while node.s.id not in pending and not node.obs_queue.empty():
+                    obs = node.obs_queue.get_nowait()
                     progressed = True
                     if obs is None:
                         active.remove(node)
@@ -199,7 +198,7 @@ class SharedPlan:
             group = [n for n in active if n.s.id in pending and pending[n.s.id].tick == k]
             await self.tick(group, [pending.pop(n.s.id) for n in group])
 
-    async def tick(self, group: list["Node"], obss: list[proto.Obs]) -> None:
+    async def tick(self, group: list[Node], obss: list[proto.Obs]) -> None:
         """Tick ``obss[0].tick`` of ``group`` (increasing ids), one plan over their rows."""
         for node, obs in zip(group, obss):
             node.begin(obs)
@@ -220,9 +219,7 @@ class SharedPlan:
             node.finish(k, decision.u[r], decision.law, None if com_q is None else com_q[r], int(heard[r]))
 
     # ------------------------------------------------------------------ exchanges
-    async def _answer(self, ex: Exchange, group: list["Node"], obss: list[proto.Obs]) -> Any:
-        from agent.runtime.node import stack_view
-
+    async def _answer(self, ex: Exchange, group: list[Node], obss: list[proto.Obs]) -> Any:
         pairs = list(zip(group, obss))
         match ex:
             case States():
@@ -234,7 +231,7 @@ class SharedPlan:
             case DenseRound():
                 for r, (node, obs) in enumerate(pairs):
                     node.send_dense(ex, r, obs)
-                ready = [node.has(ex.channel, obs.tick, node._nbr_ids, ex.round) for node, obs in pairs]
+                ready = [node.has(ex.channel, obs.tick, node.nbr_ids, ex.round) for node, obs in pairs]
                 got = await _all([node.hear_dense(ex, obs) for node, obs in pairs], ready)
                 out = list(ex.values)
                 for r, node in enumerate(group):

@@ -30,13 +30,14 @@ import time
 from pathlib import Path
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
-from typing import Any, Callable, Literal
+from typing import Any, Callable, Literal, Protocol
 
 import numpy as np
 
 from agent import protocol as proto
 from agent.control.decide import DecideConfig, Sensed, global_com
-from agent.control.flocking import Edges, local_com
+from agent.core.graph import Edges
+from agent.control.flocking import local_com
 from agent.laws import get_law
 from agent.control.target_info import TargetBeliefs
 from agent.core.delay import delays, source_ticks
@@ -45,7 +46,7 @@ from agent.partition.runtime import PartitionConfig
 from agent.tick import Rows, Sensing, plan, run_async
 from agent.runtime.transport import Transport, Wake
 
-__all__ = ["NodeSettings", "Node", "Host", "run_host", "HandshakeMismatch", "Heard", "stack_view"]
+__all__ = ["NodeSettings", "Node", "HandshakeMismatch", "Heard", "stack_view", "ROUTE_CACHE_MAX"]
 
 log = logging.getLogger("swarm.node")
 
@@ -143,8 +144,22 @@ class HandshakeMismatch(RuntimeError):
     """The world runs another scenario or protocol version than this node: the node refuses to run."""
 
 
+class HostSide(Protocol):
+    """What a node uses of the process that holds it (host.py ``Host``): its session, the cells it
+    listens to, the agents alive, the wake-up of the shared plan. A Protocol, so node.py never
+    imports host.py (host -> hostplan -> node)."""
+
+    tr: Transport
+    alive: set[int]
+    obs_wake: Wake
+
+    def hold_cell(self, cell: tuple[int, ...], node: "Node") -> None: ...
+
+    def release_cell(self, cell: tuple[int, ...], node: "Node") -> None: ...
+
+
 class Node:
-    def __init__(self, host: "Host", s: NodeSettings, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, host: HostSide, s: NodeSettings, clock: Callable[[], float] = time.monotonic) -> None:
         self.host = host
         self.tr: Transport = host.tr
         self.s = s
@@ -178,15 +193,15 @@ class Node:
         self._history: OrderedDict[tuple[str, int, int], bytes] = OrderedDict()
         self._history_lock = threading.Lock()
         """The ring is filled on the loop and read by the queryable on a Zenoh thread."""
-        self._nbr_ids: list[int] = []
+        self.nbr_ids: list[int] = []
         """The ids this tick's view holds besides this node (the link set heard)."""
-        self._wake = Wake()
+        self.wake = Wake()
         self._waits: dict[tuple[str, int, int], set[int]] = {}
         """(channel, tick, round) a ``gather`` waits on -> the ids still missing (``_file`` wakes it
         when the last comes; a liveliness loss wakes it too, to drop a dead sender at once)."""
         self._cells_held: set[tuple[int, ...]] = set()
         self._known = range(s.n_agents)
-        self._obs: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
+        self.obs_queue: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
         self.refused = ""
         """Why this node refused to run at the handshake ("" while it runs)."""
         self._keys: dict[tuple[tuple[int, ...], str], str] = {}
@@ -213,14 +228,14 @@ class Node:
             return
         self.received["obs"] += 1
         self._last_obs_tick = msg.tick
-        if self._obs.full():
+        if self.obs_queue.full():
             # Lockstep never gets here (one obs per tick); a slow realtime node acts on the newest.
-            self._obs.get_nowait()
+            self.obs_queue.get_nowait()
             self.drops.add("obs", "overflow")
-        self._obs.put_nowait(msg)
+        self.obs_queue.put_nowait(msg)
         self.host.obs_wake.set()
 
-    def _file(self, channel: str, msg: proto.Msg) -> None:
+    def file(self, channel: str, msg: proto.Msg) -> None:
         # The hot path of a packed process: every message of a cell, once per actor listening to it.
         if msg.id == self._id:
             return
@@ -245,7 +260,7 @@ class Node:
         if want is not None and msg.id in want:  # wake a gather once all it waits for is in, not per message
             want.discard(msg.id)
             if not want:
-                self._wake.set()
+                self.wake.set()
         if not self._lockstep:  # the newest of each sender: what realtime acts on
             if is_round:
                 prev = self._latest_round.get((channel, msg.id))
@@ -334,7 +349,7 @@ class Node:
                     and (msg.round if isinstance(msg, proto.RoundMsg) else 0) == rnd:
                 if j not in self._inbox.get((channel, tick, rnd), {}):
                     self.recovered += 1
-                self._file(channel, msg)
+                self.file(channel, msg)
 
     async def gather(self, channel: str, tick: int, expected: list[int], rnd: int = 0) -> dict[int, proto.Msg]:
         """Wait for the (``tick``, ``rnd``) messages of exactly ``expected`` on ``channel`` (a round).
@@ -376,7 +391,7 @@ class Node:
                 else:
                     wait = every - elapsed
                 self._waits[slot] = set(missing)
-                await self._wake.wait(min(wait, 0.5))
+                await self.wake.wait(min(wait, 0.5))
         finally:
             self._waits.pop(slot, None)
             for _, t in asked.values():
@@ -438,7 +453,7 @@ class Node:
             self.sent["all"] += 1
 
     async def hear_states(self, everyone: bool, obs: proto.Obs) -> Heard:
-        """The neighbour states this node uses at tick ``obs.tick`` (sets ``_nbr_ids``)."""
+        """The neighbour states this node uses at tick ``obs.tick`` (sets ``nbr_ids``)."""
         s, k = self.s, obs.tick
         gcom = None
         age = None
@@ -469,7 +484,7 @@ class Node:
                 gcom = self._com_with_self(obs, {j: m for j, m in self._latest.items()
                                                  if m.tick >= k - s.stale_ticks})
             age = np.array([max(0, k - m.tick) for m in nbrs], dtype=np.int64)
-        self._nbr_ids = [m.id for m in nbrs]
+        self.nbr_ids = [m.id for m in nbrs]
         return Heard(obs, nbrs, age, gcom)
 
     def has(self, channel: str, tick: int, expected: list[int], rnd: int = 0) -> bool:
@@ -496,19 +511,19 @@ class Node:
         self._publish(ex.channel, k, ex.round, ex.type(k, self.s.id, ex.round, ex.values[row].tolist()), obs.pos_m)
 
     async def hear_dense(self, ex: DenseRound, obs: proto.Obs) -> dict[int, Any]:
-        """This node's neighbours' values of the round (the ids of ``_nbr_ids`` it has)."""
+        """This node's neighbours' values of the round (the ids of ``nbr_ids`` it has)."""
         k = obs.tick
         if self.s.clock == "lockstep":
-            return await self.gather(ex.channel, k, self._nbr_ids, ex.round)
+            return await self.gather(ex.channel, k, self.nbr_ids, ex.round)
         fresh = k - self.s.stale_ticks
-        return {j: m for j in self._nbr_ids
+        return {j: m for j in self.nbr_ids
                 if (m := self._latest_round.get((ex.channel, j))) is not None and m.tick >= fresh}
 
     def dense_rows(self, ex: DenseRound, own: np.ndarray, got: dict[int, Any]) -> list[np.ndarray]:
-        """One reply row per neighbour of ``_nbr_ids`` (a missing or wrong-width one: ``own``)."""
+        """One reply row per neighbour of ``nbr_ids`` (a missing or wrong-width one: ``own``)."""
         width = len(own)
         rows = []
-        for j in self._nbr_ids:
+        for j in self.nbr_ids:
             msg = got.get(j)
             if msg is not None and len(msg.values) != width:
                 self.drops.add(ex.channel, "wrong_dim")
@@ -636,13 +651,13 @@ class Node:
                 "rejected": part.rejected}
 
     def stop(self) -> None:
-        if self._obs.full():
-            self._obs.get_nowait()
-        self._obs.put_nowait(None)
+        if self.obs_queue.full():
+            self.obs_queue.get_nowait()
+        self.obs_queue.put_nowait(None)
         self.host.obs_wake.set()
 
     async def run(self) -> None:
-        while (obs := await self._obs.get()) is not None:
+        while (obs := await self.obs_queue.get()) is not None:
             await self.step(obs)
             if self.refused:
                 return
@@ -663,127 +678,3 @@ class Node:
         path = Path(folder)
         path.mkdir(parents=True, exist_ok=True)
         np.save(path / f"agent-{self.s.id}.npy", mem.q[self.row])
-
-
-class Host:
-    """One OS process: one Zenoh session shared by one or more node actors.
-
-    The host holds one Zenoh subscription per spatial cell that any of its actors listens
-    to and hands each decoded message to exactly those actors: actors in one process share
-    the session's inbound work instead of each decoding the same sample.
-    """
-
-    def __init__(self, tr: Transport, run: str, shared_plan: bool = True) -> None:
-        self.tr = tr
-        self.run = run
-        self.shared_plan = shared_plan
-        """Lockstep: run one tick plan over all the actors (agent/runtime/hostplan.py), not one per actor."""
-        self.obs_wake = Wake()
-        """Set whenever an actor gets an obs or its stop (the shared plan waits on it)."""
-        self.alive: set[int] = set()
-        self.stopped = asyncio.Event()
-        self.nodes: list[Node] = []
-        self._cells: dict[tuple[int, ...], tuple[object, set[Node]]] = {}
-        self._global: list[Node] = []
-        self._known = range(0)
-        self._routes: dict[str, tuple[str, proto.Channel | None, int | None]] = {}
-        self._dim: int | None = None
-
-    def hold_cell(self, cell: tuple[int, ...], node: Node) -> None:
-        entry = self._cells.get(cell)
-        if entry is None:
-            listeners: set[Node] = set()
-            sub = self.tr.subscribe(proto.nbr_cell_sub(self.run, cell, "*"),
-                                    lambda key, payload, ls=listeners: self._dispatch(key, payload, ls))
-            entry = self._cells[cell] = (sub, listeners)
-        entry[1].add(node)
-
-    def release_cell(self, cell: tuple[int, ...], node: Node) -> None:
-        entry = self._cells.get(cell)
-        if entry is None:
-            return
-        entry[1].discard(node)
-        if not entry[1]:
-            entry[0].close()
-            del self._cells[cell]
-
-    def _route(self, key: str) -> tuple[str, proto.Channel | None, int | None]:
-        """``nbr/<cell>/<id>/<channel>`` -> (channel, its decoder or None, id), cached per key."""
-        hit = self._routes.get(key)
-        if hit is None:
-            parsed = proto.parse_nbr_key(key)
-            channel = parsed[3] if parsed else "nbr"
-            hit = (channel, proto.round_channel(channel), parsed[2] if parsed else -1)
-            if len(self._routes) >= ROUTE_CACHE_MAX:
-                self._routes.clear()
-            self._routes[key] = hit
-        return hit
-
-    def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
-        if channel is None:
-            channel, decoder, sender = self._route(key)
-        else:
-            decoder = proto.round_channel("state" if channel == "all" else channel)
-            sender = proto.all_key_id(key)
-        if decoder is None:
-            for node in listeners:
-                node.drops.add(channel, "unknown_channel")
-            return
-        drops = proto.DropCounter()
-        msg = decoder.decode(payload, drops, known_ids=self._known, count_as=channel, dim=self._dim, key_id=sender)
-        for node in listeners:
-            if msg is None:
-                node.drops.add(channel, next(iter(drops.by_reason[channel])))
-            else:
-                node._file(channel, msg)
-
-    def _on_all(self, key: str, payload: bytes) -> None:
-        self._dispatch(key, payload, self._global, "all")
-
-    def _on_alive(self, key: str, alive: bool) -> None:
-        j = proto.alive_id(key)
-        if j is None:
-            return
-        (self.alive.add if alive else self.alive.discard)(j)
-        if not alive:
-            for node in self.nodes:
-                node._wake.set()
-
-    def _on_ctl(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("ctl", payload)
-        if msg is not None and msg.kind == "stop" and not self.stopped.is_set():
-            self.stopped.set()
-            for node in self.nodes:
-                node.stop()
-
-    async def serve(self, settings: list[NodeSettings]) -> None:
-        self.tr.watch_alive(proto.alive_sub(self.run), self._on_alive)
-        self.tr.subscribe(proto.ctl_key(self.run), self._on_ctl)
-        self.nodes = [Node(self, s) for s in settings]
-        self._known = range(max(s.n_agents for s in settings))
-        self._dim = settings[0].dim
-        self._global = [node for node in self.nodes if node.s.needs_global_com]
-        if self._global:
-            self.tr.subscribe(proto.all_sub(self.run, "state"), self._on_all)
-        for node in self.nodes:
-            node.start()
-        from agent.runtime.hostplan import SharedPlan, can_share
-
-        if self.shared_plan and can_share(self.nodes):
-            await SharedPlan(self.nodes, self.obs_wake).run()
-        else:
-            async with asyncio.TaskGroup() as tg:
-                for node in self.nodes:
-                    tg.create_task(node.run())
-        await asyncio.sleep(0.2)  # let the stats leave before the session closes
-        if refused := [node.refused for node in self.nodes if node.refused]:
-            raise HandshakeMismatch(refused[0] + (f" (and {len(refused) - 1} more actors)" if len(refused) > 1 else ""))
-
-
-async def run_host(connect: list[str], run: str, settings: list[NodeSettings], config=None,
-                   shared_plan: bool = True) -> None:
-    """``config``: a prepared Zenoh config (TLS, lease); default: a plain client of ``connect``."""
-    from agent.runtime.transport import make_config
-
-    async with Transport(config if config is not None else make_config("client", connect)) as tr:
-        await Host(tr, run, shared_plan).serve(settings)

@@ -14,7 +14,7 @@ import pytest
 
 from agent import protocol as proto
 from agent.config import node_settings
-from agent.runtime.node import Host
+from agent.runtime.host import Host
 from agent.runtime.transport import Transport, make_config
 from world.engines.batch import run_batch
 from world.engines.spawn import free_port

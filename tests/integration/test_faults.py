@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agent import protocol as proto
-from agent.runtime.node import Host
+from agent.runtime.host import Host
 from agent.config import node_settings
 from agent.runtime.transport import Transport, make_config
 from world.engines.batch import run_batch

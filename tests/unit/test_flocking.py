@@ -9,15 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.control.flocking import (
-    LAWS,
-    Edges,
-    FlockingParams,
-    LawInputs,
-    alpha_term,
-    beta_term,
-    local_com,
-)
+from agent.control.flocking import LAWS, FlockingParams, LawInputs, alpha_term, beta_term, local_com
+from agent.core.graph import Edges
 from agent.control.primitives import sigma_norm_scalar
 from world.sim.radio import link_edges, neighbour_lists
 

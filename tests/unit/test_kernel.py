@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 from agent.control import kernel
 from agent.control.decide import Sensed, pre_exchange
-from agent.control.flocking import LAWS, Edges, FlockingParams, LawInputs, alpha_term, beta_term, local_com
+from agent.control.flocking import LAWS, FlockingParams, LawInputs, alpha_term, beta_term, local_com
+from agent.core.graph import Edges
 from agent.control.primitives import beta_agents, bump, phi_alpha, phi_beta, sigma_grad, sigma_norm
 from agent.control.target_info import TargetBeliefs, relay_update
 from world.sim.radio import link_edges

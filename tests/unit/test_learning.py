@@ -10,7 +10,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from agent.learning import qlearning as ql
 from agent.learning.params import LearningParams
 from agent.learning.safe_places import safe_places

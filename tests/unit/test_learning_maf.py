@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from agent.learning.maf import maf_reference, maf_round
 
 

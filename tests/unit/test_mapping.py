@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from agent.control.flocking import Edges, LawInputs
+from agent.core.graph import Edges
+from agent.control.flocking import LawInputs
 from agent.exchange import answer_batch
 from agent.tick import run_sync
 from agent.mapping import active, filters, fusion, path, weights

@@ -201,7 +201,7 @@ def test_delays_are_pure_uniform_and_clamped_to_the_first_tick():
 
 
 def test_extrapolation_advances_only_old_rows():
-    from agent.control.flocking import Edges
+    from agent.core.graph import Edges
     from agent.control.target_info import TargetBeliefs
     from agent.exchange import Neighbourhood, extrapolated
 

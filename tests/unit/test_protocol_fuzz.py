@@ -211,7 +211,7 @@ def test_node_counts_a_sender_that_is_not_the_key_and_an_obs_for_another_agent(r
     assert node.drops.by_reason["state"]["spoofed_id"] == before.get("spoofed_id", 0) + 1
     assert node.drops.by_reason["all"]["spoofed_id"] >= 1 and not node._inbox
     node._on_obs(p.obs_key(fuzz.RUN, fuzz.ME), encode(Obs(fuzz.T + 1, 3, 0.0, [0.0, 0.0], [0.0, 0.0], [], [], [])))
-    assert node._obs.empty() and node.drops.by_reason["obs"]["spoofed_id"] >= 1
+    assert node.obs_queue.empty() and node.drops.by_reason["obs"]["spoofed_id"] >= 1
 
 
 def test_realtime_horizon_is_stale_ticks_and_unbounded_before_the_first_obs(rig):
@@ -305,7 +305,7 @@ def _drive_maf(reply_action: int) -> tuple[np.ndarray, int]:
     """Agent 0's MAF rounds (Algorithm 4) with neighbours 3 and 5; 3 answers ``reply_action``."""
     from types import SimpleNamespace
 
-    from agent.control.flocking import Edges
+    from agent.core.graph import Edges
     from agent.learning.params import LearningParams
     from agent.learning.predator import MafMsg, _PredatorAvoidance
 

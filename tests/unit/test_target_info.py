@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from agent.exchange import answer_batch
 from agent.tick import Rows, Sensing, plan, run_sync
-from agent.control.flocking import Edges, alpha_term, beta_term
+from agent.core.graph import Edges
+from agent.control.flocking import alpha_term, beta_term
 from agent.control.target_info import NO_STAMP, TargetBeliefs, relay_update
 from world.to_agent import decide_config
 from world.engines.batch import run_batch

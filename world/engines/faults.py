@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from world.sim.metrics import connectivity
 from world.scenario import Fault, Scenario, flocking_params
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from agent.control import kernel
 from agent.control.kernel import lower_bound
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from agent.core.radio import LOSS_TAG, MessageLoss, RadioModel, Split, build_radio_model
 
 __all__ = ["link_edges", "warm_link_edges", "neighbour_lists", "RadioModel", "MessageLoss", "radio_model", "LOSS_TAG",

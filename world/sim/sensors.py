@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.control.decide import Sensed
-from agent.control.flocking import Edges
+from agent.core.graph import Edges
 from agent.mapping.params import CellObs
 from world.sim.field import CentralFusion, FieldModel, measure
 from world.sim.physics import TargetPath
