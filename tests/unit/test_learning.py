@@ -323,3 +323,22 @@ def test_speed_cap_cuts_only_the_rows_that_would_exceed_it():
     v = p + out * 0.01
     assert np.linalg.norm(v, axis=1).max() <= 25.0 + 1e-12
     assert speed_cap(u[:1], p[:1], 25.0, 0.01) is u[:1] or np.array_equal(speed_cap(u[:1], p[:1], 25.0, 0.01), u[:1])
+
+
+def test_the_learn_summary_says_over_how_many_episodes_it_averages():
+    from world.runs.learn import EpisodeRow, summary, summary_line
+
+    def row(e: int, agreement: float) -> EpisodeRow:
+        return EpisodeRow(episode=e, agreement=agreement, connectivity_final=0.5, connectivity_min=0.5,
+                          largest_group_final=1.0, topology_T=0, reward_final=1.0, dq_mean=0.1, q_abs_max=1.0,
+                          diverged=False, maf_rounds=0, episode_s=1.0)
+
+    five = summary([row(e, 0.2 * e) for e in range(1, 6)])
+    assert five["last_episodes"] == 5 and five["agreement_last10"] == pytest.approx(0.6)
+    assert summary_line(five, "cooperative_sum") == (
+        "swarm learn: 5 episodes, method cooperative_sum: agreement (last 5) 0.60, final connectivity (last 5) "
+        "0.50, first full agreement at episode 5, Q diverged: False")
+    twelve = summary([row(e, 1.0 if e > 2 else 0.0) for e in range(1, 13)])
+    assert twelve["last_episodes"] == 10 and twelve["agreement_last10"] == 1.0
+    assert "agreement (last 10) 1.00" in summary_line(twelve, "independent")
+    assert "agreement (1 episode)" in summary_line(summary([row(1, 1.0)]), "independent")

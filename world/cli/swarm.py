@@ -154,7 +154,7 @@ def _learn(args: argparse.Namespace) -> int:
     """``swarm learn``: Chapter 5's learning episodes (batch or processes engine)."""
     import numpy as np
 
-    from world.runs.learn import run_episodes, run_episodes_processes, write_learning_outputs
+    from world.runs.learn import run_episodes, run_episodes_processes, summary_line, write_learning_outputs
 
     overrides = list(args.overrides)
     if args.method is not None:
@@ -202,10 +202,7 @@ def _learn(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots)
-    s = meta["summary"]
-    print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
-          f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
-          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
+    print(summary_line(meta["summary"], sc.learning.method))
     print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0
 

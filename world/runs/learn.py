@@ -29,8 +29,9 @@ from world.to_agent import decide_config
 from world.engines.batch import run_batch
 from world.sim.radio import link_edges, neighbour_lists
 from world.scenario import Obstacle, Scenario
+from world.words import plural
 
-__all__ = ["EpisodeRow", "LearnResult", "episode_scenario", "episode_tick0", "episode_row", "run_episodes",
+__all__ = ["EpisodeRow", "LearnResult", "LAST_EPISODES", "summary_line", "episode_scenario", "episode_tick0", "episode_row", "run_episodes",
            "run_episodes_processes", "write_learning_outputs"]
 
 EPISODE_TAG = 0xE915
@@ -222,11 +223,16 @@ def run_episodes_processes(sc: Scenario, episodes: int, progress: Callable[[int,
     return out
 
 
+LAST_EPISODES = 10
+"""The ``*_last10`` summary keys average over this many last episodes (all of them when fewer)."""
+
+
 def summary(rows: list[EpisodeRow]) -> dict[str, object]:
-    last = rows[-10:]
+    last = rows[-LAST_EPISODES:]
     reached = next((r.episode for r in rows if r.agreement >= 1.0), None)
     return {
         "episodes": len(rows),
+        "last_episodes": len(last),
         "agreement_last10": float(np.mean([r.agreement for r in last])),
         "connectivity_final_last10": float(np.mean([r.connectivity_final for r in last])),
         "largest_group_final_last10": float(np.mean([r.largest_group_final for r in last])),
@@ -237,6 +243,15 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
         "q_diverged": any(r.diverged for r in rows),
         "q_abs_max": max(r.q_abs_max for r in rows),
     }
+
+
+def summary_line(s: dict[str, object], method: str) -> str:
+    """The line ``swarm learn`` prints: the averages say over how many episodes they are."""
+    k = s["last_episodes"]
+    over = "1 episode" if k == 1 else f"last {k}"
+    return (f"swarm learn: {plural(s['episodes'], 'episode')}, method {method}: agreement ({over}) "
+            f"{s['agreement_last10']:.2f}, final connectivity ({over}) {s['connectivity_final_last10']:.2f}, "
+            f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
 
 
 def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
