@@ -77,9 +77,55 @@ def test_snapshots_of_120_agents_are_drawn(tmp_path: Path) -> None:
     assert paths and all(_distinct_colours(_check_png(p)) > 3 for p in paths if p.suffix == ".png")
 
 
-def _legend_texts(ax) -> list[str]:
-    leg = ax.get_legend()
-    return [t.get_text() for t in leg.get_texts()] if leg is not None else []
+def _legend_texts(fig) -> list[str]:
+    """The snapshot figure's one legend (below the panels)."""
+    return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+
+
+@pytest.fixture(scope="module")
+def demo_small() -> RunResult:
+    """The demo's path target (it stops at t = 3 s) and obstacles, with 8 agents."""
+    return run_batch(load_scenario("demo", ["swarm.n=8", "sim.record_every=50"]))
+
+
+def test_snapshots_draw_the_centre_of_mass_and_the_targets_stop_and_little_margin(demo_small, tmp_path) -> None:
+    import matplotlib.pyplot as plt
+
+    from world.viz.plots import snapshots_figure, target_stops
+
+    (k_stop, t_stop, pos), = target_stops(demo_small)
+    assert t_stop == pytest.approx(3.0) and pos.tolist() == pytest.approx([130.0, 50.0])
+    fig = snapshots_figure(demo_small)
+    texts = _legend_texts(fig)
+    assert {"centre of mass", "target stopped (t = 3.00 s)"} <= set(texts)
+    for ax in fig.axes[:4]:
+        assert len([ln for ln in ax.get_lines() if ln.get_label() == "centre of mass"]) == 1
+    first = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "centre of mass")
+    assert np.r_[first.get_xdata(), first.get_ydata()] == pytest.approx(demo_small.positions[0][:, :2].mean(axis=0))
+    assert not [ln for ln in fig.axes[0].get_lines() if ln.get_label().startswith("target stopped")]  # t = 0
+    assert [ln for ln in fig.axes[3].get_lines() if ln.get_label().startswith("target stopped")]
+    fig.savefig(tmp_path / "s.png", dpi=110)
+    plt.close(fig)
+    white = (plt.imread(tmp_path / "s.png")[..., :3] > 0.99).all(axis=2)
+    assert white.all(axis=1).mean() < 0.25  # blank rows: 38 % before the figure was sized to the scene
+    assert target_stops(run_batch(load_scenario("ch2_sine", ["swarm.n=4", "sim.steps=40"]))) == []  # moves on
+
+
+def test_the_obstacle_window_is_one_band_when_agents_leave_r_prime_for_moments(demo_small, tmp_path) -> None:
+    import matplotlib.pyplot as plt
+
+    from world.viz.plots import merge_spans, obstacle_spans
+
+    assert merge_spans([(0.0, 1.0), (1.2, 2.0), (4.0, 5.0)], 0.5) == [(0.0, 2.0), (4.0, 5.0)]
+    rows = demo_small.recorder.rows
+    t = np.array([r["t"] for r in rows])
+    near = np.array([r["near_obstacle"] > 0 for r in rows])
+    starts = np.flatnonzero(near & ~np.r_[False, near[:-1]])
+    spans = obstacle_spans(demo_small, t)
+    assert len(starts) > 1 and len(spans) == 1  # the passage through the gap, as one band
+    assert spans[0] == (t[near][0], t[near][-1])
+    make_plots(demo_small, tmp_path)
+    plt.close("all")
 
 
 def test_snapshot_legend_names_every_group_any_panel_shows_numbered_from_one(tiny: RunResult) -> None:
@@ -94,7 +140,7 @@ def test_snapshot_legend_names_every_group_any_panel_shows_numbered_from_one(tin
     split = np.r_[np.zeros(n // 2, int), np.ones(n - n // 2, int)]
     groups = [np.zeros(n, int)] + [split] * (len(tiny.positions) - 1)
     fig = snapshots_figure(dataclasses.replace(tiny, groups=groups))
-    texts = _legend_texts(fig.axes[0])
+    texts = _legend_texts(fig)
     plt.close(fig)
     assert "group 1 (target 1)" in texts and "group 2 (target 2)" in texts
     assert "agents" not in texts and "group 0 (target 1)" not in texts

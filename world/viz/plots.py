@@ -7,7 +7,9 @@ Agg backend (no display needed).
 * ``snapshots.png``  — Figure 2.6: initial, forming (~1/4 of the run), in the obstacle
   window, final. Agents as dots, alpha-links (pairs within r = k d) as thin lines,
   obstacles as filled circles, the target's trail and its current position.
-* ``com_error.png``  — Figure 2.7: ||q_bar - q_t|| against t, obstacle window shaded.
+  The centre of mass (black X) in every panel; a target that stops is ringed from then on.
+* ``com_error.png``  — Figure 2.7: ||q_bar - q_t|| against t, obstacle window shaded (the
+  steps with an agent within r' of an obstacle; gaps under 10% of the run bridged).
 * ``connectivity.png`` — C(t) and, if the scenario has a gate, the agents past the gap.
 * single agent (n = 1): ``tracking.png`` (Figure 2.2) and ``com_error.png`` as the
   tracking error against iteration (Figure 2.3).
@@ -37,7 +39,8 @@ if TYPE_CHECKING:
 
     from world.sim.record import RunResult
 
-__all__ = ["make_plots", "compare_plot", "snapshot_indices", "snapshot_titles", "snapshots_figure", "group_label"]
+__all__ = ["make_plots", "compare_plot", "snapshot_indices", "snapshot_titles", "snapshots_figure", "group_label",
+           "target_stops", "merge_spans", "obstacle_spans", "WINDOW_GAP_FRACTION"]
 
 _DPI = 110
 
@@ -59,6 +62,31 @@ def _windows(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
     if start is not None:
         spans.append((float(t[start]), float(t[-1])))
     return spans
+
+
+def merge_spans(spans: list[tuple[float, float]], gap: float) -> list[tuple[float, float]]:
+    """Join spans whose gap is shorter than ``gap``: an agent leaving r' of an obstacle for a few
+    steps does not end the obstacle window (the demo's 15 stripes are one passage)."""
+    out: list[tuple[float, float]] = []
+    for a, b in spans:
+        if out and a - out[-1][1] < gap:
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
+WINDOW_GAP_FRACTION = 0.1
+"""Obstacle-window gaps shorter than this share of the run are bridged in the figures."""
+
+
+def obstacle_spans(result: "RunResult", x: np.ndarray) -> list[tuple[float, float]]:
+    """The shaded obstacle windows on axis ``x``: the steps with an agent within r' of an
+    obstacle (metrics' ``near_obstacle``), gaps under WINDOW_GAP_FRACTION of the run bridged."""
+    spans = _windows(x, _series(result, "near_obstacle") > 0)
+    finite = x[np.isfinite(x)]
+    span = float(finite.max() - finite.min()) if len(finite) else 0.0
+    return merge_spans(spans, WINDOW_GAP_FRACTION * span)
 
 
 def _shade(ax: "Axes", spans: list[tuple[float, float]], label: str = "obstacle window") -> None:
@@ -139,6 +167,30 @@ def _scene_limits(result: "RunResult", centers: np.ndarray, radii: np.ndarray) -
     return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
 
 
+def target_stops(result: "RunResult") -> list[tuple[int, float, np.ndarray]]:
+    """Per target that stops before the run ends and stays put: (recorded-step index of the stop,
+    its time [s], its position [m]). A target that moves to the end (or never moves) has none."""
+    stops = []
+    for tr in _target_trails(result):
+        ok = np.isfinite(tr).all(axis=1)
+        if ok.sum() < 3 or not ok[-1]:
+            continue
+        moved = np.flatnonzero(np.linalg.norm(np.diff(tr, axis=0), axis=1) > 1e-9)
+        if not len(moved) or moved[-1] + 1 >= len(tr) - 1:
+            continue
+        k = int(moved[-1] + 1)
+        stops.append((k, float(result.t_s[k]) if k < len(result.t_s) else math.nan, tr[k].copy()))
+    return stops
+
+
+def _figure_size(xlim: tuple[float, float], ylim: tuple[float, float], panels: int,
+                 panel_w_in: float = 4.0) -> tuple[float, float]:
+    """A row of equal-aspect panels sized to the scene, so the figure is not mostly margin."""
+    aspect = (ylim[1] - ylim[0]) / max(xlim[1] - xlim[0], 1e-9)
+    aspect = min(max(aspect, 0.3), 2.5)
+    return panels * panel_w_in, panel_w_in * aspect + 1.35  # titles, axis labels, legend, the figure's title
+
+
 def _draw_obstacles(ax: "Axes", centers: np.ndarray, radii: np.ndarray) -> None:
     if len(radii):
         patches = [Circle((c[0], c[1]), r) for c, r in zip(centers, radii)]
@@ -159,7 +211,8 @@ def snapshots_figure(result: "RunResult") -> "plt.Figure":
     r = sc.r_m
     shown = [result.groups[k] for k in idx if k < len(result.groups)]
     multi = any(len(set(g.tolist())) > 1 for g in shown)  # then every panel names its groups
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)
+    stops = target_stops(result)
+    fig, axes = plt.subplots(1, 4, figsize=_figure_size(xlim, ylim, 4), constrained_layout=True)
     for ax, k, title in zip(axes, idx, titles):
         q = result.positions[k][:, :2]
         if len(q) > 1:
@@ -183,6 +236,13 @@ def snapshots_figure(result: "RunResult") -> "plt.Figure":
             if np.isfinite(tr[k]).all():
                 ax.plot(tr[k, 0], tr[k, 1], marker="*", ms=11, color="tab:red", mec="k", mew=0.5, ls="none", zorder=4,
                         label="target" if j == 0 else None)
+        for k_stop, t_stop, pos in stops:
+            if k >= k_stop:
+                ax.plot(pos[0], pos[1], marker="o", ms=15, mfc="none", mec="tab:red", mew=1.2, ls="none",
+                        zorder=4, label=f"target stopped (t = {t_stop:.2f} s)")
+        com = q.mean(axis=0)
+        ax.plot(com[0], com[1], marker="X", ms=9, color="k", mec="w", mew=0.6, ls="none", zorder=5,
+                label="centre of mass")
         t = result.t_s[k] if k < len(result.t_s) else math.nan
         ax.set_title(f"{title}, t = {t:.2f} s")
         ax.set_xlim(*xlim)
@@ -194,7 +254,8 @@ def snapshots_figure(result: "RunResult") -> "plt.Figure":
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(lab, h)
-    axes[0].legend(list(seen.values()), list(seen), loc="best", fontsize=7)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=min(len(seen), 6), fontsize=8,
+               frameon=False)  # below the panels: on a panel it hid agents or an obstacle
     fig.suptitle(f"{sc.name} ({sc.control.law}, n = {sc.swarm.n}): snapshots")
     return fig
 
@@ -216,7 +277,7 @@ def _com_error(result: "RunResult", path: Path, single: bool) -> Path:
     x, xlabel = _time_axis(result, single)
     err = _series(result, "com_error")
     fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
-    _shade(ax, _windows(x, _series(result, "near_obstacle") > 0))
+    _shade(ax, obstacle_spans(result, x))
     label = "tracking error ||q_mt - q_r||" if single else "CoM error ||q_bar - q_t||"
     ax.plot(x, err, color="tab:blue", lw=1.3, label=label)
     ax.set_xlabel(xlabel)
@@ -232,7 +293,7 @@ def _com_error(result: "RunResult", path: Path, single: bool) -> Path:
 def _connectivity(result: "RunResult", path: Path) -> Path:
     t = _series(result, "t")
     fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
-    _shade(ax, _windows(t, _series(result, "near_obstacle") > 0))
+    _shade(ax, obstacle_spans(result, t))
     ax.plot(t, _series(result, "connectivity"), color="tab:green", lw=1.3, label="C(t)")
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("t [s]")
@@ -310,7 +371,7 @@ def compare_plot(results: dict[str, "RunResult"], path: Path, key: str = "com_er
     shaded = False
     for name, res in results.items():
         t = _series(res, "t")
-        spans = _windows(t, _series(res, "near_obstacle") > 0)
+        spans = obstacle_spans(res, t)
         for a, b in spans:
             ax.axvspan(a, b, color="tab:orange", alpha=0.08, lw=0, label=None if shaded else "obstacle window")
             shaded = True
