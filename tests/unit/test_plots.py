@@ -161,3 +161,28 @@ def test_snapshot_titled_obstacle_window_only_when_an_agent_reached_an_obstacle(
     assert snapshot_titles(reach)[2] == "obstacle window"
     free = run_batch(load_scenario("ch2_free_space", ["swarm.n=6", "sim.steps=20", "sim.record_every=10"]))
     assert snapshot_titles(free)[2] == "middle"
+
+
+def test_map_figures_give_the_rmse_of_metrics_json_and_name_unobserved_cells() -> None:
+    import matplotlib.pyplot as plt
+
+    from world.viz.map_plots import error_cells_figure, heat_figure
+
+    res = run_batch(load_scenario("ch6_mapping", ["sim.steps=600", "sim.record_every=100"]))
+    s, a = res.extra["map_summary"], res.extra["map_arrays"]
+    assert 0 < s["cells_unobserved"] < s["cells"]  # a short run leaves cells unobserved
+    fig = error_cells_figure(res)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == [f"normal average: RMSE {s['map_rmse_normal_average']:.3g}",
+                      f"centralized: RMSE {s['map_rmse_centralized']:.3g}",
+                      f"Algorithm 6 (weighted): RMSE {s['map_rmse']:.3g}"]
+    assert fig.get_suptitle() == (f"ch6_mapping: error per cell, built - true ({s['cells_unobserved']} of "
+                                        f"{s['cells']} cells unobserved, left out as gaps)")
+    plt.close(fig)
+    fig = heat_figure(np.where(a["observed"], a["estimate"], np.nan), a, "built", "Ebar")
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        f"unobserved ({s['cells_unobserved']} of {s['cells']} cells)"]
+    plt.close(fig)
+    fig = heat_figure(a["truth"], a, "true", "F")
+    assert fig.axes[0].get_legend() is None  # every cell has a value
+    plt.close(fig)
