@@ -186,3 +186,24 @@ def test_map_figures_give_the_rmse_of_metrics_json_and_name_unobserved_cells() -
     fig = heat_figure(a["truth"], a, "true", "F")
     assert fig.axes[0].get_legend() is None  # every cell has a value
     plt.close(fig)
+
+
+def test_the_escape_figure_says_no_prey_was_caught_and_how_near_the_predator_came() -> None:
+    import matplotlib.pyplot as plt
+
+    from world.runs.learn import run_episodes
+    from world.viz.learn_plots import closest_approach, escape_figure
+
+    res = run_episodes(load_scenario("ch5_predator", ["sim.steps=1200", "swarm.n=6"]), 1)
+    last = res.last
+    d, t = closest_approach(last)
+    brute = min((float(np.min(np.linalg.norm(q[:, :2] - np.asarray(p[0][:2]), axis=1))), float(ts))
+                for q, p, ts in zip(last.positions, last.predators, last.t_s) if p and p[0] is not None)
+    assert (d, t) == pytest.approx(brute)
+    fig = escape_figure(last, last.scenario, 0, res.last_reports)
+    ax = fig.axes[0]
+    assert ax.get_title() == ("episode 0: the escape\nno prey caught (the model has no capture)\n"
+                              f"the predator's closest approach to a prey: {d:.1f} m at t = {t:.2f} s")
+    labels = [tx.get_text() for tx in ax.get_legend().get_texts()]
+    assert {"prey paths", "predator path", "predator at the end"} <= set(labels)
+    plt.close(fig)

@@ -15,7 +15,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from agent.learning.predator import reported_places  # noqa: E402
 
-__all__ = ["plot_learning"]
+__all__ = ["plot_learning", "closest_approach", "escape_figure"]
 
 _ACTION_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
 
@@ -45,19 +45,41 @@ def _episodes_figure(rows, path: Path, method: str) -> None:
     plt.close(fig)
 
 
-def _escape_figure(res, sc, path: Path, episode: int, reports: list[dict[str, float]]) -> None:
+def _predator_track(res) -> np.ndarray:
+    """(T, 2) the first predator's recorded positions [m]; NaN where it is absent."""
+    return np.array([p[0][:2] if p and p[0] is not None else [np.nan, np.nan] for p in res.predators or []],
+                    dtype=float).reshape(-1, 2)
+
+
+def closest_approach(res) -> tuple[float, float] | None:
+    """(distance [m], time [s]) of the predator's closest approach to any prey over the
+    recorded steps; None without a predator. The model has no capture (Section 5.3.1: the
+    predator heads for the centroid and no prey is ever removed), so this is how near it came."""
+    track = _predator_track(res)
+    best: tuple[float, float] | None = None
+    for k, (pt, q) in enumerate(zip(track, res.positions)):
+        if np.isfinite(pt).all():
+            d = float(np.min(np.linalg.norm(np.asarray(q)[:, :2] - pt, axis=1)))
+            if best is None or d < best[0]:
+                best = (d, float(res.t_s[k]) if k < len(res.t_s) else float("nan"))
+    return best
+
+
+def escape_figure(res, sc, episode: int, reports: list[dict[str, float]]) -> "plt.Figure":
     """The last episode: prey paths, the predator's path, the safe places, each agent's action
     (``reports``: every agent's ``belief`` report at the end, from either engine)."""
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    fig, ax = plt.subplots(figsize=(6.5, 7.0))
     traj = np.array(res.positions)
     for i in range(traj.shape[1]):
-        ax.plot(traj[:, i, 0], traj[:, i, 1], color="0.75", lw=0.6, zorder=1)
+        ax.plot(traj[:, i, 0], traj[:, i, 1], color="0.75", lw=0.6, zorder=1, label="prey paths" if i == 0 else None)
+    approach = closest_approach(res)
     if res.predators:
-        track = np.array([p[0] if p and p[0] is not None else [np.nan, np.nan] for p in res.predators], dtype=float)
+        track = _predator_track(res)
         ax.plot(track[:, 0], track[:, 1], color="red", lw=1.2, label="predator path", zorder=2)
         last = track[~np.isnan(track[:, 0])]
         if len(last):
-            ax.add_patch(Circle(last[-1], 3.0, fill=False, color="red", lw=1.5, zorder=3))
+            ax.plot(*last[-1], marker="o", ms=12, mfc="none", mec="red", mew=1.5, ls="none", zorder=3,
+                    label="predator at the end")
     for o in sc.obstacles:
         ax.add_patch(Circle(o.center_m[:2], o.radius_m, color="0.4", alpha=0.6, zorder=2))
     if reports:
@@ -72,13 +94,17 @@ def _escape_figure(res, sc, path: Path, episode: int, reports: list[dict[str, fl
         ax.scatter(res.final_q[:, 0], res.final_q[:, 1], c=colours, s=28, edgecolor="k", zorder=5,
                    label="prey at the end (colour: chosen safe place)")
     ax.set_aspect("equal")
-    ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"episode {episode}: the escape", fontsize=10)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8, frameon=False)
+    if approach is None:
+        caught = "no predator"
+    else:
+        caught = (f"no prey caught (the model has no capture)\nthe predator's closest approach to a prey: "
+                  f"{approach[0]:.1f} m at t = {approach[1]:.2f} s")
+    ax.set_title(f"episode {episode}: the escape\n{caught}", fontsize=9)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def plot_learning(result, out: Path, method: str) -> list[Path]:
@@ -88,5 +114,7 @@ def plot_learning(result, out: Path, method: str) -> list[Path]:
     _episodes_figure(result.rows, paths[0], method)
     if result.last is not None:
         paths.append(plots / "escape_last_episode.png")
-        _escape_figure(result.last, result.last.scenario, paths[1], result.rows[-1].episode, result.last_reports)
+        fig = escape_figure(result.last, result.last.scenario, result.rows[-1].episode, result.last_reports)
+        fig.savefig(paths[1], dpi=110)
+        plt.close(fig)
     return paths
