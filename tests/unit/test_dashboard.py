@@ -208,3 +208,30 @@ def test_live_feed_sends_at_most_hz_scenes_per_second_and_every_metrics_row():
     assert file_log.calls == len(file_rec.logged) + sum(file_rec.columns.values())  # what `calls` counts
     assert live_rec.blueprints == 1  # min_distance's chart appears with the first rows
 
+
+
+def testmain_charts_have_no_legend_and_velocity_mismatch_starts_after_the_transient():
+    """The random initial velocities put velocity_mismatch at 13,732 m²/s² at step 10 of the demo
+    (about 300 later): its chart starts at t = 0.5 s and says so; a chart of one series has no
+    legend (one covered a third of each chart in a 900 x 600 window)."""
+    import rerun.blueprint as rrb
+
+    from world.engines.batch import run_batch
+    from world.viz.dashboard import main_chart, velocity_chart_start
+
+    sc = load_scenario("demo", ["swarm.n=8"])
+    assert velocity_chart_start(sc) == (250, 0.5)
+    short = load_scenario("demo", ["sim.steps=100"])
+    assert velocity_chart_start(short) == (10, pytest.approx(0.02))
+    for key, name in (("com_error", "com_error [m]"), ("connectivity", "connectivity [share]")):
+        view = main_chart(sc, key)
+        assert view.name == name and "VisibleTimeRanges" not in view.properties
+        assert view.properties["PlotLegend"] == rrb.PlotLegend(visible=False)
+    view = main_chart(sc, "velocity_mismatch")
+    assert view.name == "velocity_mismatch [m²/s²] from t = 0.50 s (before: the random initial velocities, off scale)"
+    ranges = str(view.properties["VisibleTimeRanges"])
+    assert "'step'" in ranges and "'start': 250" in ranges and "'sim_time'" in ranges
+    res = run_batch(load_scenario("demo", ["swarm.n=8", "sim.steps=1000", "sim.record_every=10"]))
+    vm = {int(r["step"]): r["velocity_mismatch"] for r in res.recorder.rows}
+    late = max(v for k, v in vm.items() if k >= 250)
+    assert max(v for k, v in vm.items() if k < 250) > 5 * late  # the transient is what it hides

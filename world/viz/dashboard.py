@@ -58,7 +58,8 @@ if TYPE_CHECKING:
     from world.scenario import Scenario
     from world.viz.viewer import ServedViewer
 
-__all__ = ["DashboardLogger", "Dashboard", "LiveFeed", "LIVE_HZ", "blueprint", "other_metric_charts", "metric_unit", "open_dashboard", "AGENT_RGB", "GROUP_RGB", "watch_live"]
+__all__ = ["DashboardLogger", "Dashboard", "LiveFeed", "LIVE_HZ", "blueprint", "velocity_chart_start", "main_chart",
+           "VELOCITY_TRANSIENT_S", "other_metric_charts", "metric_unit", "open_dashboard", "AGENT_RGB", "GROUP_RGB", "watch_live"]
 
 AGENT_RGB = (0, 150, 255)
 """Agents' colour when there are no groups (a saturated blue, easy to find in a screenshot)."""
@@ -109,12 +110,45 @@ def other_metric_charts(columns) -> list[tuple[str, list[str]]]:
     return [(f"other metrics [{u}]", cs) for u, cs in by_unit.items()] + alone
 
 
+VELOCITY_TRANSIENT_S = 0.5
+"""The velocity_mismatch chart starts this late (or at a tenth of a shorter run): the random
+initial velocities make the first steps' value huge (13,732 m²/s² at step 10 of the demo, about
+300 from t = 0.3 s on), and a chart scaled to it shows the rest of the run as a flat line. The
+recording and timeseries.csv keep every step; the chart's name says where it starts."""
+
+
+def velocity_chart_start(sc: Scenario) -> tuple[int, float]:
+    """(step, t [s]) where the dashboard's velocity_mismatch chart starts."""
+    t0 = min(VELOCITY_TRANSIENT_S, 0.1 * sc.sim.steps * sc.sim.dt_s)
+    k0 = int(round(t0 / sc.sim.dt_s))
+    return k0, k0 * sc.sim.dt_s
+
+
+def main_chart(sc: Scenario, key: str) -> rrb.TimeSeriesView:
+    """One main series per chart: the chart's name is the series' (with its unit), so no legend
+    (in a 900 x 600 window a legend covered a third of each chart)."""
+    name = f"{key} [{UNITS[key]}]"
+    ranges = None
+    if key == "velocity_mismatch":
+        k0, t0 = velocity_chart_start(sc)
+        if k0 > 0:
+            name += f" from t = {t0:.2f} s (before: the random initial velocities, off scale)"
+            ranges = [rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.absolute(seq=k0),
+                                           end=rrb.TimeRangeBoundary.infinite()),
+                      rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.absolute(seconds=t0),
+                                           end=rrb.TimeRangeBoundary.infinite())]
+    return rrb.TimeSeriesView(origin=f"metrics/{key}", name=name, plot_legend=rrb.PlotLegend(visible=False),
+                              time_ranges=ranges)
+
+
 def blueprint(sc: Scenario, columns=()) -> rrb.Blueprint:
     """Scene on the left (2-D or 3-D), the three main series and the other metrics (one chart per
-    unit, ``other_metric_charts``) on the right; a tab with the per-agent belief table."""
+    unit, ``other_metric_charts``) on the right; a tab with the per-agent belief table. A chart
+    of one series shows no legend (its name says what it is)."""
     scene = (rrb.Spatial3DView if sc.sim.dim == 3 else rrb.Spatial2DView)(origin="swarm", name=f"{sc.name}")
-    series = [rrb.TimeSeriesView(origin=f"metrics/{k}", name=k) for k in MAIN_SERIES]
-    others = [rrb.TimeSeriesView(origin="metrics", name=name, contents=[f"+ metrics/{c}" for c in cols])
+    series = [main_chart(sc, k) for k in MAIN_SERIES]
+    others = [rrb.TimeSeriesView(origin="metrics", name=name, contents=[f"+ metrics/{c}" for c in cols],
+                                 plot_legend=rrb.PlotLegend(visible=len(cols) > 1))
               for name, cols in other_metric_charts(columns)]
     beliefs = rrb.DataframeView(origin="swarm/agent", name="beliefs")
     return rrb.Blueprint(
