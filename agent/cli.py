@@ -17,6 +17,15 @@ import signal
 import sys
 from dataclasses import replace
 from pathlib import Path
+from agent.learning.qlearning import n_states
+from agent.config import ConfigError
+from agent import protocol as proto
+from agent.config import load_agent_config, node_settings
+from agent.runtime.connect import ConnectTimeout, connected
+from agent.runtime.node import HandshakeMismatch
+from agent.runtime.host import Host
+from agent.runtime.transport import make_config, tls_files
+from agent.control import kernel
 
 __all__ = ["main", "parse_ids", "scenario_converter", "ENTRY_POINT_GROUP"]
 
@@ -43,7 +52,6 @@ def load_q_table(path: str, agent_id: int, cfg) -> "np.ndarray":
     """The (S, A) Q table of ``agent_id`` from a file or a ``q/`` folder; ValueError if it does not fit."""
     import numpy as np
 
-    from agent.learning.qlearning import n_states
 
     p = Path(path)
     if p.is_dir():
@@ -68,7 +76,6 @@ def scenario_converter():
     entry point named ``scenario``; a ConfigError saying what to do when there is none."""
     from importlib.metadata import entry_points
 
-    from agent.config import ConfigError
 
     for ep in entry_points(group=ENTRY_POINT_GROUP, name="scenario"):
         try:
@@ -85,7 +92,6 @@ WAITING_EVERY_S = 15.0
 async def say_waiting(host, who: str, run: str, connect: list[str], say, every_s: float = WAITING_EVERY_S) -> None:
     """Say what this process waits for until the world's first observation (its start-up
     handshake) reaches one of its node actors; again every ``every_s`` while it does not."""
-    from agent import protocol as proto
 
     waited = 0.0
     while True:
@@ -155,11 +161,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
-    from agent.config import load_agent_config, node_settings
-    from agent.runtime.connect import ConnectTimeout, connected
-    from agent.runtime.node import HandshakeMismatch
-    from agent.runtime.host import Host
-    from agent.runtime.transport import make_config, tls_files
     from zenoh import ZError
 
     try:
@@ -194,7 +195,6 @@ def main(argv: list[str] | None = None) -> int:
     who = f"agent {ids[0]}" if len(ids) == 1 else f"agents {args.ids}"
 
     if args.compiled_kernels:
-        from agent.control import kernel
 
         kernel.compile()  # numba's start-up (~1 s a process) for ~30x faster law kernels (the same bits)
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import tomllib
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 
@@ -30,9 +30,8 @@ from agent.mapping.law import MAPPING_LAWS
 from agent.core.rng import agent_rng
 from agent.learning.params import LearningParams
 from agent.mapping.params import Grid, MappingParams
-
-if TYPE_CHECKING:
-    from agent.runtime.node import NodeSettings
+from agent.partition.runtime import PartitionConfig
+from agent.runtime.node import NodeSettings
 
 __all__ = [
     "AgentConfig", "AgentControl", "LawConfig", "SchedulePhase", "PartitionSpec", "ConfigError", "CELL_MARGIN",
@@ -243,8 +242,6 @@ def message_loss(cfg: AgentConfig, agent_id: int) -> MessageLoss | None:
 
 def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
     """The runtime settings of node ``agent_id`` of run ``run``."""
-    from agent.runtime.node import NodeSettings
-    from agent.partition.runtime import PartitionConfig
 
     if not 0 <= agent_id < cfg.n_agents:
         raise ConfigError(f"agent id {agent_id} outside 0..{cfg.n_agents - 1} (n_agents = {cfg.n_agents})")

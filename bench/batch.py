@@ -18,13 +18,16 @@ import time
 import numpy as np
 
 from bench.suite import Log, Row
+from world.scenario import load_scenario
+from bench.reference import Reference
+from world.engines.batch import run_batch
+from world.sim.physics import initial_state
 
 ORDER = 10
 LAWS = {"no_com": "No-CoM", "multi_com": "Multi-CoM"}
 
 
 def scenario(n: int, steps: int, law: str):
-    from world.scenario import load_scenario
 
     side = max(30.0, 8.2 * n**0.5)  # ~ the 120-agent [0, 90]^2 density
     return load_scenario("ch2_sine", [f"swarm.n={n}", f"swarm.box_max_m=[{side:.1f}, {side:.1f}]",
@@ -33,9 +36,6 @@ def scenario(n: int, steps: int, law: str):
 
 def measure(n: int, steps: int, law: str, reps: int) -> dict:
     """Best-of-``reps`` wall and CPU seconds of the engine and the reference over ``steps`` ticks."""
-    from bench.reference import Reference
-    from world.engines.batch import run_batch
-    from world.sim.physics import initial_state
 
     sc = scenario(n, steps, law)
     ref = Reference(sc)

@@ -19,6 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+from world.engines.batch import run_batch
+from bench.browser import capture, chromium_path
+from world.viz.dashboard import LIVE_HZ, open_dashboard
+from world.scenario import load_scenario
 
 MARK = 250
 """The clock marker's blue channel; red and green hold the frame index (base 15, 16 levels apart)."""
@@ -40,10 +44,6 @@ def decode(img) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from world.engines.batch import run_batch
-    from bench.browser import capture, chromium_path
-    from world.viz.dashboard import LIVE_HZ, open_dashboard
-    from world.scenario import load_scenario
 
     ap = argparse.ArgumentParser(prog="python -m bench.dashboard_lag")
     ap.add_argument("--fps", type=float, default=8.5, help="recorded frames per second of the run (default 8.5)")

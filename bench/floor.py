@@ -30,6 +30,10 @@ import time
 
 import msgspec
 import numpy as np
+from agent.runtime.transport import make_config
+from world.engines.spawn import STAGGER_S, child_env, free_port, reap
+from world.net.router import Router
+from bench.suite import Row
 
 __all__ = ["run_floor", "layout", "rows", "main", "CONFIGS"]
 
@@ -99,7 +103,6 @@ def children_cpu_s(parent: int | None = None) -> dict[int, float]:
 
 
 def _config(connect: str):
-    from agent.runtime.transport import make_config
 
     return make_config("client", [connect])
 
@@ -237,8 +240,6 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
 def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
               degree: float = DEGREE) -> dict:
     """Router + ceil(n / per) agent processes + the world here; the world's figures."""
-    from world.engines.spawn import STAGGER_S, child_env, free_port, reap
-    from world.net.router import Router
 
     q, links = layout(n, seed, degree)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -262,7 +263,6 @@ def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 12
 
 def rows(quick: bool, log) -> list:
     """``swarm bench`` rows ``floor/n=<N>/per=<per>``: the reference of the processes rows."""
-    from bench.suite import Row
 
     out = []
     for n, per, steps in ([(20, 10, 100), (20, 1, 100)] if quick else CONFIGS):

@@ -39,6 +39,25 @@ import msgspec
 import numpy as np
 
 from agent import protocol as proto
+from agent.control.adaptive import AdaptiveValues
+from agent.control.consensus import ConsensusValues
+from agent.learning.predator import AlertValues, MafMsg, QValues
+from agent.mapping.law import CfMsg
+from agent.partition.messages import Admit, Cand, Count, Echo, Grow, SggpRound
+from bridges.safety import Limits, check_cmd
+from bridges.mocap_config import MocapConfig
+from bridges.mocap_source import parse_frame
+from bridges.mocap_track import MocapCore
+from bridges.mavlink import local_position
+from agent.config import node_settings
+from agent.laws import get_law
+from agent.runtime.host import Host
+from agent.runtime.node import Node
+from world.engines.server import WorldServer
+from world.scenario import load_scenario
+from world.to_agent import agent_config
+import agent.learning.predator  # noqa: F401  (registers the Chapter 5 and 6 laws)
+import agent.mapping.law # noqa: F401
 
 __all__ = ["run_fuzz", "main", "ChannelReport", "Mutator", "Rig"]
 
@@ -229,11 +248,6 @@ def _rand_vec(rng: random.Random, scale: float = 20.0) -> list[float]:
 
 def samples(rng: random.Random) -> dict[str, Callable[[], tuple[msgspec.Struct, dict[str, int]]]]:
     """Per channel: a maker of one random valid message (and the ids its key names)."""
-    from agent.control.adaptive import AdaptiveValues
-    from agent.control.consensus import ConsensusValues
-    from agent.learning.predator import AlertValues, MafMsg, QValues
-    from agent.mapping.law import CfMsg
-    from agent.partition.messages import Admit, Cand, Count, Echo, Grow, SggpRound
 
     def sender() -> int:
         return rng.randrange(1, N)
@@ -357,16 +371,7 @@ class Rig:
     null transport."""
 
     def __init__(self, law: str = "multi_com") -> None:
-        from agent.config import node_settings
-        from agent.laws import get_law
-        from agent.runtime.host import Host
-        from agent.runtime.node import Node
-        from world.engines.server import WorldServer
-        from world.scenario import load_scenario
-        from world.to_agent import agent_config
 
-        import agent.learning.predator  # noqa: F401  (registers the Chapter 5 and 6 laws)
-        import agent.mapping.law  # noqa: F401
 
         name, overrides = get_law(law).example
         self.sc = load_scenario(name, [*overrides, f"swarm.n={N}", f"control.law={law!r}", "control.schedule=[]",
@@ -437,7 +442,6 @@ class Rig:
 
 def _handler(rig: Rig, channel: str) -> Callable[[bytes, int], tuple[dict[str, int], int, int]]:
     """channel -> handle(payload, key id) -> (rejections by reason, accepted, ignored)."""
-    from bridges.safety import Limits, check_cmd
 
     node, host, world = rig.node, rig.host, rig.world
 
@@ -518,9 +522,6 @@ def _handler(rig: Rig, channel: str) -> Callable[[bytes, int], tuple[dict[str, i
 
 def _mocap_handler(rig_seed: int):
     """The mocap reader's frames (msgpack from the child) -> `parse_frame` -> `MocapCore.frame`."""
-    from bridges.mocap_config import MocapConfig
-    from bridges.mocap_source import parse_frame
-    from bridges.mocap_track import MocapCore
 
     cfg = msgspec.convert(dict(type="mock", map={"cf1": 0, "cf2": 1}, dt_s=0.02,
                                targets=[{"body": "tgt", "index": 0, "range_m": 100.0}]), MocapConfig)
@@ -572,7 +573,6 @@ def _mavlink_handler():
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink.dialects.v20 import common as mavlink
 
-    from bridges.mavlink import local_position
 
     out_link = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     parser = mavlink.MAVLink(None)

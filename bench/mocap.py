@@ -16,6 +16,12 @@ import time
 
 import msgspec
 import numpy as np
+from agent import protocol as proto
+from agent.runtime.transport import Transport, make_config
+from bridges.mocap import MocapBridge
+from bridges.mocap_config import MocapConfig
+from world.emulators.natnet import NatNetServer
+from world.net.router import Router
 
 __all__ = ["measure"]
 
@@ -27,12 +33,6 @@ def _port() -> int:
 
 
 def measure(rate_hz: float = 240.0, bodies: int = 10, seconds: float = 5.0, dt_s: float = 0.01) -> dict:
-    from agent import protocol as proto
-    from agent.runtime.transport import Transport, make_config
-    from bridges.mocap import MocapBridge
-    from bridges.mocap_config import MocapConfig
-    from world.emulators.natnet import NatNetServer
-    from world.net.router import Router
 
     names = {f"rb{i}": i + 1 for i in range(bodies)}
     ep = f"tcp/127.0.0.1:{_port()}"

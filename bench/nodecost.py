@@ -22,6 +22,13 @@ import asyncio
 import json
 import sys
 import time
+from agent import protocol as proto
+from agent.config import node_settings
+from agent.runtime.host import Host
+from agent.runtime.node import Node
+from world.scenario import load_scenario
+from world.to_agent import agent_config
+from agent.runtime.hostplan import SharedPlan, can_share
 
 __all__ = ["node_cost", "host_cost", "main"]
 
@@ -58,12 +65,6 @@ class _StubTransport:
 
 def node_cost(law: str = "multi_com", ticks: int = 2000, links: int = 5, heard: int = 15, profile: bool = False) -> dict:
     """CPU milliseconds per tick of node 0 of the bench scenario (ch2_sine, 120 agents)."""
-    from agent import protocol as proto
-    from agent.config import node_settings
-    from agent.runtime.host import Host
-    from agent.runtime.node import Node
-    from world.scenario import load_scenario
-    from world.to_agent import agent_config
 
     sc = load_scenario("ch2_sine", [f"control.law={law!r}"])
     cfg = agent_config(sc)
@@ -135,7 +136,6 @@ class _Loopback(_StubTransport):
         self.beliefs: list[bytes] = []
 
     def put(self, key: str, payload: bytes) -> None:
-        from agent import protocol as proto
 
         if "/cmd" in key:
             cmd = proto.decode("cmd", payload)
@@ -163,12 +163,6 @@ class PackedHost:
 
     def __init__(self, law: str, actors: int, links: int, shared: bool, overrides: list[str] = (),
                  settings=None, scenario: str = "ch2_sine") -> None:
-        from agent import protocol as proto
-        from agent.config import node_settings
-        from agent.runtime.host import Host
-        from agent.runtime.node import Node
-        from world.scenario import load_scenario
-        from world.to_agent import agent_config
 
         self.proto = proto
         cfg = agent_config(load_scenario(scenario, [f"control.law={law!r}", *overrides]))
@@ -192,7 +186,6 @@ class PackedHost:
         self.loop = None
 
     def start(self) -> None:
-        from agent.runtime.hostplan import SharedPlan, can_share
 
         host = self.host
         if self.shared and can_share(host.nodes):

@@ -26,6 +26,16 @@ import time
 from pathlib import Path
 
 from bench.floor import children_cpu_s, run_floor
+import world.engines.launch as launch_mod
+import world.to_agent as to_agent
+from world.engines.launch import launch
+from world.scenario import load_scenario
+from agent import protocol as proto
+from agent.config import node_settings
+from world.engines.launch import spatial_groups
+from world.sim.physics import initial_state
+from world.to_agent import agent_config
+from bench.suite import Row
 
 __all__ = ["compare", "engine_row", "agent_memory", "rows", "main"]
 
@@ -69,8 +79,6 @@ def cell_side(ratio: float | None):
         return
     import msgspec
 
-    import world.engines.launch as launch_mod
-    import world.to_agent as to_agent
 
     orig = to_agent.agent_config
 
@@ -87,8 +95,6 @@ def cell_side(ratio: float | None):
 
 def engine_row(n: int, per: int, steps: int, law: str, overrides: list[str] = (), agent_args: list[str] = ()) -> dict:
     """One processes-engine run of the bench scenario (ch2_sine at the bench density)."""
-    from world.engines.launch import launch
-    from world.scenario import load_scenario
 
     sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n), f"sim.steps={steps}", f"control.law={law!r}",
                                     "sim.record_every=1000000", "process.startup_timeout_s=300", *overrides])
@@ -119,12 +125,6 @@ def session_inbound(n: int, per: int) -> dict[str, float]:
     """State messages each Zenoh session (OS process) receives per tick at the start positions,
     per agent, with the actors grouped by id (the old launcher) and spatially (world/engines/launch.py):
     a session receives every message of every cell one of its actors listens to, once."""
-    from agent import protocol as proto
-    from agent.config import node_settings
-    from world.engines.launch import spatial_groups
-    from world.sim.physics import initial_state
-    from world.scenario import load_scenario
-    from world.to_agent import agent_config
 
     sc = load_scenario("ch2_sine", [f"swarm.n={n}", _box(n)])
     q = initial_state(sc)[0]
@@ -209,7 +209,6 @@ def scale_row(n: int, per: int, steps: int) -> dict:
 def rows(quick: bool, log) -> list:
     """``swarm bench`` rows: start-up of one-per-process nodes, inbound messages per agent at
     N = 120 vs 50, peak RSS per agent process, N = 1,000 packed."""
-    from bench.suite import Row
 
     out = []
     for n, per in ([(120, 30)] if quick else [(120, 30), (500, 50), (1000, 50)]):

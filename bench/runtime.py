@@ -17,12 +17,17 @@ import time
 
 from bench.batch import scenario as batch_scenario
 from bench.suite import Log, Row
+from world.engines.launch import run_processes
+from world.engines.batch import run_batch
+from world.runs.learn import run_episodes
+from world.scenario import load_scenario
+from bench.mocap import measure
+from world.engines.vehicles import run_vehicles
 
 ORDER = 20
 
 
 def _processes(n: int, steps: int, law: str, per: int) -> dict:
-    from world.engines.launch import run_processes
 
     res = run_processes(batch_scenario(n, steps, law), agents_per_process=per)
     return {"n": n, "steps": steps, "law": law, "agents_per_process": per, "ticks_per_s": steps / res.wall_s,
@@ -31,7 +36,6 @@ def _processes(n: int, steps: int, law: str, per: int) -> dict:
 
 
 def _batch_ticks(n: int, steps: int) -> float:
-    from world.engines.batch import run_batch
 
     t0 = time.perf_counter()
     run_batch(batch_scenario(n, steps, "multi_com"), record_steps=False)
@@ -81,8 +85,6 @@ def _processes_rows(quick: bool, log: Log) -> list[Row]:
 
 def _learn_row(episodes: int, log: Log) -> Row:
     """Chapter 5: CPU seconds per simulated second of a 15-agent learning episode (batch engine)."""
-    from world.runs.learn import run_episodes
-    from world.scenario import load_scenario
 
     sc = load_scenario("ch5_predator", [])
     cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -98,9 +100,6 @@ def _learn_row(episodes: int, log: Log) -> Row:
 
 def _mapping_row(n: int, steps: int, rounds: int, engine: str, log: Log) -> Row:
     """Chapter 6: cf messages per agent per step of a 625-cell mapping run (ch6_mapping)."""
-    from world.engines.batch import run_batch
-    from world.engines.launch import run_processes
-    from world.scenario import load_scenario
 
     sc = load_scenario("ch6_mapping", [f"swarm.n={n}", f"sim.steps={steps}", f"sensing.cf_rounds={rounds}",
                                        "sensing.measure_every=1", "sim.record_every=1000000",
@@ -122,7 +121,6 @@ def _mapping_row(n: int, steps: int, rounds: int, engine: str, log: Log) -> Row:
 
 
 def _mocap_rows(seconds: float, log: Log) -> list[Row]:
-    from bench.mocap import measure
 
     m = measure(seconds=seconds)
     log(f"  swarm-bridge mocap, {m['bodies']} bodies at {m['server_rate_hz']:g} Hz: {m['rate_hz']} Hz seen, "
@@ -137,8 +135,6 @@ def _bridge_rows(n: int, seconds: float, log: Log) -> list[Row]:
     """MAVLink bridge latency: vehicle LOCAL_POSITION_NED in -> the setpoint answering it out,
     through the agent (``swarm run --engine vehicles``: simulated fleet, one bridge process per
     vehicle, realtime agents at 50 Hz); ``internal``: the bridge's own share of it."""
-    from world.scenario import load_scenario
-    from world.engines.vehicles import run_vehicles
 
     steps = round(seconds / 0.02)
     sc = load_scenario("ch2_sine", [f"swarm.n={n}", "swarm.box_max_m=[15.0, 15.0]", "sim.dt_s=0.02",

@@ -31,6 +31,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
+import bench
 
 __all__ = ["Row", "Log", "parts", "run_suite", "table", "plot", "main"]
 
@@ -80,7 +81,6 @@ def parts() -> list[tuple[str, Callable[[bool, Log], list[Row]]]]:
     """(name, rows function) of every part of the suite, in ``ORDER``: a module's ``rows`` is the
     part named after the module; a module's ``PARTS`` dict names several (``module.key``), each
     run and reported on its own (one failing does not lose the others' figures)."""
-    import bench
 
     found = []
     for info in pkgutil.iter_modules(bench.__path__):

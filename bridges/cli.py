@@ -14,6 +14,7 @@ import argparse
 import importlib
 import logging
 import sys
+from bridges import mocap
 
 __all__ = ["KINDS", "main"]
 
@@ -39,7 +40,6 @@ def main(argv: list[str] | None = None) -> int:
         _common(p)
         p.set_defaults(_module=module)
         importlib.import_module(module).add_arguments(p)
-    from bridges import mocap
 
     mocap.add_parser(sub)
     args = ap.parse_args(argv)

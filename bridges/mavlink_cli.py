@@ -6,6 +6,10 @@ import asyncio
 import json
 import signal
 import sys
+from bridges.config import load_bridge_config
+from bridges.link import VehicleLink
+from agent.runtime.transport import Transport, make_config
+from bridges.mavlink import MavlinkBridge
 
 __all__ = ["add_arguments", "main"]
 
@@ -37,8 +41,6 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    from bridges.config import load_bridge_config
-    from bridges.link import VehicleLink
 
     cfg = load_bridge_config(args.config, args.overrides)
     if args.id < 0:
@@ -49,8 +51,6 @@ def main(args) -> int:
     async def go() -> None:
         import zenoh
 
-        from agent.runtime.transport import Transport, make_config
-        from bridges.mavlink import MavlinkBridge
 
         link = VehicleLink(args.vehicle, sysid=v.system_id, compid=v.component_id, gcs_sysid=v.gcs_system_id,
                            autopilot=v.autopilot, command_timeout_s=v.command_timeout_s)

@@ -27,6 +27,8 @@ from agent.config import apply_override as _apply_override
 from agent.core.radio import LinkLoss, RadioPartition, delay_problem, partition_problem
 from agent.learning.params import LearningParams
 from agent.mapping.params import Grid, MappingParams
+import agent.laws as registry
+from agent.mapping.law import MAPPING_LAWS
 
 __all__ = [
     "Scenario",
@@ -338,7 +340,6 @@ _REQUIRED = {
 
 
 def _validate(sc: Scenario) -> None:
-    import agent.laws as registry
 
     dim = sc.sim.dim
 
@@ -439,7 +440,6 @@ def _validate_faults(sc: Scenario) -> None:
 
 def _validate_field(sc: Scenario) -> None:
     """Chapter 6: the field, its grid, the mapping laws, the boustrophedon leader, start positions."""
-    from agent.mapping.law import MAPPING_LAWS
 
     if sc.swarm.init == "positions":
         if len(sc.swarm.positions_m) != sc.swarm.n:

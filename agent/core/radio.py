@@ -25,6 +25,7 @@ import msgspec
 import numpy as np
 
 from agent.core.graph import Edges
+from agent.core.delay import MAX_DELAY_TICKS
 
 __all__ = ["RadioModel", "Split", "MessageLoss", "LOSS_TAG", "RadioPartition", "LinkLoss", "build_radio_model",
            "partition_problem"]
@@ -143,7 +144,6 @@ def partition_problem(partitions: list[RadioPartition], n_agents: int, dim: int)
 
 def delay_problem(link: LinkLoss, clock: str) -> str | None:
     """What is wrong with the radio delay keys, as a one-line message, or None."""
-    from agent.core.delay import MAX_DELAY_TICKS
 
     total = link.delay_ticks + link.delay_jitter_ticks
     if total and clock != "lockstep":

@@ -43,6 +43,7 @@ from agent.mapping.fusion import fuse
 from agent.mapping.params import CellObs, covered
 from agent.mapping.weights import link_weights
 from agent.protocol import RoundMsg, encode, register_round
+from agent.control.flocking import alpha_term
 
 __all__ = ["CF", "CfMsg", "MapMemory", "MAPPING_LAWS", "built_map", "map_digest"]
 
@@ -336,7 +337,6 @@ class _ActivePotential(_Mapping):
         self.name, self.repulse, self.equation = name, repulse, equation
 
     def control(self, x: LawInputs, cfg) -> np.ndarray:
-        from agent.control.flocking import alpha_term
 
         prm = cfg.params.resolved
         mp = cfg.mapping

@@ -42,6 +42,7 @@ from agent.exchange import DenseRound, Exchange, SparseRound, States
 from agent.tick import Rows, Sensing, plan, run_async
 from agent.runtime.node import Node, stack_view
 from agent.runtime.transport import Wake
+from agent.mapping.params import CellObs
 
 
 __all__ = ["SharedPlan", "can_share", "stack_sensing"]
@@ -106,7 +107,6 @@ def stack_sensing(nodes: list[Node], obss: list[proto.Obs]) -> Sensing:
 
     cells = None
     if s.decide.grid is not None:  # Chapter 6: the actors' cell measurements, rows sorted by (row, cell)
-        from agent.mapping.params import CellObs
 
         parts = [CellObs.from_wire(o.cells, s.decide.grid.n_cells) for o in obss]
         cells = CellObs(np.concatenate([np.full(len(c), r, dtype=np.int64) for r, c in enumerate(parts)]),

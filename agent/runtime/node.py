@@ -45,6 +45,8 @@ from agent.exchange import DenseRound, Exchange, Neighbourhood, SparseRound, Sta
 from agent.partition.runtime import PartitionConfig
 from agent.tick import Rows, Sensing, plan, run_async
 from agent.runtime.transport import Transport, Wake
+from agent.learning.predator import learned_memory
+from agent.mapping.params import CellObs
 
 __all__ = ["NodeSettings", "Node", "HandshakeMismatch", "Heard", "stack_view", "ROUTE_CACHE_MAX"]
 
@@ -209,7 +211,6 @@ class Node:
 
     def _seed_q_table(self, table: np.ndarray) -> None:
         """Start the learning law from a trained table (its per-episode state starts afresh)."""
-        from agent.learning.predator import learned_memory
 
         self.rows.memory["predator_avoidance"] = learned_memory(table[None], self.s.dim, self.s.decide.learning,
                                                                 self.s.n_agents)
@@ -422,7 +423,6 @@ class Node:
         predators = self._seen(obs.predators, s.n_predators) if s.n_predators else None
         cells = None
         if s.decide.grid is not None:  # Chapter 6: this agent's cell measurements
-            from agent.mapping.params import CellObs
             cells = CellObs.from_wire(obs.cells, s.decide.grid.n_cells)
         return Sensing(obs.tick, np.array([obs.pos_m], dtype=float), np.array([obs.vel_mps], dtype=float),
                        self._seen(obs.targets, s.n_targets), centers, radii, predators, obs.episode, cells)

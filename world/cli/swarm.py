@@ -13,6 +13,19 @@ from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
 from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
+from world.runs.cluster import Where, failure_summary
+from world.runs.repeat import run_repeat
+from world.report.build import build_report
+from world.report.reproduce import ReproduceFailed, reproduce
+from agent.config import dump_agent_config
+from world.to_agent import agent_config
+from world.runs.learn import run_episodes, run_episodes_processes, write_learning_outputs
+from world.viz.dashboard import watch_live
+from world.scenario import Scenario as _Sc
+from agent.runtime.transport import tls_files
+from world.net.certs import make_certs
+from world.runs.sweep import main as sweep_main
+from agent.learning.predator import learned_memory
 
 __all__ = ["main"]
 
@@ -43,8 +56,6 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
 
 
 def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: Path) -> int:
-    from world.runs.cluster import Where, failure_summary
-    from world.runs.repeat import run_repeat
 
     if args.repeat < 1:
         raise ScenarioError("--repeat: must be >= 1")
@@ -88,9 +99,6 @@ def _print_summary(doc: dict, out: Path) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from world.runs.cluster import Where
-    from world.report.build import build_report
-    from world.report.reproduce import ReproduceFailed, reproduce
 
     if not args.reproduce and not args.dirs:
         raise ScenarioError("swarm report: give run folders, or --reproduce")
@@ -131,8 +139,6 @@ def _agent_config(args: argparse.Namespace) -> int:
     """``swarm agent-config``: the agent config of a scenario, as TOML, for ``swarm-agent --config``."""
     import shlex
 
-    from agent.config import dump_agent_config
-    from world.to_agent import agent_config
 
     sc = load_scenario(args.scenario, args.overrides, seed=args.seed)
     words = ["swarm", "agent-config", args.scenario, *(w for o in args.overrides for w in ("--set", o))]
@@ -154,7 +160,6 @@ def _learn(args: argparse.Namespace) -> int:
     """``swarm learn``: Chapter 5's learning episodes (batch or processes engine)."""
     import numpy as np
 
-    from world.runs.learn import run_episodes, run_episodes_processes, write_learning_outputs
 
     overrides = list(args.overrides)
     if args.method is not None:
@@ -186,7 +191,6 @@ def _learn(args: argparse.Namespace) -> int:
     try:
         if args.engine == "processes":
             if q0 is not None:
-                from agent.learning.predator import learned_memory
 
                 try:  # the batch engine's check, before any process starts
                     learned_memory(q0, sc.sim.dim, sc.learning, sc.swarm.n)
@@ -215,12 +219,9 @@ def _dashboard(args: argparse.Namespace) -> int:
 
     import msgspec
 
-    from world.viz.dashboard import watch_live
-    from world.scenario import Scenario as _Sc
 
     sc = load_scenario(args.scenario, args.overrides) if args.scenario else msgspec.convert({"name": "live"}, _Sc)
     out = args.out or Path("runs") / f"dashboard-{args.run}-{time.strftime('%Y%m%d-%H%M%S')}"
-    from agent.runtime.transport import tls_files
 
     tls = tls_files(str(args.tls), "dashboard") if args.tls is not None else None  # before the viewer opens
     dash = open_run_dashboard(sc, out / "recording.rrd", args, serve_default=True)
@@ -378,14 +379,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "agent-config":
             return _agent_config(args)
         if args.verb == "certs":
-            from world.net.certs import make_certs
 
             files = make_certs(args.out, args.agents, args.host)
             print(f"swarm certs: {len(files)} files in {args.out} (CA, router, world, bridge, dashboard, "
                   f"agent-0 .. agent-{args.agents - 1}); give each machine ca.crt and its own .crt/.key only")
             return 0
         if args.verb == "sweep":
-            from world.runs.sweep import main as sweep_main
 
             return sweep_main(args)
         if args.verb == "bench" and args.fuzz:

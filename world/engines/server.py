@@ -25,6 +25,10 @@ from world.sim.sensors import Sensors, target_truth
 from world.sim.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 from world.words import seconds
+from agent.runtime.connect import connected
+from agent.config import config_hash
+from world.to_agent import agent_config
+from world.engines.faults import fault_results
 
 __all__ = ["WorldServer", "serve", "serve_world", "HandshakeError", "StartupError"]
 
@@ -90,8 +94,6 @@ class WorldServer:
         self.muted: dict[int, list[bool]] | None = None
         """While a fault restarts the router or the world's session: each agent's liveliness changes
         (True: up), which then update ``alive`` only (nobody is recorded as lost)."""
-        from agent.config import config_hash
-        from world.to_agent import agent_config
 
         self.config_hash = config_hash(agent_config(sc))
         """What every node must run: checked at each handshake (``HandshakeError``)."""
@@ -418,7 +420,6 @@ def _add_counts(res: RunResult, world: WorldServer, hooks) -> None:
     """The run's message counts and deaths (and the faults table) into ``res.extra``."""
     res.extra.update(world.message_counts())
     if hooks is not None or world.lost:
-        from world.engines.faults import fault_results
 
         res.extra["faults"] = fault_results(res, world, hooks)
 
@@ -432,7 +433,6 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
     config (TLS, lease); default: a plain client of ``connect``. ``hooks``: a FaultRunner
     (world/engines/faults.py). ``connect_timeout_s``: retry reaching the router this long (agent/runtime/connect.py).
     ``startup(k, n)``: k of n agents up."""
-    from agent.runtime.connect import connected
 
     async with connected(config if config is not None else make_config("client", connect), connect,
                          connect_timeout_s, lambda m: print(m, file=sys.stderr, flush=True), "swarm-world") as tr:

@@ -18,6 +18,7 @@ import zenoh
 from pathlib import Path
 
 from agent.runtime.transport import TlsError, make_config, tls_files
+from world.net.certs import acl_json, agent_ids_in
 
 __all__ = ["Router", "main", "DEFAULT_LISTEN"]
 
@@ -39,7 +40,6 @@ class Router:
         tls = tls_files(tls_dir, "router") if tls_dir is not None else None
         self._config = make_config("router", self.connect, self.listen, lease_ms, tls=tls)
         if tls_dir is not None and acl:
-            from world.net.certs import acl_json, agent_ids_in
 
             self._config.insert_json5("access_control", acl_json(agent_ids_in(Path(tls_dir))))
         self._session: zenoh.Session | None = None

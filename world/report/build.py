@@ -31,6 +31,7 @@ import numpy as np
 from world.report.claims import FULL_SEEDS, QUICK_SEEDS, Claim, Run, RunSpec, Verdict, load_run, match_runs, spec_seeds
 from world.report.registry import CLAIMS, run_specs
 from world.report.text import CLAIM_TEXT, notes_for
+from world.scenario import ScenarioError
 
 __all__ = ["build_report", "find_runs", "evaluate", "Outcome", "readme_table", "update_readme"]
 
@@ -235,7 +236,6 @@ def _seed_rank(seed: int | None, own: int | None) -> int:
 # --------------------------------------------------------------------------- report.md, report.html
 
 def _check_dirs(dirs: list[Path]) -> None:
-    from world.scenario import ScenarioError
 
     for d in dirs:
         d = Path(d)
@@ -430,7 +430,6 @@ def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: 
 
 def update_readme(readme: Path, table: str) -> None:
     """Replace the text between the README's claims-table markers with ``table``."""
-    from world.scenario import ScenarioError
 
     text = readme.read_text()
     if _README_START not in text or _README_END not in text:

@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from world.runs.provenance import scenario_hash
+from world.scenario import load_scenario
 
 __all__ = ["Run", "RunSpec", "Verdict", "Claim", "load_run", "find", "match_runs", "plot_series", "spec_seeds", "FULL_SEEDS",
            "QUICK_SEEDS", "MATCHED", "MATCHED_TAG"]
@@ -51,7 +52,6 @@ class RunSpec:
 
     def resolve(self, quick: bool = False, seed: int | None = None):
         """The Scenario this spec runs (``--quick`` form; at ``seed`` unless the overrides fix it)."""
-        from world.scenario import load_scenario
 
         pinned = any(o.startswith("seed=") for o in self.overrides)
         return load_scenario(self.scenario, [f"control.law={self.law!r}", *self.overrides,

@@ -25,6 +25,11 @@ from typing import Any
 from world.report.claims import FULL_SEEDS, QUICK_SEEDS, RunSpec, spec_seeds
 from world.report.registry import run_specs
 from world.runs.single import run_task as single_task
+from world.runs.cluster import folder_files
+from world.scenario import Scenario
+from world.runs.provenance import provenance
+from world.runs.cluster import Where, failure_summary, run_tasks, write_files
+from world.runs.learn import run_episodes, summary, write_learning_outputs
 
 __all__ = ["reproduce", "run_task", "Task", "plan_tasks", "ReproduceFailed"]
 
@@ -88,8 +93,6 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
     write. A learning task also returns its per-seed ``summary``."""
     import msgspec
 
-    from world.runs.cluster import folder_files
-    from world.scenario import Scenario
 
     sc = msgspec.msgpack.decode(payload["spec"], type=Scenario)
     if dest is None:
@@ -99,7 +102,6 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
             return out
     t0 = time.perf_counter()
     if payload["kind"] == "learn":
-        from world.runs.learn import run_episodes, summary, write_learning_outputs
 
         steps = sc.sim.steps
         res = run_episodes(sc, payload["episodes"],
@@ -118,7 +120,6 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
 def _write_learning_summaries(out: Path, specs: list[RunSpec], tasks: list[Task], results: dict[Path, dict],
                               quick: bool) -> None:
     """``<folder>/metrics.json`` of each learning spec, over the seeds that finished."""
-    from world.runs.provenance import provenance
 
     for spec in specs:
         if not spec.episodes:
@@ -174,7 +175,6 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     docstring); ``where`` (world/runs/cluster.py ``Where``; None: in this process) says where the runs
     go. Returns the run folders made. On a cluster a run that fails is left out and the others
     are written; then ``ReproduceFailed`` names the failed ones and carries the folders made."""
-    from world.runs.cluster import Where, failure_summary, run_tasks, write_files
 
     n_seeds = seeds or (QUICK_SEEDS if quick else FULL_SEEDS)
     specs = specs if specs is not None else run_specs()

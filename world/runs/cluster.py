@@ -32,6 +32,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
+from world.scenario import ScenarioError
 
 __all__ = ["Where", "Outcome", "ClusterError", "run_tasks", "code_fingerprint", "machine_workers",
            "failure_summary", "folder_files", "write_files"]
@@ -53,7 +54,6 @@ class Where:
 
     def check(self) -> None:
         """One-line errors (exit 2) for bad flags."""
-        from world.scenario import ScenarioError
 
         if self.workers is not None and self.workers < 1:
             raise ScenarioError("--workers: must be >= 1")
@@ -184,7 +184,6 @@ def _client(where: Where, n_tasks: int):
     if where.cluster is not None:
         import dask
 
-        from world.scenario import ScenarioError
 
         if where.cluster.startswith("tls://") and not all(
                 dask.config.get(f"distributed.comm.tls.{k}", None) for k in ("ca-file", "client.cert", "client.key")):

@@ -29,6 +29,11 @@ from world.to_agent import decide_config
 from world.engines.batch import run_batch
 from world.sim.radio import link_edges, neighbour_lists
 from world.scenario import Obstacle, Scenario
+from agent.laws import get_law
+from world.engines.launch import launch
+from world.runs.provenance import provenance
+from agent.tick import Rows
+from world.viz.learn_plots import plot_learning
 
 __all__ = ["EpisodeRow", "LearnResult", "episode_scenario", "episode_tick0", "episode_row", "run_episodes",
            "run_episodes_processes", "write_learning_outputs"]
@@ -135,7 +140,6 @@ def episode_row(e: int, res: RunResult, sc: Scenario, wall: float, reports: list
 
 def batch_reports(rows) -> list[dict[str, float]]:
     """Every agent's report of the episode its law memory holds (the batch engine's rows)."""
-    from agent.laws import get_law
 
     law = get_law("predator_avoidance")
     mem = rows.memory.get(law.name) if rows is not None else None
@@ -148,7 +152,6 @@ def run_episodes(sc: Scenario, episodes: int, progress: Callable[[int, int], Non
     out = LearnResult(sc)
     rows = None
     if q0 is not None:
-        from agent.tick import Rows
 
         rows = Rows.start(np.arange(sc.swarm.n), sc.sim.dim)
         try:
@@ -184,7 +187,6 @@ def run_episodes_processes(sc: Scenario, episodes: int, progress: Callable[[int,
     """
     import tempfile
 
-    from world.engines.launch import launch
 
     out = LearnResult(sc, engine="processes")
     with tempfile.TemporaryDirectory(prefix="swarm-learn-") as tmp:
@@ -240,7 +242,6 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
 
 
 def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
-    from world.runs.provenance import provenance
 
     out.mkdir(parents=True, exist_ok=True)
     fields = list(EpisodeRow.__dataclass_fields__)
@@ -260,7 +261,6 @@ def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool
         for i, table in enumerate(res.q):
             np.save(qdir / f"agent-{i}.npy", table)
     if plots:
-        from world.viz.learn_plots import plot_learning
 
         plot_learning(res, out, method)
     return meta

@@ -11,6 +11,9 @@ from typing import Any
 from agent.laws import EQUATION
 from world.sim.record import RunResult
 from world.runs.provenance import provenance
+from world.sim.groups import informed_summary
+from world.sim.groups import group_summary
+from world.viz.plots import make_plots
 
 __all__ = ["metrics_document", "write_outputs"]
 
@@ -46,12 +49,10 @@ def metrics_document(res: RunResult) -> dict[str, Any]:
     doc["summary"].update(res.extra.get("map_summary", {}))  # Chapter 6 keys (docs/metrics.md)
     informed = res.extra.get("informed")
     if informed:
-        from world.sim.groups import informed_summary
 
         k = next((i for i, t in enumerate(sc.targets) if t.sensed_by == "informed"), 0)
         doc["informed"] = informed_summary(res.t_s, res.positions, res.targets, list(informed), k)
     if res.groups and any(len(set(g.tolist())) > 1 for g in res.groups):
-        from world.sim.groups import group_summary
 
         # Groups are measured from the end of the split: the first recorded step after the first
         # appearing target's partition finished (appear time + the protocol's rounds).
@@ -78,7 +79,6 @@ def write_outputs(res: RunResult, out: Path, plots: bool = True) -> dict[str, An
             for r in rows:
                 w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()})
     if plots:
-        from world.viz.plots import make_plots
 
         make_plots(res, out / "plots")
     return doc

@@ -12,13 +12,13 @@ import functools
 import subprocess
 from pathlib import Path
 from typing import Any
+from agent.config import config_hash
 
 __all__ = ["provenance", "scenario_hash", "version", "commit"]
 
 
 def scenario_hash(sc: Any) -> str:
     """The handshake's config hash over a resolved Scenario (or any msgspec Struct)."""
-    from agent.config import config_hash
 
     return config_hash(sc)
 

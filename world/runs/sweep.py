@@ -34,6 +34,7 @@ from world.runs.cluster import Where, failure_summary, run_tasks
 from world.runs.single import run_task
 from world.sim.netstats import noisy_summary
 from world.scenario import ScenarioError, load_scenario
+from agent.laws import LAW_NAMES
 
 __all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "heatmap_figure", "heatmap_scale", "ALIASES", "METRICS"]
 
@@ -285,7 +286,6 @@ def main(args) -> int:
     """The CLI verb (world/cli/swarm.py)."""
     import time
 
-    from agent.laws import LAW_NAMES
 
     laws = tuple(x.strip() for x in args.laws.split(",") if x.strip())
     bad = [law for law in laws if law not in LAW_NAMES]

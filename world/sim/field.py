@@ -22,6 +22,8 @@ import numpy as np
 from scipy.stats import multivariate_normal
 
 from agent.mapping.params import CellObs, Grid, MappingParams, variance
+from agent.mapping.path import boustrophedon
+from agent.mapping.law import built_map
 
 __all__ = ["FieldModel", "measure", "CentralFusion", "resolve_boustrophedon", "map_summary", "STREAM"]
 
@@ -83,7 +85,6 @@ def resolve_boustrophedon(sc, t):
     """A ``kind = "boustrophedon"`` target as the equivalent ``path`` target (agent/mapping/path.py)."""
     import msgspec
 
-    from agent.mapping.path import boustrophedon
 
     f = sc.field
     wps, times = boustrophedon(tuple(f.min_m), tuple(f.max_m), sc.swarm.n, sc.control.d_m, sc.sensing.cell_range_m,
@@ -107,7 +108,6 @@ def _rmse(err: np.ndarray) -> float | None:
 def map_summary(model: FieldModel, mem, central: CentralFusion, mp: MappingParams, steps: int,
                 n_agents: int) -> dict[str, object]:
     """The Chapter 6 summary keys over the agents' final maps (``MapMemory``)."""
-    from agent.mapping.law import built_map
 
     est, conf, avg, seen = built_map(mem)
     truth = model.truth

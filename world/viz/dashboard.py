@@ -44,7 +44,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 import rerun as rr
@@ -52,11 +52,14 @@ import rerun.blueprint as rrb
 from scipy.spatial import cKDTree
 
 from world.sim.physics import obstacle_arrays
+from world.viz.viewer import ViewerError, serve_viewer, spawn_native
+from agent import protocol as proto
+from agent.runtime.transport import Transport, make_config
+from world.sim.record import Frame, make_recorder
+from agent.learning.predator import reported_places
 
-if TYPE_CHECKING:
-    from world.sim.record import Frame
-    from world.scenario import Scenario
-    from world.viz.viewer import ServedViewer
+from world.scenario import Scenario
+from world.viz.viewer import ServedViewer
 
 __all__ = ["DashboardLogger", "Dashboard", "LiveFeed", "LIVE_HZ", "blueprint", "other_metric_charts", "metric_unit", "open_dashboard", "AGENT_RGB", "GROUP_RGB", "watch_live"]
 
@@ -286,7 +289,6 @@ class DashboardLogger:
 
     def _learning(self, law: list[dict[str, float]], n: int) -> np.ndarray:
         """Chapter 5: log the safe places most agents know; the agents' colours by chosen place."""
-        from agent.learning.predator import reported_places
 
         known = [r for r in law if reported_places(r) is not None]
         if known:
@@ -444,7 +446,6 @@ def open_dashboard(sc: Scenario, rrd_path: Path | None, serve: str | None = None
     None (file only), ``"web"`` (bundled web viewer, loopback unless ``bind``) or ``"native"``
     (native viewer; falls back to the web viewer without a display). The viewer gets at most
     ``live_hz`` scene frames per second (``LiveFeed``); the file gets every frame."""
-    from world.viz.viewer import ViewerError, serve_viewer, spawn_native
 
     say = say or (lambda m: print(m, file=sys.stderr))
     recording_id = f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -486,9 +487,6 @@ async def watch_live(connect: list[str], run: str, sc: Scenario, dash: Dashboard
     """
     import asyncio
 
-    from agent import protocol as proto
-    from agent.runtime.transport import Transport, make_config
-    from world.sim.record import Frame, make_recorder
 
     say = say or (lambda m: print(m, file=sys.stderr))
     drops = proto.DropCounter()

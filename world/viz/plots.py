@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from world.sim.metrics import obstacle_clearance  # noqa: E402
 from world.sim.physics import obstacle_arrays  # noqa: E402
+from world.viz.map_plots import map_plots
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -292,7 +293,6 @@ def make_plots(result: "RunResult", plots_dir: Path) -> list[Path]:
     out.append(_com_error(result, plots_dir / "com_error.png", single=False))
     out.append(_connectivity(result, plots_dir / "connectivity.png"))
     if "map_arrays" in result.extra or "cf_test_arrays" in result.extra:
-        from world.viz.map_plots import map_plots
 
         out.extend(map_plots(result, plots_dir))
     return out
