@@ -88,6 +88,61 @@ def test_processes_run_interrupted_keeps_its_steps(tmp_path, sig, rc, reason):
     _check_partial(out, code, err, rc, reason, 30, 10)
 
 
+def _startup_doc(out) -> dict:
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["complete"] is False and doc["steps_done"] == 0
+    assert doc["summary"]["com_error_mean"] is None and doc["summary"]["collisions"] == 0
+    return doc
+
+
+@pytest.mark.parametrize("sig, rc, reason", [(signal.SIGINT, 130, "interrupted (SIGINT)"),
+                                             (signal.SIGTERM, 143, "terminated (SIGTERM)")])
+def test_a_run_interrupted_while_its_agents_start_writes_0_steps_and_ends_promptly(tmp_path, sig, rc, reason):
+    """Issue 26: a signal while the agents came up gave 'could not write the partial results: list
+    index out of range', no metrics.json, and ~15 s to exit (the agents' 10 s goodbye, then 0.1 s
+    each to reap). Measured after the fix: 1.6 s from SIGTERM to exit with 30 agents at load 27."""
+    out = tmp_path / "run"
+    sw = _Swarm("ch2_sine", "--engine", "processes", "--set", "swarm.n=6", "--set", "swarm.box_max_m=[16.0, 16.0]",
+                "--set", "process.startup_timeout_s=300", "--out", str(out), "--no-plots")
+    sw.wait_for("starting 6 agents", 150)
+    t0 = time.monotonic()
+    code, err = sw.stop(sig)
+    took = time.monotonic() - t0
+    assert code == rc, err[-2000:]
+    assert took < 10, f"{took:.1f} s from {sig.name} to exit"
+    assert "Traceback" not in err and "could not write" not in err, err[-2000:]
+    lines = [ln for ln in err.replace("\r", "\n").splitlines() if "partial results" in ln]
+    assert len(lines) == 1 and reason in lines[0] and "0/" in lines[0], err[-2000:]
+    assert _startup_doc(out)["reason"] == reason
+
+
+def test_an_agent_killed_during_start_up_fails_the_run_with_0_steps_recorded(tmp_path):
+    import os
+
+    out = tmp_path / "run"
+    sw = _Swarm("ch2_sine", "--engine", "processes", "--set", "swarm.n=6", "--set", "swarm.box_max_m=[16.0, 16.0]",
+                "--set", "process.startup_timeout_s=300", "--out", str(out), "--no-plots")
+    deadline, agents = time.monotonic() + 150, []
+    while not agents:  # the first agent process, killed before it can have come up (imports take seconds)
+        assert time.monotonic() < deadline and sw.pr.poll() is None, sw.text[-2000:]
+        agents = [p for p in _children(sw.pr.pid) if b"agent.cli" in _cmdline(p)]
+        time.sleep(0.05)
+    os.kill(agents[0], signal.SIGKILL)
+    code = sw.finish(120)
+    assert code == 1, sw.text[-2000:]
+    assert "Traceback" not in sw.text and "could not write" not in sw.text, sw.text[-2000:]
+    doc = _startup_doc(out)
+    assert re.fullmatch(r"agent process for ids [\d,-]+ exited with status -9 during start-up", doc["reason"]), \
+        doc["reason"]
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read()
+    except OSError:
+        return b""
+
+
 def test_complete_run_says_complete(tmp_path):
     out = tmp_path / "run"
     sw = _Swarm("ch2_sine", "--set", "sim.steps=200", "--set", "swarm.n=10", "--out", str(out), "--no-plots",

@@ -12,6 +12,7 @@ from pathlib import Path
 from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
 from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
+from world.runs.partial import exit_now
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
@@ -428,6 +429,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 1
     except Interrupted as exc:  # the partial results are written and said so
+        if argv is None:  # this is the process (console script, python -m): end it now (partial.exit_now)
+            exit_now(exc.code)
         return exc.code
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)

@@ -20,7 +20,7 @@ from world.emulators.mavsim import Fleet
 from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
 from world.runs.output import write_outputs
-from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.partial import Capture, exit_now, save_partial, stop_on_signals
 from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
@@ -37,6 +37,7 @@ def _recording(sc: Scenario, out: str | None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    entry = argv is None  # this is the process (console script, python -m)
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--mavlink" in argv:  # the scenario's agents as simulated MAVLink vehicles (world/engines/vehicles.py)
         return mavlink_main([a for a in argv if a != "--mavlink"])
@@ -81,8 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
                                                                flush=True)) if args.progress else None
         dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
-        with sigterm_as_sigint(capture):
-            res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig,
+        with stop_on_signals(capture):
+            res = asyncio.run(serve_world(connect, sc, args.run, capture.checked(progress), config=zconfig,
                                           observers=[capture] + ([dash] if dash is not None else []),
                                           connect_timeout_s=max(0.0, args.connect_timeout)))
     except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
@@ -93,7 +94,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt as exc:
         partial(exc)
-        return 143 if capture.signal == "SIGTERM" else 130
+        code = 143 if capture.signal == "SIGTERM" else 130
+        if entry:  # no interpreter teardown after an interruption (world/runs/partial.py exit_now)
+            exit_now(code)
+        return code
     except RuntimeError as exc:  # a world error (e.g. every agent gone, a restart fault that failed)
         partial(exc)
         print(f"swarm-world: error: {exc}", file=sys.stderr)

@@ -101,6 +101,7 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
     endpoint = f"tcp/127.0.0.1:{port}"
     run = f"{sc.name}-{secrets.token_hex(3)}"
     procs: list[tuple[list[int], object]] = []  # (ids, Popen) per agent process: the faults act on them
+    done = False
     with tempfile.TemporaryDirectory(prefix="swarm-") as tmp, Router([endpoint]) as router:
         spec = Path(tmp) / "agent.msgpack"  # the agents get an agent config, not the scenario
         spec.write_bytes(msgspec.msgpack.encode(agent_config(sc)))
@@ -134,6 +135,7 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
 
             res = asyncio.run(serve([endpoint], sc, run, body, progress, check=check, observers=observers,
                                     hooks=FaultRunner(sc, procs, router), startup=on_up))
+            done = True
             if isinstance(res, RunResult):
                 res.extra["startup_s"] = round((up_at[0] if up_at else time.perf_counter()) - t0, 2)
                 res.extra["agents_per_process"] = per
@@ -142,4 +144,6 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         finally:
-            children.reap()
+            # A run that ended told its agents to stop: they get 10 s to report and go. An
+            # interrupted or failed one does not wait (Ctrl-C ends the run within ~2 s).
+            children.reap(grace_s=10.0 if done else 0.5, term_s=3.0 if done else 1.0)

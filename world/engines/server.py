@@ -451,7 +451,10 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
                 hooks.finish(world)
             if summary := world.death_summary():
                 log.warning("%s", summary)
-            await world.stop_agents(timeout_s=10.0 if len(world.alive) == world.n else 1.0)
+            # An interrupted run (a signal, a failed start) does not wait long for the agents'
+            # goodbyes: the launcher reaps them, and Ctrl-C must end the run within ~2 s.
+            quick = failed is not None and not isinstance(failed, RuntimeError) or len(world.alive) < world.n
+            await world.stop_agents(timeout_s=1.0 if quick else 10.0)
             for partial in [o.res for o in observers or [] if failed is not None
                             and isinstance(getattr(o, "res", None), RunResult)]:
                 _add_counts(partial, world, hooks)  # an interrupted run's partial result (world/runs/partial.py)

@@ -24,21 +24,26 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _wait_all(procs: list[subprocess.Popen], timeout_s: float) -> list[subprocess.Popen]:
+    """Wait up to ``timeout_s`` in all for ``procs``; the ones still running."""
+    deadline = time.monotonic() + timeout_s
+    left = [pr for pr in procs if pr.poll() is None]
+    while left and time.monotonic() < deadline:
+        time.sleep(0.02)
+        left = [pr for pr in left if pr.poll() is None]
+    return left
+
+
 def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3.0) -> None:
-    """Let ``procs`` exit on their own for ``grace_s`` in all, then terminate the rest, then kill
-    whatever still runs ``term_s`` later."""
-    deadline = time.monotonic() + grace_s
-    for pr in procs:
-        try:
-            pr.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pr.terminate()
-    for pr in procs:
-        try:
-            pr.wait(timeout=term_s)
-        except subprocess.TimeoutExpired:
-            pr.kill()
-            pr.wait()
+    """Let ``procs`` exit on their own for ``grace_s`` in all, then terminate the rest at once,
+    then kill whatever still runs ``term_s`` later (one deadline for all, not one per process:
+    30 agents each given their own 0.1 s made an interrupted run take 3 s more)."""
+    left = _wait_all(procs, grace_s)
+    for pr in left:
+        pr.terminate()
+    for pr in _wait_all(left, term_s):
+        pr.kill()
+        pr.wait()
 
 
 def child_env() -> dict[str, str]:

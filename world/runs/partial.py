@@ -4,24 +4,34 @@ error still writes metrics.json and timeseries.csv for the steps it recorded, ma
 
 ``Capture`` is an observer that both engines bind to the RunResult they fill
 (``RunResult.__post_init__`` calls ``bind_result``), so whoever started the run holds the partial
-result however the run ends. ``sigterm_as_sigint`` makes SIGTERM take Ctrl-C's path (the
-processes engine then stops its agents and reaps them the same way).
+result however the run ends.
+
+``stop_on_signals`` turns SIGINT and SIGTERM into a stop *request*: the handler never raises
+where the signal lands (a KeyboardInterrupt raised inside a numba dispatcher comes back as
+``SystemError: CPUDispatcher(...) returned a result with an exception set``). It sets
+``Capture.stop_requested``; the engines' progress reports, wrapped by ``Capture.checked``, raise
+KeyboardInterrupt at the next report (between two steps, or between two start-up checks). In an
+asyncio loop (the processes engine) the handler instead asks the loop to raise it, from the
+loop's own machinery, which then cancels every task (their ``finally`` blocks stop the agents).
+A second signal stops at once.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import os
 import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator, NoReturn
 
 from world.runs.output import write_outputs
 from world.sim.metrics import Recorder
 from world.sim.record import Frame, RunResult, make_recorder
 
-__all__ = ["Capture", "sigterm_as_sigint", "write_partial", "save_partial", "interruption_reason"]
+__all__ = ["Capture", "stop_on_signals", "exit_now", "write_partial", "save_partial", "interruption_reason"]
 
 
 class Capture:
@@ -32,7 +42,11 @@ class Capture:
         self.started = time.perf_counter()
         self.frames = 0
         self.signal: str | None = None
-        """The signal that stopped the run (set by ``sigterm_as_sigint``'s handler)."""
+        """The signal that stopped the run (set by ``stop_on_signals``'s handler)."""
+        self.stop_requested = False
+        """A signal asked the run to stop; the next checked report raises KeyboardInterrupt."""
+        self.polling = False
+        """Some engine report is ``checked``: the handler may leave the raising to it."""
 
     def bind_result(self, res: RunResult) -> None:
         self.res, self.started = res, time.perf_counter()
@@ -40,32 +54,69 @@ class Capture:
     def __call__(self, frame: Frame) -> None:
         self.frames += 1
 
+    def checked(self, inner: Callable[[int, int], Any] | None = None) -> Callable[[int, int], None]:
+        """A progress report (``(done, total)``, as the engines make them: every step, every
+        start-up check) that first raises KeyboardInterrupt if a stop was requested, then passes
+        the report to ``inner``. The engines call it between steps, in plain Python."""
+        self.polling = True
+
+        def report(done: int, total: int) -> None:
+            if self.stop_requested:
+                raise KeyboardInterrupt
+            if inner is not None:
+                inner(done, total)
+
+        return report
+
+
+def _interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+def exit_now(code: int) -> NoReturn:
+    """End an interrupted process once its results are written, its children reaped and its
+    sessions closed, without the interpreter's teardown: unloading numba, Rerun, matplotlib, dask
+    and the rest took 1.8-2.3 s at load 27 on 2 cores, which alone broke "Ctrl-C ends the run
+    within ~2 s". Only for the process's own entry point (never inside a test's process)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
 
 @contextlib.contextmanager
-def sigterm_as_sigint(capture: Capture | None = None) -> Iterator[None]:
-    """While inside: SIGTERM raises SIGINT (Ctrl-C's path: KeyboardInterrupt, asyncio's cancel),
-    and ``capture.signal`` says which signal it was. Main thread only (else a no-op)."""
-    try:
-        old = signal.getsignal(signal.SIGTERM)
-    except ValueError:
-        old = None
+def stop_on_signals(capture: Capture) -> Iterator[None]:
+    """While inside: SIGINT and SIGTERM request a stop (module docstring) and ``capture.signal``
+    says which signal it was. A SIGINT that is ignored (a background job) stays ignored. Main
+    thread only (else a no-op)."""
 
-    def on_term(_signum, _frame) -> None:
-        if capture is not None:
-            capture.signal = "SIGTERM"
-        if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, signal.SIG_DFL, None):
-            raise KeyboardInterrupt  # SIGINT ignored (a background job): no Ctrl-C path to take
-        signal.raise_signal(signal.SIGINT)
+    def on_signal(signum: int, _frame) -> None:
+        if capture.stop_requested:
+            raise KeyboardInterrupt  # a second signal: at once, wherever it lands
+        capture.signal = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
+        capture.stop_requested = True
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            loop = None
+        if loop is not None:
+            loop.call_soon_threadsafe(_interrupt)
+        elif not capture.polling:
+            raise KeyboardInterrupt  # nothing checks: Python code of the start, no compiled step
 
-    try:
-        signal.signal(signal.SIGTERM, on_term)
-    except ValueError:  # not the main thread
-        old = None
+    old: dict[int, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            if sig == signal.SIGINT and signal.getsignal(sig) == signal.SIG_IGN:
+                continue
+            old[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
+            break
     try:
         yield
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def interruption_reason(exc: BaseException, capture: Capture | None = None) -> str:
@@ -73,7 +124,7 @@ def interruption_reason(exc: BaseException, capture: Capture | None = None) -> s
     if isinstance(exc, KeyboardInterrupt):
         sig = capture.signal if capture is not None and capture.signal else "SIGINT"
         return f"interrupted ({sig})" if sig == "SIGINT" else f"terminated ({sig})"
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    text = str(exc).strip().splitlines()[0].rstrip(":") if str(exc).strip() else type(exc).__name__
     return f"{type(exc).__name__}: {text}" if not isinstance(exc, RuntimeError) else text
 
 

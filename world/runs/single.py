@@ -23,7 +23,7 @@ from world.engines.launch import run_processes
 from world.engines.vehicles import run_vehicles, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
-from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.partial import Capture, save_partial, stop_on_signals
 from world.scenario import Scenario, ScenarioError
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard
@@ -130,17 +130,18 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
     bar = Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     capture = Capture()
     try:
-        with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
+        with stop_on_signals(capture), partial_on_failure(capture, out, sc, engine, bar):
+            progress = capture.checked(bar)  # a signal stops the run between two steps (partial.py)
             if engine == "batch":
-                res = run_batch(sc, progress=bar, observers=[dash, capture])
+                res = run_batch(sc, progress=progress, observers=[dash, capture])
             elif engine == "vehicles":
-                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, progress=progress, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
                 try:
-                    res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture], startup=up)
+                    res = run_processes(sc, progress=progress, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                        observers=[dash, capture], startup=capture.checked(up))
                 finally:
                     up.close()
         bar.close()

@@ -177,7 +177,16 @@ class Recorder:
         self.rows.append(row)
         return row
 
+    EMPTY_SUMMARY_KEYS = ("com_error_mean", "com_error_final", "com_error_obstacle_mean", "connectivity_min",
+                          "connectivity_final", "connected_fraction", "min_inter_agent_distance",
+                          "initial_min_distance", "min_obstacle_clearance", "velocity_mismatch_final",
+                          "deviation_energy_final")
+
     def summary(self) -> dict[str, object]:
+        """The summary numbers over the recorded rows; with none (a run stopped before its first
+        step) every number is None and the counts are 0."""
+        if not self.rows:
+            return {**dict.fromkeys(self.EMPTY_SUMMARY_KEYS), "collisions": 0, "obstacle_window_steps": 0}
         conn = np.array([r["connectivity"] for r in self.rows])
         last = self.rows[-1]
         errs = self._all_errors
