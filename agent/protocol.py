@@ -9,7 +9,7 @@ the msgpack array). Each channel has one tagged union and one typed `Decoder`
 NaN/inf anywhere, carries an unexpected tick or an unknown agent id is dropped and counted in a
 `DropCounter`.
 
-Key expressions all live under ``swarm/<run>/`` (see docs in DESIGN.md section 2):
+Key expressions all live under ``swarm/<run>/`` (docs/protocol.md):
 
 =================================  ==========================================================
 ``agent/<id>/obs|cmd|belief``      world/bridge <-> one agent
@@ -772,8 +772,8 @@ def handshake_mismatch(want_hash: str, want_protocol: int, have_hash: str, have_
 class TargetPose(Msg):
     """Target publisher or tracker -> bridges on ``target/<m>``: where target ``target`` is.
 
-    A virtual target (``swarm-bridge target``: the scenario's path against the wall clock) or a
-    tracked rigid body. Bridges put the freshest one in their agents' ``Obs.targets``."""
+    A virtual target (``swarm target SCENARIO``: the scenario's path against the wall clock;
+    ``swarm-bridge target``: fixed points or timed waypoints) or a tracked rigid body. Bridges put the freshest one in their agents' ``Obs.targets``."""
 
     tick: int
     """Wall-clock tick (agent.core.clock.wall_tick) of the measurement."""

@@ -25,7 +25,7 @@ from agent.core.clock import wall_tick
 from agent.runtime.connect import connected
 from agent.runtime.transport import Transport, make_config
 
-__all__ = ["TargetPublisher", "WaypointPath", "parse_point", "read_waypoints", "publish", "add_arguments", "main"]
+__all__ = ["TargetPublisher", "WaypointPath", "parse_point", "read_waypoints", "publish", "add_publish_arguments", "add_arguments", "main"]
 
 
 @dataclass(frozen=True)
@@ -139,16 +139,21 @@ def publish(connect: list[str], run: str, paths, dt_s: float, rate_hz: float, st
     return 0
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--at", action="append", default=[], metavar="X,Y[,Z]", help="a fixed target (repeatable)")
-    p.add_argument("--waypoints", action="append", default=[], metavar="FILE",
-                   help="a target through the CSV's t_s,x,y[,z] rows (repeatable)")
-    p.add_argument("--dt", type=float, default=0.01, metavar="S", help="the agents' tick length (stamps the ticks)")
+def add_publish_arguments(p) -> None:
+    """The flags both target verbs share (swarm-bridge target, swarm target)."""
     p.add_argument("--rate-hz", type=float, default=20.0)
     p.add_argument("--start-at", type=float, default=None, metavar="UNIX_S", help="wall time of t = 0 (default now)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                    help="keep retrying to reach the router for up to S seconds (default 30)")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--at", action="append", default=[], metavar="X,Y[,Z]", help="a fixed target (repeatable)")
+    p.add_argument("--waypoints", action="append", default=[], metavar="FILE",
+                   help="a target through the CSV's t_s,x,y[,z] rows (repeatable)")
+    p.add_argument("--dt", type=float, default=0.01, metavar="S", help="the agents' tick length (stamps the ticks)")
+    add_publish_arguments(p)
 
 
 def main(args) -> int:

@@ -10,7 +10,7 @@ gathers its neighbours'), the answers stacked into the plan's multi-row reply (`
 In realtime (or ``Host(shared_plan=False)``) each node runs the plan with itself as the only
 row (``step``, ``_answer``).
 
-Lockstep (DESIGN.md section 3): for every exchange, round by round, the node waits for the
+Lockstep (docs/architecture.md, "How one message flows"): for every exchange, round by round, the node waits for the
 messages of exactly the ids it expects (the link set for states and dense rounds, the
 protocol's peers for sparse ones). A missing message is first asked for from the sender's
 history queryable (``hist/<id>/<channel>/<tick>/<round>``) after ``recovery_after_s``; only if

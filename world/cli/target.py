@@ -5,7 +5,7 @@ The publisher is the bridge's (bridges/target.py); this verb only builds the sim
 
 from __future__ import annotations
 
-from bridges.target import publish
+from bridges.target import add_publish_arguments, publish
 from world.scenario import load_any_scenario
 from world.sim.physics import target_paths
 
@@ -18,11 +18,7 @@ def add_arguments(p) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="Zenoh router to connect to (repeatable; default tcp/127.0.0.1:7447)")
     p.add_argument("--run", default="default", help="run name: the swarm/<run>/ key prefix")
-    p.add_argument("--rate-hz", type=float, default=20.0)
-    p.add_argument("--start-at", type=float, default=None, metavar="UNIX_S", help="wall time of t = 0 (default now)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
-                   help="keep retrying to reach the router for up to S seconds (default 30)")
+    add_publish_arguments(p)
 
 
 def main(args) -> int:

@@ -145,7 +145,7 @@ def spec_seeds(spec: RunSpec, n: int) -> list[int | None]:
 
 MATCHED = ("control.c1_mt=6.0", f"control.c2_mt={4.0 * math.sqrt(3.0)!r}")
 """No-CoM with the total tracking gain of Multi-CoM / Single-CoM (c1_mt + c1_mc = 3 + 3, c2 = 2 sqrt 3
-+ 2 sqrt 3): the fair baseline for the CoM terms (CLAIMS.md, Chapter 2 "Checked here")."""
++ 2 sqrt 3): the fair baseline for the CoM terms (docs/claims.md, Chapter 2)."""
 MATCHED_TAG = "matched"
 
 
