@@ -211,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                     await host.serve(settings)
                 finally:
                     waiting.cancel()
+                for node in host.nodes:  # the run ended normally: one line each (a mismatch raised above)
+                    say(f"swarm-agent: {node.exit_line()}")
         except asyncio.CancelledError:
             pass
 

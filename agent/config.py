@@ -36,7 +36,7 @@ from agent.runtime.node import NodeSettings
 __all__ = [
     "AgentConfig", "AgentControl", "LawConfig", "SchedulePhase", "PartitionSpec", "ConfigError", "CELL_MARGIN",
     "node_settings", "decide_config", "message_loss", "load_agent_config", "parse_agent_config",
-    "dump_agent_config", "apply_override", "convert_strict", "toml_with_overrides",
+    "dump_agent_config", "apply_override", "convert_strict", "toml_with_overrides", "config_hash", "config_fields",
 ]
 
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
@@ -256,7 +256,7 @@ def node_settings(cfg: AgentConfig, run: str, agent_id: int) -> NodeSettings:
         clock=cfg.clock, comm_range_m=comm,
         recovery_after_s=cfg.recovery_after_s, round_deadline_s=cfg.round_deadline_s,
         belief_every=cfg.belief_every, stale_ticks=cfg.stale_ticks, message_loss=message_loss(cfg, agent_id),
-        config_hash=config_hash(cfg),
+        config_hash=config_hash(cfg), config_fields=config_fields(cfg),
     )
 
 
@@ -416,6 +416,22 @@ def dump_agent_config(cfg: AgentConfig, header: str = "") -> str:
     text = tomli_w.dumps(data)
     lines = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return lines + ("\n" if lines else "") + text
+
+
+def config_fields(cfg: AgentConfig) -> dict[str, str]:
+    """Every resolved key of ``cfg`` as ``table.key`` -> its value as JSON: what a start-up
+    handshake carries so that the other end can name the keys that differ, not just two hashes."""
+    out: dict[str, str] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict) and value:
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            out[prefix] = msgspec.json.encode(value, order="sorted").decode()
+
+    walk("", msgspec.to_builtins(cfg, order="sorted"))
+    return out
 
 
 def config_hash(cfg: AgentConfig) -> str:

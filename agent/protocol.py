@@ -42,12 +42,12 @@ __all__ = [
     "render_cell", "parse_cell", "parse_nbr_key", "alive_id", "agent_key_id", "all_key_id", "bridge_key_id",
     "decode_stats", "decode_bridge_status",
     "MAX_ABS_PHYS", "MAX_ABS_VALUE", "MAX_ABS_INT",
-    "cell_of", "cells_covering", "PROTOCOL_VERSION", "handshake_mismatch",
+    "cell_of", "cells_covering", "PROTOCOL_VERSION", "handshake_mismatch", "config_differences",
 ]
 
 Cell = tuple[int, ...]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """Bumped whenever the wire schema or the meaning of a key changes incompatibly; the world and
 every node compare it at the start-up handshake (``Obs.protocol``, ``Stats.protocol``)."""
 
@@ -137,6 +137,9 @@ class Obs(Msg):
     "": not checked, e.g. a bridge that does not know it)."""
     protocol: int = 0
     """Handshakes: the sender's ``PROTOCOL_VERSION`` (0: not checked)."""
+    config: dict[str, str] = {}
+    """Handshakes: the expected agent config key by key (``agent.config.config_fields``), so a
+    node that runs another one names the keys that differ ({}: not sent)."""
 
 
 class State(Msg):
@@ -703,6 +706,9 @@ class Stats(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The node's ``PROTOCOL_VERSION``."""
     error: str = ""
     """Why the node refuses to run (a config or protocol mismatch at the handshake); "" if it runs."""
+    config: dict[str, str] = {}
+    """With a config mismatch: the node's agent config key by key (``agent.config.config_fields``),
+    so the world names the keys that differ."""
 
 
 STATS_DECODER = msgspec.msgpack.Decoder(Stats)
@@ -753,17 +759,31 @@ def cmd_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/cmd"
 
 
-def handshake_mismatch(want_hash: str, want_protocol: int, have_hash: str, have_protocol: int) -> str:
+def config_differences(here: dict[str, str], there: dict[str, str], where: str, limit: int = 6) -> str:
+    """'dt_s = 0.05 here, 0.002 at the world; ...' for the keys whose values differ ("" if none)."""
+    keys = sorted(k for k in here.keys() | there.keys() if here.get(k) != there.get(k))
+    parts = [f"{k} = {here.get(k, '(unset)')} here, {there.get(k, '(unset)')} {where}" for k in keys[:limit]]
+    more = f"; and {len(keys) - limit} more" if len(keys) > limit else ""
+    return "; ".join(parts) + more
+
+
+def handshake_mismatch(want_hash: str, want_protocol: int, have_hash: str, have_protocol: int,
+                       want_fields: dict[str, str] | None = None, have_fields: dict[str, str] | None = None,
+                       there: str = "at the world") -> str:
     """"" if a node running (``have_hash``, ``have_protocol``) may join a world expecting
-    (``want_hash``, ``want_protocol``), else one sentence saying what differs. An empty hash or a
-    protocol of 0 on the world's side is not checked (a bridge that does not know them)."""
+    (``want_hash``, ``want_protocol``), else one sentence saying what differs: with both configs
+    key by key (``have_fields`` here, ``want_fields`` ``there``), the keys and their two values.
+    An empty hash or a protocol of 0 on the world's side is not checked (a bridge that does not
+    know them)."""
     if want_protocol and have_protocol != want_protocol:
-        return (f"protocol version {have_protocol} here, {want_protocol} at the other end: "
+        return (f"protocol version {have_protocol} here, {want_protocol} {there}: "
                 f"install the same swarmsense version on every machine")
     if want_hash and have_hash != want_hash:
-        return (f"agent config hash {have_hash or '(none)'} here, {want_hash} at the world: "
-                f"every machine must run the same scenario with the same --set overrides "
-                f"(make the agents' file with `swarm agent-config` from the world's scenario)")
+        keys = config_differences(have_fields, want_fields, there) if want_fields and have_fields else ""
+        return (f"agent config hash {have_hash or '(none)'} here, {want_hash} {there}"
+                + (f" ({keys})" if keys else "")
+                + ": every machine must run the same scenario with the same --set overrides "
+                  "(make the agents' file with `swarm agent-config` from the world's scenario)")
     return ""
 
 

@@ -92,6 +92,8 @@ class NodeSettings:
     config_hash: str = ""
     """Hash of the agent config this node runs (``agent.config.config_hash``), checked against the
     world's at the start-up handshake."""
+    config_fields: dict | None = None
+    """That config key by key (``agent.config.config_fields``): a mismatch names the keys that differ."""
 
 
 @dataclass(frozen=True)
@@ -589,12 +591,12 @@ class Node:
             # A run's or an episode's start-up handshake: the subscriptions are declared before
             # this ack leaves; the stats before it report the episode that just ended.
             if error := proto.handshake_mismatch(obs.config_hash, obs.protocol, s.config_hash,
-                                                 proto.PROTOCOL_VERSION):
-                # Tell the world why (its error names this node), ack so it need not wait, and stop.
-                self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats(error)))
+                                                 proto.PROTOCOL_VERSION, obs.config, s.config_fields, "at the world"):
+                # Tell the world why (its error names this node and, from our config, the keys
+                # that differ), ack so it need not wait, and stop. The CLI prints the one line.
+                self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats(error, s.config_fields or {})))
                 self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
                 self.refused = f"agent {s.id}: {error}"
-                log.error("%s", self.refused)
                 return False
             self.tr.put(proto.stats_key(s.run, s.id), proto.encode(self.stats()))
             self.tr.put(proto.cmd_key(s.run, s.id), proto.encode(proto.Cmd(k, s.id, [0.0] * s.dim)))
@@ -630,15 +632,23 @@ class Node:
         self.tr.put(proto.belief_key(s.run, s.id), proto.encode(proto.Belief(
             k, s.id, com_q.tolist(), n_nbrs, self._estimate(self.rows.beliefs, r), self.drops.total, extra)))
 
-    def stats(self, error: str = "") -> proto.Stats:
+    def stats(self, error: str = "", config: dict | None = None) -> proto.Stats:
         return proto.Stats(
             id=self.s.id, sent=dict(self.sent), received=dict(self.received),
             dropped={f"{c}:{r}": v for c, per in self.drops.by_reason.items() for r, v in per.items()},
             recovered=self.recovered, deadline_drops=self.deadline_drops, dead_drops=self.dead_drops,
             partition=self._partition_counts(), episode=self.episode,
             law={k: v for name, mem in self.rows.memory.items() for k, v in get_law(name).belief(mem, self.row).items()},
-            config_hash=self.s.config_hash, protocol=proto.PROTOCOL_VERSION, error=error,
+            config_hash=self.s.config_hash, protocol=proto.PROTOCOL_VERSION, error=error, config=config or {},
         )
+
+    def exit_line(self) -> str:
+        """What the node says when its run ends normally, so a person at the robot knows it
+        finished: 'agent 3 finished run 'lab1': 2500 ticks, 10,004 messages sent, 24,917
+        received, 0 dropped'."""
+        ticks = self.tick + 1 if self.tick >= 0 else 0
+        return (f"agent {self.s.id} finished run {self.s.run!r}: {ticks:,} ticks, {sum(self.sent.values()):,} "
+                f"messages sent, {sum(self.received.values()):,} received, {self.drops.total:,} dropped")
 
     def _partition_counts(self) -> dict[str, int]:
         if not self.rows.partitioners:

@@ -2,6 +2,7 @@
 node, each a separate program connected by explicit loopback endpoints."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -47,11 +48,15 @@ def test_router_world_and_single_node_agents(tmp_path):
         procs += agents
         _, err = world.communicate(timeout=90)
         assert world.returncode == 0, err
-        for a in agents:
-            a.wait(timeout=20)
+        for k, a in enumerate(agents):
+            _, aerr = a.communicate(timeout=20)
             assert a.returncode == 0
+            # one line at the normal end, so a person at the robot knows it finished (issue 26)
+            assert re.search(rf"^swarm-agent: agent {k} finished run 'deploytest': 40 ticks, [\d,]+ messages sent, "
+                             r"[\d,]+ received, 0 dropped$", aerr, re.M), aerr
         doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
         assert doc["engine"] == "processes" and doc["agents"] == 3
+        assert doc["provenance"]["overrides"] == SET[1::2]  # swarm-world --set, as swarm run records them
         assert doc["messages"]["sent"]["state"] == 3 * 40
         assert doc["stats_from_agents"] == 3
         rrd = tmp_path / "out" / "recording.rrd"  # swarm-world --out writes one, as every run does
@@ -91,9 +96,12 @@ def test_handshake_refuses_an_agent_with_another_config(tmp_path):
         line = [ln for ln in err.splitlines() if "error" in ln]
         assert len(line) == 1 and "agents [1] do not run what this world runs" in line[0] \
             and "agent config hash" in line[0], err
+        assert "(dt_s = 0.002 here, 0.05 at agent 1)" in line[0], err  # the key that differs, both values
         _, aerr = agents[1].communicate(timeout=30)
         assert agents[1].returncode == 3, aerr
         assert "swarm-agent: error: agent 1: agent config hash" in aerr and "Traceback" not in aerr
+        assert "(dt_s = 0.05 here, 0.002 at the world)" in aerr, aerr
+        assert aerr.count("agent config hash") == 1, aerr  # once, not a log line and an error line
         for k in (0, 2):  # the others were told to stop
             agents[k].wait(timeout=30)
             assert agents[k].returncode == 0

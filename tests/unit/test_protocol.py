@@ -268,3 +268,21 @@ def test_handshake_mismatch_names_what_differs():
     assert "protocol version" in handshake_mismatch("abc", PROTOCOL_VERSION + 1, "abc", PROTOCOL_VERSION)
     assert "agent config hash xyz here, abc at the world" in handshake_mismatch("abc", PROTOCOL_VERSION, "xyz",
                                                                                  PROTOCOL_VERSION)
+
+
+def test_a_config_mismatch_names_the_keys_that_differ_with_both_values():
+    from agent.config import config_fields
+    from agent.protocol import PROTOCOL_VERSION, config_differences, handshake_mismatch
+    from world.scenario import load_scenario
+    from world.to_agent import agent_config
+
+    world = config_fields(agent_config(load_scenario("ch2_sine")))
+    here = config_fields(agent_config(load_scenario("ch2_sine", ["sim.dt_s=0.05", "control.c1_mt=4.0"])))
+    assert config_differences(here, world, "at the world") == (
+        "control.c1_mt = 4.0 here, 3.0 at the world; dt_s = 0.05 here, 0.002 at the world")
+    assert config_differences(world, world, "at the world") == ""
+    line = handshake_mismatch("abc", PROTOCOL_VERSION, "xyz", PROTOCOL_VERSION, world, here, "at agent 1")
+    assert line.startswith("agent config hash xyz here, abc at agent 1 (control.c1_mt = 4.0 here, 3.0 at agent 1; "
+                           "dt_s = 0.05 here, 0.002 at agent 1): every machine must run"), line
+    many = {f"k{i}": "1" for i in range(9)}
+    assert config_differences(many, {}, "there").endswith("; and 3 more")

@@ -206,7 +206,7 @@ def _learn(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots)
+    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots, overrides=overrides)
     print(summary_line(meta["summary"], sc.learning.method))
     print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0

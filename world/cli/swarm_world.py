@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         if dash is not None:  # flush what the recording has
             dash.close()
         if args.out and capture.res is not None:
+            capture.res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
             save_partial(capture, Path(args.out), exc, sc, "processes", "swarm-world")
 
     try:
@@ -107,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         raise
     if args.out:
         dash.close()
+        res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
         write_outputs(res, Path(args.out))
         print(f"swarm-world: results in {args.out}", file=sys.stderr)
     return 0

@@ -26,7 +26,7 @@ from world.sim.physics import initial_state, integrate, obstacle_arrays
 from world.scenario import Scenario
 from world.words import seconds
 from agent.runtime.connect import connected
-from agent.config import config_hash
+from agent.config import config_fields, config_hash
 from world.to_agent import agent_config
 from world.engines.faults import fault_results
 
@@ -96,6 +96,8 @@ class WorldServer:
         (True: up), which then update ``alive`` only (nobody is recorded as lost)."""
 
         self.config_hash = config_hash(agent_config(sc))
+        self.config_fields = config_fields(agent_config(sc))
+        """The agents' config key by key: sent at handshakes so a mismatch names the keys."""
         """What every node must run: checked at each handshake (``HandshakeError``)."""
 
     # ------------------------------------------------------------------ inbound
@@ -234,8 +236,8 @@ class WorldServer:
             predators = _seen(obs.predators, i) if obs.predators is not None else []
             msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
                             episode, handshake, cells=_cells(obs.cells, i),
-                            **({'config_hash': self.config_hash, 'protocol': proto.PROTOCOL_VERSION}
-                               if handshake else {}))
+                            **({'config_hash': self.config_hash, 'protocol': proto.PROTOCOL_VERSION,
+                                'config': self.config_fields} if handshake else {}))
             self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
@@ -329,7 +331,8 @@ class WorldServer:
                                                        st.config_hash, st.protocol)
             if why:
                 bad[i] = proto.handshake_mismatch(st.config_hash, st.protocol, self.config_hash,
-                                                  proto.PROTOCOL_VERSION) or why
+                                                  proto.PROTOCOL_VERSION, st.config, self.config_fields,
+                                                  f"at agent {i}") or why
         if bad:
             ids_bad = sorted(bad)
             raise HandshakeError(f"agents {ids_bad[:20]}{' ...' if len(ids_bad) > 20 else ''} do not run what this "

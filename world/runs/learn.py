@@ -256,7 +256,10 @@ def summary_line(s: dict[str, object], method: str) -> str:
             f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
 
 
-def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
+def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True,
+                           overrides: list[str] | None = None) -> dict[str, object]:
+    """episodes.csv, metrics.json (``overrides``: the --set words as typed, for the provenance),
+    q/agent-<i>.npy and plots/."""
 
     out.mkdir(parents=True, exist_ok=True)
     fields = list(EpisodeRow.__dataclass_fields__)
@@ -268,7 +271,7 @@ def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool
     sc = res.scenario
     meta = {"scenario": sc.name, "engine": res.engine, "method": method, "agents": sc.swarm.n,
             "steps_per_episode": sc.sim.steps, "dt": sc.sim.dt_s, "seed": sc.seed, "summary": summary(res.rows),
-            "provenance": provenance(sc, res.engine, None), **res.extra}
+            "provenance": provenance(sc, res.engine, overrides), **res.extra}
     (out / "metrics.json").write_text(json.dumps(meta, indent=2) + "\n")
     if res.q is not None:
         qdir = out / "q"
