@@ -119,6 +119,7 @@ def test_swarm_learn_writes_episodes_metrics_and_tables(tmp_path, capsys):
         assert key in rows[0]
     meta = json.loads((out / "metrics.json").read_text())
     assert meta["method"] == "independent_maf"
+    assert meta["provenance"]["overrides"] == ["sim.steps=1500", "swarm.n=8", "learning.method='independent_maf'"]
     for key in ("agreement_last10", "connectivity_final_last10", "episodes_to_agreement", "q_diverged"):
         assert key in meta["summary"]
     assert len(list((out / "q").glob("agent-*.npy"))) == 8

@@ -142,3 +142,36 @@ def test_sweep_heatmap_colours_a_tiny_spread_from_zero_and_says_so():
     assert texts == ["175.53", "175.71"]  # enough digits to tell the cells apart
     assert ax.images[0].norm.vmin == 0.0
     plt.close(fig)
+
+
+def test_the_run_line_names_each_scenarios_headline_numbers_with_units_as_docs_metrics_md_gives_them():
+    from world.runs.output import HEADLINE_UNITS, headline_line
+
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    for key, unit in HEADLINE_UNITS.items():
+        row = next(ln for ln in text.splitlines() if re.match(rf"^\| (`[a-z_<>]+`, )*`{key}`", ln))
+        assert row.split("|")[2].strip() == (unit or "–"), (key, row)
+    demo = {"scenario": "demo", "engine": "processes", "law": "multi_com",
+            "summary": {"com_error_final": 5.1, "past_gap_final": 30, "com_error_obstacle_mean": 22.5,
+                        "past_gap_obstacle_mean": 15.3, "connectivity_min": 0.69, "collisions": 0, "com_error_mean": 20.0}}
+    assert headline_line(demo) == ("demo [processes, multi_com]: com_error_final 5.1 m, past_gap_final 30 agents, "
+                                   "com_error_obstacle_mean 22.5 m, past_gap_obstacle_mean 15.3 agents, "
+                                   "connectivity_min 0.69, collisions 0 pairs")
+    mapping = {"scenario": "ch6_mapping", "engine": "batch", "law": "mapping_multi_com",
+               "summary": {"map_rmse": 0.0607, "map_rmse_centralized": 0.0421, "cells_unobserved": 3,
+                           "confidence_min": 40.9, "connectivity_min": 1.0, "collisions": 0,
+                           "com_error_obstacle_mean": None}}
+    assert headline_line(mapping) == ("ch6_mapping [batch, mapping_multi_com]: map_rmse 0.0607 (units of F), "
+                                      "map_rmse_centralized 0.0421 (units of F), cells_unobserved 3 cells, "
+                                      "confidence_min 40.9, connectivity_min 1, collisions 0 pairs")
+
+
+def test_the_run_line_comes_before_the_viewer_lingers(tmp_path, capsys, monkeypatch):
+    import world.runs.single as single
+
+    seen = []
+    monkeypatch.setattr(single, "linger", lambda dash, s: seen.append(capsys.readouterr().out))
+    assert main(["run", "demo", "--set", "swarm.n=4", "--set", "sim.steps=20", "--out", str(tmp_path / "r"),
+                 "--quiet", "--no-plots"]) == 0
+    assert len(seen) == 1 and seen[0].startswith("demo [batch, multi_com]: com_error_final ")
+    assert "results in" in seen[0]

@@ -13,6 +13,7 @@ from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
 from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
 from world.runs.partial import exit_now
+from world.runs.output import headline_line
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
@@ -91,12 +92,9 @@ def _default_out(sc: Scenario, engine: str) -> Path:
 
 
 def _print_summary(doc: dict, out: Path) -> None:
-    s = doc["summary"]
-    keys = ("com_error_mean", "com_error_obstacle_mean", "connectivity_min", "connected_fraction",
-            "collisions", "min_inter_agent_distance", "past_gap_obstacle_mean")
-    line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
-    print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
-    print(results_line(out))
+    """The run's headline numbers with their units (world/runs/output.py), then where its files are."""
+    print(headline_line(doc), flush=True)
+    print(results_line(out), flush=True)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -402,9 +400,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = run_single(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
-                       overrides=args.overrides)
-            _print_summary(doc, args.out)
+            run_single(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                       overrides=args.overrides, announce=lambda doc: _print_summary(doc, args.out))
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
@@ -419,8 +416,8 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
-        _print_summary(doc, out)
+        run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides,
+                   announce=lambda doc: _print_summary(doc, out))
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError
         print(f"swarm: error: {exc}", file=sys.stderr)

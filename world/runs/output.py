@@ -9,13 +9,55 @@ from pathlib import Path
 from typing import Any
 
 from agent.laws import EQUATION
+from agent.mapping.law import MAPPING_LAWS
 from world.sim.record import RunResult
 from world.runs.provenance import provenance
 from world.sim.groups import informed_summary
 from world.sim.groups import group_summary
 from world.viz.plots import make_plots
 
-__all__ = ["metrics_document", "write_outputs"]
+__all__ = ["metrics_document", "write_outputs", "HEADLINE_UNITS", "headline_keys", "headline_line"]
+
+HEADLINE_UNITS = {"com_error_mean": "m", "com_error_final": "m", "com_error_obstacle_mean": "m",
+                  "connectivity_min": "", "connectivity_final": "", "connected_fraction": "",
+                  "min_inter_agent_distance": "m", "collisions": "pairs", "past_gap_final": "agents",
+                  "past_gap_obstacle_mean": "agents", "map_rmse": "F", "map_rmse_centralized": "F",
+                  "cells_unobserved": "cells", "confidence_min": ""}
+"""Units of the summary keys a run's line can name (docs/metrics.md's; "" for a share or ratio)."""
+
+
+def headline_keys(doc: dict[str, Any]) -> list[str]:
+    """The summary numbers a run is about, by what it ran: a map's error for the mapping laws,
+    the CoM error and agents past the gap at the end where a gate is set (the demo; the README
+    quotes them), the CoM error and connectivity otherwise; collisions always."""
+    s, law = doc["summary"], doc.get("law")
+    if law in MAPPING_LAWS:
+        keys = ["map_rmse", "map_rmse_centralized", "cells_unobserved", "confidence_min", "connectivity_min"]
+    elif "past_gap_final" in s:
+        keys = ["com_error_final", "past_gap_final", "com_error_obstacle_mean", "past_gap_obstacle_mean",
+                "connectivity_min"]
+    else:
+        keys = ["com_error_final", "com_error_mean", "connectivity_min", "connected_fraction"]
+    return [k for k in [*keys, "collisions"] if k in s]
+
+
+def _number(x: Any) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return str(x)
+    return f"{x:,}" if isinstance(x, int) else f"{x:.3g}"
+
+
+def headline_line(doc: dict[str, Any]) -> str:
+    """'demo [processes, multi_com]: com_error_final 5.1 m, past_gap_final 30 agents, ...'."""
+    s = doc["summary"]
+    parts = []
+    for k in headline_keys(doc):
+        unit = HEADLINE_UNITS.get(k, "")
+        unit = "(units of F)" if unit == "F" else unit
+        parts.append(f"{k} {_number(s[k])}" + (f" {unit}" if unit and s[k] is not None else ""))
+    return f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {', '.join(parts)}"
 
 
 def _clean(x: Any) -> Any:

@@ -120,7 +120,9 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: Bar):
 
 
 def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None, announce=None) -> dict:
+    """Run ``sc`` on ``engine`` into ``out``; ``announce(doc)`` is called as soon as the results
+    are written, before a dashboard lingers (the summary line must not wait for the viewer)."""
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
         sc = vehicle_scenario(sc)
@@ -149,6 +151,8 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
         if overrides is not None:  # metrics.json provenance: the --set overrides as typed
             res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
+        if announce is not None:
+            announce(doc)
         linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
         bar.close()
