@@ -48,6 +48,8 @@ def test_router_world_and_single_node_agents(tmp_path):
         procs += agents
         _, err = world.communicate(timeout=90)
         assert world.returncode == 0, err
+        assert re.search(r"^swarm-world: ch2_sine \[processes, multi_com\]: com_error_final [\d.]+ m, .*collisions \d+ "
+                         r"pairs; 40 ticks in [\d.]+ s; results in ", err, re.M), err  # the run's line, at the end
         for k, a in enumerate(agents):
             _, aerr = a.communicate(timeout=20)
             assert a.returncode == 0

@@ -175,3 +175,17 @@ def test_the_run_line_comes_before_the_viewer_lingers(tmp_path, capsys, monkeypa
                  "--quiet", "--no-plots"]) == 0
     assert len(seen) == 1 and seen[0].startswith("demo [batch, multi_com]: com_error_final ")
     assert "results in" in seen[0]
+
+
+def test_swarm_world_progress_is_20_lines_whatever_the_length(capsys):
+    from world.cli.swarm_world import TickLines
+
+    lines = TickLines()
+    for k in range(1, 4001):
+        lines(k, 4000)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 20 and err[0] == "swarm-world: tick 200/4000 (5 %)" and err[-1] == "swarm-world: tick 4000/4000 (100 %)"
+    short = TickLines()
+    for k in range(1, 8):
+        short(k, 7)
+    assert len(capsys.readouterr().err.splitlines()) == 7  # every tick of a 7-tick run, no more

@@ -19,14 +19,30 @@ from bridges.frames import Frame
 from world.emulators.mavsim import Fleet
 from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
-from world.runs.output import write_outputs
+from world.runs.output import headline_line, metrics_document, write_outputs
 from world.runs.partial import Capture, exit_now, save_partial, stop_on_signals
 from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard
+from world.words import plural
+from world.words import seconds as fmt_s
 
 __all__ = ["main", "mavlink_main"]
+
+
+class TickLines:
+    """``swarm-world --progress``: 'swarm-world: tick K/STEPS (P %)' at each 5 % of the run,
+    so 20 lines whatever the length (the old rule printed every few ticks of a long run)."""
+
+    def __init__(self, parts: int = 20) -> None:
+        self.parts, self.shown = parts, 0
+
+    def __call__(self, done: int, total: int) -> None:
+        part = done * self.parts // max(total, 1)
+        if part > self.shown:
+            self.shown = part
+            print(f"swarm-world: tick {done}/{total} ({100 * done // max(total, 1)} %)", file=sys.stderr, flush=True)
 
 
 def _recording(sc: Scenario, out: str | None):
@@ -50,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
     ap.add_argument("--tls", metavar="DIR", default=None,
                     help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
-    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
+    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS (P %%)' at each 5%% of the run (20 lines)")
     ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
     ap.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                     help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
@@ -79,9 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             save_partial(capture, Path(args.out), exc, sc, "processes", "swarm-world")
 
     try:
-        every = max(1, sc.sim.steps // 20)
-        progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
-                                                               flush=True)) if args.progress else None
+        progress = TickLines() if args.progress else None
         dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
         with stop_on_signals(capture):
             res = asyncio.run(serve_world(connect, sc, args.run, capture.checked(progress), config=zconfig,
@@ -106,11 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a bug: keep what was done, then fail loudly
         partial(exc)
         raise
+    res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
     if args.out:
         dash.close()
-        res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
-        write_outputs(res, Path(args.out))
-        print(f"swarm-world: results in {args.out}", file=sys.stderr)
+        doc = write_outputs(res, Path(args.out))
+    else:
+        doc = metrics_document(res)
+    print(f"swarm-world: {headline_line(doc)}; {plural(sc.sim.steps, 'tick')} in {fmt_s(res.wall_s)}"
+          + (f"; results in {args.out}" if args.out else ""), file=sys.stderr)
     return 0
 
 
