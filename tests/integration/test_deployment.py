@@ -40,7 +40,7 @@ def test_router_world_and_single_node_agents(tmp_path):
         # file alone: all three must run the same node.
         cfg = tmp_path / "agent.toml"
         subprocess.run([sys.executable, "-m", "world.cli.swarm", "agent-config", "ch2_sine", *SET, "--out", str(cfg)],
-                       check=True, timeout=60)
+                       check=True, timeout=240)  # imports alone took over 60 s at load 30
         source = [["--scenario", "ch2_sine", *SET]] * 2 + [["--config", str(cfg)]]
         agents = [subprocess.Popen([sys.executable, "-m", "agent.cli", "--id", str(k), "--connect", ep,
                                     "--run", run, *source[k]],
