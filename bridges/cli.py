@@ -19,6 +19,7 @@ __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
+    "ros2": ("bridges.ros2.cli", "the swarm as ROS 2 topics (rmw_zenoh, Jazzy+): RViz2, Foxglove, targets, ROS 2 robots"),
     "target": ("bridges.target", "a virtual target moving on a scenario's path, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""
