@@ -36,7 +36,7 @@ import numpy as np
 import zenoh
 
 from agent import protocol as proto
-from agent.transport import Transport, Wake
+from agent.runtime.transport import Transport, Wake
 from bridges.ros2 import convert, wire
 from bridges.ros2.config import CMD_TYPES, POSE_TYPES, Ros2Config
 from bridges.ros2.drive import RobotCore, command_msg

@@ -36,7 +36,7 @@ def summary_line(s: dict) -> str:
 
 
 def main(args) -> int:
-    from agent.transport import Transport, make_config
+    from agent.runtime.transport import Transport, make_config
     from bridges.ros2.bridge import Ros2Bridge
     from bridges.ros2.config import load_ros2_config
 
