@@ -34,7 +34,7 @@ def test_results_line_names_only_what_was_written(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "ch2_free_space", "--quiet", "--no-plots", "--out", str(out), *TINY]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
-    assert line == f"results in {out}/ (metrics.json, timeseries.csv, recording.rrd)"
+    assert line == f"results in {out}/ (metrics.json, timeseries.csv, trajectory.npz, recording.rrd)"
     assert main(["run", "ch2_free_space", "--quiet", "--out", str(out), *TINY]) == 0
     assert capsys.readouterr().out.strip().splitlines()[-1].endswith("recording.rrd, plots/)")
 

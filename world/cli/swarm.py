@@ -135,10 +135,22 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar)
         raise
 
 
+def _export(run_dir: Path, mcap: Path) -> int:
+    from world.runs.export_mcap import export_mcap
+
+    counts = export_mcap(run_dir, mcap)
+    agents = sum(1 for t in counts if t.endswith("/odom"))
+    print(f"swarm export: {mcap}: {sum(counts.values())} ROS 2 messages on {len(counts)} topics "
+          f"({counts.get('/swarm/poses', 0)} PoseArray, {agents} agents' Odometry, "
+          f"{counts.get('/diagnostics', 0)} metrics rows)")
+    return 0
+
+
 def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
          serve_default: bool = False, overrides: list[str] | None = None) -> dict:
     from world.runs.output import write_outputs
     from world.runs.partial import Capture, sigterm_as_sigint
+    from world.runs.trajectory import TrajectoryRecorder
 
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
@@ -150,24 +162,25 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
     dash = _open_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = _Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     capture = Capture()
+    traj = TrajectoryRecorder()  # trajectory.npz: the recorded truth, for swarm export
     try:
         with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
             if engine == "batch":
                 from world.engines.batch import run_batch
 
-                res = run_batch(sc, progress=bar, observers=[dash, capture])
+                res = run_batch(sc, progress=bar, observers=[dash, capture, traj])
             elif engine == "vehicles":
                 from world.engines.vehicles import run_vehicles
 
                 res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
-                                   observers=[dash, capture])
+                                   observers=[dash, capture, traj])
             else:
                 from world.engines.launch import run_processes
 
                 up = _Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
                 try:
                     res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture], startup=up)
+                                        observers=[dash, capture, traj], startup=up)
                 finally:
                     up.close()
         bar.close()
@@ -175,6 +188,10 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
         if overrides is not None:  # metrics.json provenance: the --set overrides as typed
             res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
+        traj.write(out)
+        mcap = getattr(args, "mcap", None) if args is not None else None
+        if mcap is not None:
+            _export(out, mcap)
         _linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
         bar.close()
@@ -229,7 +246,7 @@ def _print_summary(doc: dict, out: Path) -> None:
 
 def results_line(out: Path) -> str:
     """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
-    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
+    names = [n for n in ("metrics.json", "timeseries.csv", "trajectory.npz", "recording.rrd") if (out / n).exists()]
     if (out / "plots").is_dir() and any((out / "plots").iterdir()):
         names.append("plots/")
     return f"results in {out}/ ({', '.join(names)})"
@@ -418,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
                      help="processes engine: node actors per OS process (each still a separate Zenoh node)")
     run.add_argument("--no-plots", action="store_true")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                     help="also write the run as a ROS 2 MCAP file (as swarm export --mcap)")
     _add_dashboard_args(run)
 
     demo = sub.add_parser("demo", help="the embedded demo: 30 Zenoh agent nodes, Multi-CoM through a gap")
@@ -494,6 +513,9 @@ def main(argv: list[str] | None = None) -> int:
     certs.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
                        help="another name or address the router is reached at (repeatable; "
                             "localhost and 127.0.0.1 are always in)")
+    export = sub.add_parser("export", help="a run folder as a ROS 2 MCAP file (Foxglove, ros2 bag): truth, markers, metrics")
+    export.add_argument("run_dir", type=Path, help="a run folder (swarm run --out)")
+    export.add_argument("--mcap", type=Path, required=True, metavar="FILE", help="the .mcap file to write")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file; the table (.md) and the plot (.png) "
@@ -536,6 +558,8 @@ def main(argv: list[str] | None = None) -> int:
             return bench_main(quick=args.quick, out=args.out, only=args.only)
         if args.verb == "report":
             return _report(args)
+        if args.verb == "export":
+            return _export(args.run_dir, args.mcap)
         if args.verb == "learn":
             return _learn(args)
         if args.verb == "dashboard":
