@@ -36,7 +36,7 @@ import numpy as np
 import zenoh
 
 from agent import protocol as proto
-from agent.runtime.transport import Transport, Wake
+from agent.runtime.transport import Transport
 from bridges.ros2 import convert, wire
 from bridges.ros2.config import CMD_TYPES, POSE_TYPES, Ros2Config
 from bridges.ros2.drive import RobotCore, command_msg
@@ -197,7 +197,7 @@ class Ros2Bridge:
         self._goal_t0: float | None = None
         self.robots: dict[int, RobotCore] = {}
         self._robot_cfg = {rb.id: rb for rb in cfg.robots}
-        self._robot_wake: dict[int, Wake] = {}
+        self._robot_wake: dict[int, asyncio.Event] = {}
         self._cmd_pub: dict[int, RosPublisher] = {}
         self.pubs: dict[str, RosPublisher] = {}
         self._odom: dict[int, RosPublisher] = {}
@@ -231,7 +231,7 @@ class Ros2Bridge:
             core = RobotCore(rb.id, rb.cmd_type, rb.pose_type, self.dim, c.swarm.dt_s, c.limits, c.safety,
                              rb.cmd_frame, rb.velocity_tau_s)
             self.robots[rb.id] = core
-            self._robot_wake[rb.id] = Wake()
+            self._robot_wake[rb.id] = asyncio.Event()
             self._cmd_pub[rb.id] = node.publisher(c.topic(rb.cmd_topic), CMD_TYPES[rb.cmd_type])
             node.subscribe(c.topic(rb.pose_topic), POSE_TYPES[rb.pose_type],
                            lambda msg, i=rb.id: self._on_pose(i, msg))
