@@ -9,6 +9,7 @@ them with its own type hashes and message definitions.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -173,3 +174,65 @@ def test_ros2_peer_discovers_topics_and_decodes_poses_equal_to_the_run_truth(rou
     summary = json.loads(stats.read_text())
     assert summary["counts"]["published"] >= len(frames)
     assert "swarm-bridge ros2:" in err and "snapshots" in err
+
+
+def test_ros2_bad_input_from_the_ros_side_is_counted_and_dropped_never_a_crash(router, tmp_path):
+    """On the bridge's /goal_pose: another type, a Humble key (no type hash), another hash, fuzzed
+    CDR; a publisher on a topic the bridge does not read; then a good goal still goes through."""
+    from bridges.ros2 import wire
+
+    stats = tmp_path / "stats.json"
+    br = _bridge(router, "--set", "publish.source='none'", "--stats-out", str(stats))
+    s = _session(router)
+    got: list[proto.TargetPose] = []
+    sub = s.declare_subscriber(proto.target_key(RUN, 0),
+                               lambda smp: got.append(proto.decode("target", smp.payload.to_bytes(), dim=2)))
+    try:
+        # the bridge is up once its node token is in the graph
+        wait_for(lambda: any("/swarmsense" in str(r.ok.key_expr) for r in s.liveliness().get("@ros2_lv/0/**", timeout=2.0)
+                             if r.ok is not None), 90, "the bridge's node token")
+        pt = "geometry_msgs/msg/PoseStamped"
+        T = wire.store().types
+        good = T[pt](header=T["std_msgs/msg/Header"](stamp=convert.stamp(0.0), frame_id="world"),
+                     pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=7.0, y=-2.0, z=0.0),
+                                                      orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
+        payload = wire.encode(good, pt)
+        att = wire.attachment(1, 0, bytes(16))
+        string = wire.encode(T["std_msgs/msg/String"](data="hello"), "std_msgs/msg/String")
+        s.put(wire.data_key(0, "/goal_pose", "std_msgs/msg/String"), string, attachment=att)           # unknown_type
+        s.put(f"0/goal_pose/{wire.dds_type(pt)}/{wire.HUMBLE_HASH}", payload, attachment=att)          # humble
+        s.put(f"0/goal_pose/{wire.dds_type(pt)}/RIHS01_{'0' * 64}", payload, attachment=att)           # wrong_hash
+        rng = np.random.default_rng(23)
+        key = wire.data_key(0, "/goal_pose", pt)
+        fuzzed = 0
+        for k in range(400):
+            b = bytearray(payload)
+            for _ in range(int(rng.integers(1, 6))):
+                b[int(rng.integers(len(b)))] = int(rng.integers(256))
+            if k % 3 == 0:
+                b = b[: int(rng.integers(len(b)))]
+            s.put(key, bytes(b), attachment=att)
+            fuzzed += 1
+        s.put(wire.data_key(0, "/goal_pose", pt), b"\x00\x01\x00\x00", attachment=att)                # malformed
+        tok = s.liveliness().declare_token(wire.endpoint_token(0, "f" * 32, 0, 5, "MP", "/", "clicker", "/swarm/goal", pt))
+        hum = s.liveliness().declare_token(f"@ros2_lv/0/{'e' * 32}/0/6/MP/%/%/old/%goal_pose/{wire.dds_type(pt)}/"
+                                           f"{wire.HUMBLE_HASH}/::,10:,:,:,,")
+        # then a good one: the bridge still works and sends it as the target
+        wait_for(lambda: (s.put(key, payload, attachment=att), any(g is not None and g.pos_m == [7.0, -2.0] for g in got))[1],
+                 60, "the good goal as target/0", every_s=0.5)
+        tok.undeclare()
+        hum.undeclare()
+    finally:
+        sub.undeclare()
+        s.close()
+        err = _stop(br)
+    assert br.pr.returncode == 0, err
+    assert "Traceback" not in err
+    d = json.loads(stats.read_text())["ros_dropped"]
+    for reason in ("unknown_type", "humble", "wrong_hash", "malformed"):
+        assert d.get(f"/goal_pose:{reason}", 0) >= 1, (reason, d)
+    assert d.get("/swarm/goal:unknown_topic") == 1 and d.get("/goal_pose:humble_peer") == 1
+    accepted = json.loads(stats.read_text())["ros_received"].get("/goal_pose", 0)
+    assert sum(v for k, v in d.items() if k.startswith("/goal_pose:") and k != "/goal_pose:humble_peer") + accepted >= fuzzed + 4
+    assert "use ROS 2 Jazzy or later" in err and "/swarm/goal" in err
+    assert all(g is None or (len(g.pos_m) == 2 and all(math.isfinite(c) for c in g.pos_m)) for g in got)
