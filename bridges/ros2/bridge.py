@@ -40,6 +40,7 @@ from agent.runtime.transport import Transport
 from bridges.ros2 import convert, wire
 from bridges.ros2.config import CMD_TYPES, POSE_TYPES, Ros2Config
 from bridges.ros2.drive import RobotCore, command_msg
+from bridges.ros2.fastcdr import FastEncoder
 
 __all__ = ["Ros2Bridge", "RosNode", "RosPublisher"]
 
@@ -71,7 +72,10 @@ class RosPublisher:
                                                                node.namespace, node.name, topic_fq, ros_type, qos))
 
     def put(self, msg: Any, wall_s: float) -> int:
-        payload = wire.encode(msg, self.ros_type)
+        return self.put_bytes(wire.encode(msg, self.ros_type), wall_s)
+
+    def put_bytes(self, payload: bytes, wall_s: float) -> int:
+        """An already encoded CDR payload (bridges/ros2/fastcdr.py)."""
         self.seq += 1
         self._pub.put(payload, encoding=self._enc, attachment=wire.attachment(self.seq, int(wall_s * 1e9), self.gid))
         self.sent += 1
@@ -201,6 +205,7 @@ class Ros2Bridge:
         self._cmd_pub: dict[int, RosPublisher] = {}
         self.pubs: dict[str, RosPublisher] = {}
         self._odom: dict[int, RosPublisher] = {}
+        self._fast = FastEncoder(cfg.ros.frame_id)
 
     # ------------------------------------------------------------------ set-up
     def start(self) -> None:
@@ -293,11 +298,12 @@ class Ros2Bridge:
         c, fid = self.cfg, self.cfg.ros.frame_id
         now = self.wall()
         s.groups, s.beliefs = self._groups, {i: b for i, b in self._beliefs.items()}
+        fast = self._fast
         if "poses" in self.pubs:
-            self.pubs["poses"].put(convert.pose_array(s, fid), now)
+            self.pubs["poses"].put_bytes(fast.pose_array(s), now)
         if c.publish.per_agent == "odometry":
-            for i, msg in convert.odometries(s, fid):
-                self._agent_pub(i, "odom", "nav_msgs/msg/Odometry").put(msg, now)
+            for i, payload in fast.odometries(s):
+                self._agent_pub(i, "odom", "nav_msgs/msg/Odometry").put_bytes(payload, now)
         elif c.publish.per_agent == "pose":
             T = wire.store().types
             for i, pa in zip(s.ids, convert.pose_array(s, fid).poses):
@@ -308,7 +314,7 @@ class Ros2Bridge:
             self.pubs["markers"].put(convert.markers(s, fid, agent_size_m=c.publish.agent_size_m,
                                                      range_m=c.publish.link_range_m, obstacles=obstacles), now)
         if "tf" in self.pubs:
-            self.pubs["tf"].put(convert.tf_message(s, fid), now)
+            self.pubs["tf"].put_bytes(fast.tf_message(s), now)
         if "diagnostics" in self.pubs:
             extra = [(f"robot{i}", {k: float(v) for k, v in r.counts.items()}) for i, r in sorted(self.robots.items())]
             vals = {**convert.swarm_metrics(s), "snapshots": float(self.counts["published"] + 1),

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from bridges.ros2 import convert, wire
+from bridges.ros2.fastcdr import FastEncoder
 
 __all__ = ["McapOut", "write_run"]
 
@@ -42,8 +43,10 @@ class McapOut:
         return ch
 
     def write(self, topic: str, ros_type: str, msg: Any, t_ns: int) -> None:
-        self._w.add_message(self._channel(topic, ros_type), t_ns, wire.encode(msg, ros_type), t_ns,
-                            sequence=self.counts[topic])
+        self.write_bytes(topic, ros_type, wire.encode(msg, ros_type), t_ns)
+
+    def write_bytes(self, topic: str, ros_type: str, payload: bytes, t_ns: int) -> None:
+        self._w.add_message(self._channel(topic, ros_type), t_ns, payload, t_ns, sequence=self.counts[topic])
         self.counts[topic] += 1
 
     def close(self) -> None:
@@ -62,16 +65,17 @@ def write_run(path: Path, snapshots: Iterable[convert.Snapshot], metric_rows: Se
               obstacles: Sequence[tuple[Sequence[float], float]] = (), name: str = "swarmsense") -> dict[str, int]:
     """The run as ROS 2 messages in ``path``; returns the message count per topic."""
     top = lambda leaf: wire.full_name(namespace, leaf)  # noqa: E731
+    fast = FastEncoder(frame_id)
     with McapOut(path) as out:
         for s in snapshots:
             t_ns = int(round(s.t_s * 1e9))
-            out.write(top("poses"), "geometry_msgs/msg/PoseArray", convert.pose_array(s, frame_id), t_ns)
-            for i, od in convert.odometries(s, frame_id):
-                out.write(top(f"{convert.agent_frame(i)}/odom"), "nav_msgs/msg/Odometry", od, t_ns)
+            out.write_bytes(top("poses"), "geometry_msgs/msg/PoseArray", fast.pose_array(s), t_ns)
+            for i, od in fast.odometries(s):
+                out.write_bytes(top(f"{convert.agent_frame(i)}/odom"), "nav_msgs/msg/Odometry", od, t_ns)
             out.write(top("markers"), "visualization_msgs/msg/MarkerArray",
                       convert.markers(s, frame_id, agent_size_m=agent_size_m, range_m=link_range_m, obstacles=obstacles),
                       t_ns)
-            out.write("/tf", "tf2_msgs/msg/TFMessage", convert.tf_message(s, frame_id), t_ns)
+            out.write_bytes("/tf", "tf2_msgs/msg/TFMessage", fast.tf_message(s), t_ns)
         for t_s, row in metric_rows:
             out.write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", convert.diagnostics(t_s, row, name=name),
                       int(round(t_s * 1e9)))

@@ -232,3 +232,20 @@ def test_ros2_pose_stamped_velocity_by_finite_difference_and_body_frame_commands
     ts = command_msg("twist_stamped", "velocity", np.array([1.0, 2.0, 0.0]), t_s=2.5, frame_id="world", body_quat=None)
     assert (ts.twist.linear.x, ts.twist.linear.y, ts.header.stamp.sec, ts.header.stamp.nanosec) == (1.0, 2.0, 2, 500_000_000)
     assert msgspec.msgpack.decode(msgspec.msgpack.encode(core.status()))["state"] == "waiting"
+
+
+@pytest.mark.parametrize("frame_id", ["world", "w", "map_frame_x"])
+def test_ros2_fast_cdr_templates_are_byte_equal_to_rosbags(frame_id):
+    from bridges.ros2.fastcdr import FastEncoder
+
+    rng = np.random.default_rng(3)
+    fe = FastEncoder(frame_id)
+    for ids in ([0, 1, 2], [5], list(range(0, 130, 3)), list(range(300))):
+        for dim in (2, 3):
+            for t in (0.0, 1.234, 17.000000001, 1_766_000_000.5):
+                n = len(ids)
+                s = convert.Snapshot(t, 0, ids, rng.normal(size=(n, dim)) * 100, rng.normal(size=(n, dim)))
+                assert fe.pose_array(s) == wire.encode(convert.pose_array(s, frame_id), "geometry_msgs/msg/PoseArray")
+                assert fe.tf_message(s) == wire.encode(convert.tf_message(s, frame_id), "tf2_msgs/msg/TFMessage")
+                assert [b for _, b in fe.odometries(s)] == [wire.encode(o, "nav_msgs/msg/Odometry")
+                                                           for _, o in convert.odometries(s, frame_id)]
