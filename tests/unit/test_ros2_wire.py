@@ -249,3 +249,17 @@ def test_ros2_fast_cdr_templates_are_byte_equal_to_rosbags(frame_id):
                 assert fe.tf_message(s) == wire.encode(convert.tf_message(s, frame_id), "tf2_msgs/msg/TFMessage")
                 assert [b for _, b in fe.odometries(s)] == [wire.encode(o, "nav_msgs/msg/Odometry")
                                                            for _, o in convert.odometries(s, frame_id)]
+
+
+def test_ros2_readme_and_docs_name_every_swarm_bridge_kind():
+    """The bridge list in README and docs/ros2.md's mention follow bridges/cli.py's table."""
+    from pathlib import Path
+
+    from bridges.cli import KINDS
+
+    root = Path(__file__).resolve().parents[2]
+    readme = root.joinpath("README.md").read_text()
+    line = readme.split("`swarm-bridge` (", 1)[1].split(")", 1)[0]
+    kinds = set(KINDS) | {"mocap"}  # mocap declares its own parser (bridges/mocap.py add_parser)
+    assert {k for k in kinds if f"`{k}`" not in line} == set()
+    assert "swarm-bridge ros2" in root.joinpath("docs/ros2.md").read_text()
