@@ -93,8 +93,7 @@ def measure(n: int, mode: str, seconds: float) -> dict:
                 stop.set()
                 await asyncio.to_thread(th.join, 15.0)
                 if task is not None:
-                    bridge._stop.set()
-                    bridge._wake.set()
+                    bridge.stop()
                     await task
 
         asyncio.run(main())

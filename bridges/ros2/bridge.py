@@ -305,10 +305,10 @@ class Ros2Bridge:
             for i, payload in fast.odometries(s):
                 self._agent_pub(i, "odom", "nav_msgs/msg/Odometry").put_bytes(payload, now)
         elif c.publish.per_agent == "pose":
-            T = wire.store().types
-            for i, pa in zip(s.ids, convert.pose_array(s, fid).poses):
-                self._agent_pub(i, "pose", "geometry_msgs/msg/PoseStamped").put(
-                    T["geometry_msgs/msg/PoseStamped"](header=convert.pose_array(s, fid).header, pose=pa), now)
+            PS = wire.store().types["geometry_msgs/msg/PoseStamped"]
+            pa = convert.pose_array(s, fid)
+            for i, pose in zip(s.ids, pa.poses):
+                self._agent_pub(i, "pose", "geometry_msgs/msg/PoseStamped").put(PS(header=pa.header, pose=pose), now)
         if "markers" in self.pubs:
             obstacles = [(o.center_m, o.radius_m) for o in c.obstacles]
             self.pubs["markers"].put(convert.markers(s, fid, agent_size_m=c.publish.agent_size_m,
@@ -454,10 +454,7 @@ class Ros2Bridge:
             finally:
                 for w in waits:
                     w.cancel()
-            self._stop.set()
-            self._wake.set()
-            for w in self._robot_wake.values():
-                w.set()
+            self.stop()
 
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._publish_loop())
@@ -467,6 +464,13 @@ class Ros2Bridge:
                 tg.create_task(self._robot_loop(i))
             tg.create_task(until_done())
         self._final_brake()
+
+    def stop(self) -> None:
+        """End ``run`` (from the loop's thread): the loops finish, every robot gets a stop command."""
+        self._stop.set()
+        self._wake.set()
+        for w in self._robot_wake.values():
+            w.set()
 
     def _final_brake(self) -> None:
         """At exit every driven robot gets a stop command."""

@@ -263,3 +263,27 @@ def test_ros2_readme_and_docs_name_every_swarm_bridge_kind():
     kinds = set(KINDS) | {"mocap"}  # mocap declares its own parser (bridges/mocap.py add_parser)
     assert {k for k in kinds if f"`{k}`" not in line} == set()
     assert "swarm-bridge ros2" in root.joinpath("docs/ros2.md").read_text()
+
+
+def test_ros2_bridge_modules_never_import_world():
+    """bridges/ros2 runs on a robot with only agent/ and bridges/ installed."""
+    from pathlib import Path
+
+    from tests.unit.test_layering import world_imports
+
+    root = Path(__file__).resolve().parents[2] / "bridges" / "ros2"
+    assert [hit for f in sorted(root.glob("*.py")) for hit in world_imports(f)] == []
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--set", "ros.distro='humble'"], "use Jazzy or later"),
+    (["--set", "publish.hz=-1"], "publish.hz"),
+    (["--config", "/nonexistent/ros2.toml"], "--config"),
+    (["--hz", "0"], "--hz"),
+])
+def test_ros2_cli_bad_input_is_one_line_exit_2(argv, says, capsys):
+    from bridges.cli import main
+
+    assert main(["ros2", "--connect", "tcp/127.0.0.1:9", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("swarm-bridge ros2: error:") and says in err and "\n" not in err
