@@ -116,8 +116,6 @@ class RosNode:
         """``on_msg(msg)`` on the loop for every well-formed ``ros_type`` sample on ``topic_fq``."""
         want_dds, want_hash = wire.dds_type(ros_type), wire.type_hash(ros_type)
         self.reads.add(topic_fq)
-        self.tr.declare_token(wire.endpoint_token(self.domain, self.zid, self.node_id, self._entity(), "MS",
-                                                  self.namespace, self.name, topic_fq, ros_type))
 
         def on_sample(key: str, payload: bytes) -> None:
             parts = wire.parse_data_key(key)
@@ -149,6 +147,9 @@ class RosNode:
                 self._warn_once(f"use:{topic_fq}", f"{topic_fq}: sample not usable ({exc})")
 
         self.tr.subscribe(f"{self.domain}/{topic_fq.lstrip('/')}/*/*", on_sample)
+        # after the subscription: a peer that sees the token can publish and be heard (one session, in order)
+        self.tr.declare_token(wire.endpoint_token(self.domain, self.zid, self.node_id, self._entity(), "MS",
+                                                  self.namespace, self.name, topic_fq, ros_type))
 
     def watch_graph(self) -> None:
         """Name (once) Humble peers and publishers on topics under the namespace nobody here reads."""

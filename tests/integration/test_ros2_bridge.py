@@ -188,9 +188,10 @@ def test_ros2_bad_input_from_the_ros_side_is_counted_and_dropped_never_a_crash(r
     sub = s.declare_subscriber(proto.target_key(RUN, 0),
                                lambda smp: got.append(proto.decode("target", smp.payload.to_bytes(), dim=2)))
     try:
-        # the bridge is up once its node token is in the graph
-        wait_for(lambda: any("/swarmsense" in str(r.ok.key_expr) for r in s.liveliness().get("@ros2_lv/0/**", timeout=2.0)
-                             if r.ok is not None), 90, "the bridge's node token")
+        # the bridge reads /goal_pose once its subscription token is in the graph (declared after the subscriber)
+        wait_for(lambda: any("/MS/" in str(r.ok.key_expr) and "%goal_pose/" in str(r.ok.key_expr)
+                             for r in s.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None),
+                 90, "the bridge's /goal_pose subscription token")
         pt = "geometry_msgs/msg/PoseStamped"
         T = wire.store().types
         good = T[pt](header=T["std_msgs/msg/Header"](stamp=convert.stamp(0.0), frame_id="world"),
