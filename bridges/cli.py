@@ -33,6 +33,14 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the kinds' modules are still importing (a slow machine)
+        print("swarm-bridge: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(prog="swarm-bridge", description="swarmsense hardware bridges")
     sub = ap.add_subparsers(dest="kind", required=True)
     for kind, (module, text) in KINDS.items():

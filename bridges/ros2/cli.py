@@ -21,6 +21,8 @@ def add_arguments(p) -> None:
     p.add_argument("--hz", type=float, default=None, help="ROS 2 updates per second at most (publish.hz)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--stats-out", type=Path, default=None, metavar="FILE", help="write the summary as JSON here")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
 
 
 def summary_line(s: dict) -> str:
@@ -36,7 +38,8 @@ def summary_line(s: dict) -> str:
 
 
 def main(args) -> int:
-    from agent.runtime.transport import Transport, make_config
+    from agent.runtime.connect import connected
+    from agent.runtime.transport import make_config
     from bridges.ros2.bridge import Ros2Bridge
     from bridges.ros2.config import load_ros2_config
 
@@ -44,20 +47,40 @@ def main(args) -> int:
     if args.hz is not None and not args.hz > 0:
         raise ValueError("--hz: must be > 0")
     out: dict = {}
+    interrupted = [False]
 
     async def go() -> None:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-        async with Transport(make_config("client", args.connect)) as tr:
-            bridge = Ros2Bridge(cfg, args.run, tr, hz=args.hz)
-            try:
-                await bridge.run(args.duration, stop)
-            finally:
-                out.update(bridge.summary())
+        task = asyncio.current_task()
+        up = [False]
 
-    asyncio.run(go())
+        def on_signal() -> None:  # connected: stop cleanly with the summary; still connecting: give up
+            interrupted[0] = True
+            stop.set()
+            if not up[0]:
+                task.cancel()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, on_signal)
+        say = lambda m: print(m, file=sys.stderr)  # noqa: E731
+        try:
+            async with connected(make_config("client", args.connect), args.connect, args.connect_timeout, say,
+                                 "swarm-bridge ros2") as tr:
+                up[0] = True
+                bridge = Ros2Bridge(cfg, args.run, tr, hz=args.hz)
+                try:
+                    await bridge.run(args.duration, stop)
+                finally:
+                    out.update(bridge.summary())
+        except asyncio.CancelledError:
+            if not interrupted[0]:
+                raise
+
+    asyncio.run(go())  # ConnectTimeout / ConnectRefused (RuntimeError): one line, exit 1 (bridges/cli.py)
+    if not out:
+        print("swarm-bridge ros2: interrupted before reaching the router; nothing published", file=sys.stderr)
+        return 130
     print(summary_line(out), file=sys.stderr)
     if args.stats_out is not None:
         args.stats_out.write_text(json.dumps(out, indent=2, default=str) + "\n")

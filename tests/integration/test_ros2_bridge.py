@@ -237,3 +237,14 @@ def test_ros2_bad_input_from_the_ros_side_is_counted_and_dropped_never_a_crash(r
     assert sum(v for k, v in d.items() if k.startswith("/goal_pose:") and k != "/goal_pose:humble_peer") + accepted >= fuzzed + 4
     assert "use ROS 2 Jazzy or later" in err and "/swarm/goal" in err
     assert all(g is None or (len(g.pos_m) == 2 and all(math.isfinite(c) for c in g.pos_m)) for g in got)
+
+
+def test_ros2_bridge_interrupted_while_waiting_for_a_router_ends_in_one_line():
+    from tests.conftest import free_port
+
+    br = ChildProc(sys.executable, "-m", "bridges.cli", "ros2", "--connect", f"tcp/127.0.0.1:{free_port()}")
+    wait_for(lambda: b"retrying" in br.err, 120, "the bridge waiting for a router")
+    err = _stop(br)
+    assert br.pr.returncode == 130
+    assert err.strip().splitlines()[-1] == "swarm-bridge ros2: interrupted before reaching the router; nothing published"
+    assert "Traceback" not in err
