@@ -211,6 +211,9 @@ class Ros2Bridge:
     # ------------------------------------------------------------------ set-up
     def start(self) -> None:
         c, r = self.cfg, self.cfg.ros
+        import scipy.spatial  # noqa: F401  (links and minimum distance: imported now, not in the first snapshot)
+
+        wire.store()  # rosbags' type store (~0.5 s the first time)
         self.node = node = RosNode(self.tr, r.domain, r.namespace, r.node)
         p = c.publish
         if p.source != "none":
@@ -274,6 +277,8 @@ class Ros2Bridge:
         self._offer(convert.Snapshot(newest, max(self._obs[i].tick for i in ids), ids, q, v, targets))
 
     def _offer(self, snap: convert.Snapshot) -> None:
+        if self._snap is not None:
+            self.counts["superseded"] += 1  # a newer snapshot came before this one's slot: only the newest goes out
         self._snap, self._snap_at = snap, self.clock()
         self._wake.set()
 
@@ -464,6 +469,10 @@ class Ros2Bridge:
             for i in self.robots:
                 tg.create_task(self._robot_loop(i))
             tg.create_task(until_done())
+        if self._snap is not None:  # the newest snapshot (a run's last Truth comes just before its ctl stop)
+            snap, self._snap = self._snap, None
+            self.publish(snap)
+            self.latency.append(self.clock() - self._snap_at)
         self._final_brake()
 
     def stop(self) -> None:

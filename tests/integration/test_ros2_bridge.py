@@ -248,3 +248,51 @@ def test_ros2_bridge_interrupted_while_waiting_for_a_router_ends_in_one_line():
     assert br.pr.returncode == 130
     assert err.strip().splitlines()[-1] == "swarm-bridge ros2: interrupted before reaching the router; nothing published"
     assert "Traceback" not in err
+
+
+def test_ros2_live_processes_run_in_rviz_terms_equals_the_batch_engine(router, messages_dir, tmp_path):
+    """docs/ros2.md's recipe on one machine: swarm-world and swarm-agent processes (lockstep) and
+    swarm-bridge ros2 on one router. The bridge is a live view: a Truth that comes before the last
+    one went out is superseded by the newer one (counted), and the run's last step always goes
+    out. Every PoseArray the SDK receives equals the batch engine's positions at its stamp (the
+    engines agree to the bit)."""
+    import zenoh_ros2_sdk as sdk
+
+    from world.engines.batch import run_batch
+    from world.scenario import load_scenario
+
+    sets = ["swarm.n=5", "sim.steps=30", "sim.record_every=3", "swarm.box_max_m=[15.0, 15.0]"]
+    ref = run_batch(load_scenario("ch2_sine", sets))
+    by_t = {round(t, 9): q for t, q in zip(ref.t_s, ref.positions)}
+    run = "ros2live"
+    host, port = router.removeprefix("tcp/").rsplit(":", 1)
+    setargs = [a for s in sets for a in ("--set", s)]
+    stats = tmp_path / "stats.json"
+    br = ChildProc(sys.executable, "-m", "bridges.cli", "ros2", "--connect", router, "--run", run, "--hz", "1000",
+                   "--set", "publish.per_agent='none'", "--stats-out", str(stats))
+    got: list = []
+    with sdk_session(router, messages_dir):
+        sub = sdk.ROS2Subscriber("/swarm/poses", "geometry_msgs/msg/PoseArray", got.append, router_ip=host,
+                                 router_port=int(port))
+        # the bridge's PoseArray publisher in the graph: the path SDK <- bridge exists before the world starts
+        wait_for(lambda: "/swarm/poses" in dict(sdk.get_topic_names_and_types(router_ip=host, router_port=int(port),
+                                                                              timeout=1.0)), 90, "the bridge's topics")
+        time.sleep(1.0)  # the SDK's subscription reaching the bridge's session through the router
+        agents = subprocess.Popen([sys.executable, "-m", "agent.cli", "--ids", "0-4", "--scenario", "ch2_sine", *setargs,
+                                   "--connect", router, "--run", run], stderr=subprocess.DEVNULL)
+        world = subprocess.run([sys.executable, "-m", "world.engines.server", "--scenario", "ch2_sine", *setargs,
+                                "--connect", router, "--run", run, "--out", str(tmp_path / "w")],
+                               stderr=subprocess.PIPE, text=True, timeout=600)
+        assert world.returncode == 0, world.stderr
+        br.pr.wait(timeout=60)  # the world's ctl stop ends the bridge, after its last snapshot
+        wait_for(lambda: got and round(convert.time_s(got[-1].header.stamp), 9) == round(ref.t_s[-1], 9), 30,
+                 "the run's last step as a PoseArray")
+        sub.close()
+    agents.wait(timeout=60)
+    assert br.pr.returncode == 0, br.err.decode()
+    counts = json.loads(stats.read_text())["counts"]
+    assert counts["truth"] == len(ref.positions) == counts["published"] + counts.get("superseded", 0)
+    assert len(got) == counts["published"] and counts["ctl_stop"] == 1
+    for pa in got:
+        np.testing.assert_array_equal([[p.position.x, p.position.y] for p in pa.poses],
+                                      by_t[round(convert.time_s(pa.header.stamp), 9)])
