@@ -132,11 +132,15 @@ def test_ros2_peer_discovers_topics_and_decodes_poses_equal_to_the_run_truth(rou
             with lock:
                 for v in got.values():
                     v.clear()
-            for f in frames[1:]:
+            for f in frames[1:]:  # each frame once its predecessor is out: a live view supersedes frames it is behind on
                 pub.put(proto.truth_key(RUN), _truth(f))
-                time.sleep(0.05)  # pacing only: the bridge may merge frames closer than 1 / hz = 1 ms
-            wait_for(lambda: len(got["poses"]) >= len(frames) - 1 and len(got["odom"]) >= len(frames) - 1
-                     and len(got["markers"]) >= len(frames) - 1, 90, "every frame")
+
+                def out(f=f):
+                    with lock:
+                        return all(got[k] and round(convert.time_s(got[k][-1].header.stamp if k != "markers" else
+                                                                   got[k][-1].markers[0].header.stamp), 9) == round(f.t_s, 9)
+                                   for k in ("poses", "odom", "markers"))
+                wait_for(out, 90, f"frame t = {f.t_s} through the bridge")
             for s in subs:
                 s.close()
     finally:
