@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from world.engines.batch import Frame
+from world.sim.record import Frame
 
 __all__ = ["TRAJECTORY_FILE", "TrajectoryRecorder", "load_trajectory"]
 
