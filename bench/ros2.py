@@ -17,8 +17,15 @@ import threading
 import time
 
 import numpy as np
+import zenoh
 
+from agent import protocol as proto
+from agent.runtime.transport import Transport, make_config
 from bench.suite import Log, Row
+from bridges.ros2 import wire
+from bridges.ros2.bridge import Ros2Bridge
+from bridges.ros2.config import parse_ros2_config
+from world.net.router import Router
 
 __all__ = ["measure", "rows"]
 
@@ -32,8 +39,6 @@ def _port() -> int:
 
 
 def _truth(n: int, k: int) -> bytes:
-    from agent import protocol as proto
-
     rng = np.random.default_rng(k)
     q = rng.uniform(-50, 50, (n, 2))
     return proto.encode(proto.Truth(k, 0.01 * k, list(range(n)), q.tolist(), rng.normal(size=(n, 2)).tolist(),
@@ -42,15 +47,6 @@ def _truth(n: int, k: int) -> bytes:
 
 def measure(n: int, mode: str, seconds: float) -> dict:
     """``mode``: ``poses`` (PoseArray only), ``all`` (every message), ``relay`` (no bridge)."""
-    import zenoh
-
-    from agent import protocol as proto
-    from agent.runtime.transport import Transport, make_config
-    from bridges.ros2 import wire
-    from bridges.ros2.bridge import Ros2Bridge
-    from bridges.ros2.config import parse_ros2_config
-    from world.net.router import Router
-
     ep = f"tcp/127.0.0.1:{_port()}"
     sets = {"poses": ["publish.per_agent='none'", "publish.markers=''", "publish.tf=false", "publish.diagnostics=''"],
             "all": [], "relay": []}[mode]

@@ -12,6 +12,11 @@ import signal
 import sys
 from pathlib import Path
 
+from agent.runtime.connect import connected
+from agent.runtime.transport import make_config
+from bridges.ros2.bridge import Ros2Bridge
+from bridges.ros2.config import load_ros2_config
+
 __all__ = ["add_arguments", "main"]
 
 
@@ -38,11 +43,6 @@ def summary_line(s: dict) -> str:
 
 
 def main(args) -> int:
-    from agent.runtime.connect import connected
-    from agent.runtime.transport import make_config
-    from bridges.ros2.bridge import Ros2Bridge
-    from bridges.ros2.config import load_ros2_config
-
     cfg = load_ros2_config(args.config, args.overrides)  # ConfigError: one line, exit 2 (bridges/cli.py)
     if args.hz is not None and not args.hz > 0:
         raise ValueError("--hz: must be > 0")

@@ -284,7 +284,7 @@ def test_ros2_live_processes_run_in_rviz_terms_equals_the_batch_engine(router, m
         time.sleep(1.0)  # the SDK's subscription reaching the bridge's session through the router
         agents = subprocess.Popen([sys.executable, "-m", "agent.cli", "--ids", "0-4", "--scenario", "ch2_sine", *setargs,
                                    "--connect", router, "--run", run], stderr=subprocess.DEVNULL)
-        world = subprocess.run([sys.executable, "-m", "world.engines.server", "--scenario", "ch2_sine", *setargs,
+        world = subprocess.run([sys.executable, "-m", "world.cli.swarm_world", "--scenario", "ch2_sine", *setargs,
                                 "--connect", router, "--run", run, "--out", str(tmp_path / "w")],
                                stderr=subprocess.PIPE, text=True, timeout=600)
         assert world.returncode == 0, world.stderr

@@ -265,16 +265,6 @@ def test_ros2_readme_and_docs_name_every_swarm_bridge_kind():
     assert "swarm-bridge ros2" in root.joinpath("docs/ros2.md").read_text()
 
 
-def test_ros2_bridge_modules_never_import_world():
-    """bridges/ros2 runs on a robot with only agent/ and bridges/ installed."""
-    from pathlib import Path
-
-    from tests.unit.test_layering import world_imports
-
-    root = Path(__file__).resolve().parents[2] / "bridges" / "ros2"
-    assert [hit for f in sorted(root.glob("*.py")) for hit in world_imports(f)] == []
-
-
 @pytest.mark.parametrize("argv, says", [
     (["--set", "ros.distro='humble'"], "use Jazzy or later"),
     (["--set", "publish.hz=-1"], "publish.hz"),
