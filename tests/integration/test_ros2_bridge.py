@@ -300,3 +300,11 @@ def test_ros2_live_processes_run_in_rviz_terms_equals_the_batch_engine(router, m
     for pa in got:
         np.testing.assert_array_equal([[p.position.x, p.position.y] for p in pa.poses],
                                       by_t[round(convert.time_s(pa.header.stamp), 9)])
+    # and the standalone world's run folder exports like any run: every step, the batch engine's poses
+    from world.runs.export_mcap import export_mcap
+    from world.runs.trajectory import load_trajectory
+
+    tr = load_trajectory(tmp_path / "w")
+    np.testing.assert_array_equal(tr["q"], np.stack(ref.positions))
+    counts = export_mcap(tmp_path / "w", tmp_path / "w.mcap")
+    assert counts["/swarm/poses"] == len(ref.positions) and counts["/swarm/agent4/odom"] == len(ref.positions)

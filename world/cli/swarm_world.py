@@ -21,6 +21,7 @@ from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
@@ -67,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
     capture = Capture()
+    traj = TrajectoryRecorder()  # trajectory.npz with --out: swarm export --mcap reads it
 
     dash = None
 
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
         with sigterm_as_sigint(capture):
             res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig,
-                                          observers=[capture] + ([dash] if dash is not None else []),
+                                          observers=[capture, traj] + ([dash] if dash is not None else []),
                                           connect_timeout_s=max(0.0, args.connect_timeout)))
     except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
@@ -104,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         dash.close()
         write_outputs(res, Path(args.out))
+        traj.write(Path(args.out))
         print(f"swarm-world: results in {args.out}", file=sys.stderr)
     return 0
 
