@@ -228,7 +228,7 @@ class Ros2Bridge:
             if p.source == "truth":
                 self.tr.subscribe(proto.truth_key(self.run_id), self._on_truth)
             else:
-                self.tr.subscribe(f"{proto.truth_key(self.run_id).rsplit('/world/', 1)[0]}/agent/*/obs", self._on_obs)
+                self.tr.subscribe(proto.obs_sub(self.run_id), self._on_obs)
             self.tr.subscribe(proto.belief_sub(self.run_id), self._on_belief)
             if p.groups:
                 self.tr.subscribe(proto.cmd_sub(self.run_id), self._on_group)
