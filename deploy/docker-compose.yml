@@ -6,9 +6,17 @@
 #   docker compose -f deploy/docker-compose.yml up --scale agent=N   # N = swarm.n of the scenario
 #   (Debian's docker-compose 1.x: docker-compose -f deploy/docker-compose.yml up --scale agent=N)
 #
+# Several sites (docs/deployment.md "Several sites"): the core machine runs `router` (and the
+# world) with SWARM_LISTEN_HOST=0.0.0.0 (or an address the sites and its own world reach); each site machine runs its own
+# router chained to the core, and its agents connect to it:
+#   SWARM_CORE=tcp/CORE_IP:7447 docker compose -f deploy/docker-compose.yml --profile sites \
+#     up --no-deps --scale agent=K site-router agent   (--no-deps: not the local `router`; the agents
+#   retry until their site router is up)
+#
 # Variables (environment or deploy/.env): SWARM_RUN (run name), SWARM_PORT (router port, 7447),
-# SWARM_CONFIG (host folder mounted at /config), SWARM_OUT (host folder for the world's results,
-# writable by uid 10001), SWARM_IMAGE, SWARM_BASE_IMAGE (the Dockerfile's BASE).
+# SWARM_LISTEN_HOST (the address `router` listens on, 127.0.0.1), SWARM_CORE (the core router a
+# site-router chains to), SWARM_CONFIG (host folder mounted at /config), SWARM_OUT (host folder for
+# the world's results, writable by uid 10001), SWARM_IMAGE, SWARM_BASE_IMAGE (the Dockerfile's BASE).
 version: "2.4"
 
 x-swarm: &swarm
@@ -29,7 +37,18 @@ services:
       network: host
       args:
         BASE: ${SWARM_BASE_IMAGE:-python:3.11-slim-bookworm}
-    command: ["swarm-router", "--listen", "tcp/127.0.0.1:${SWARM_PORT:-7447}"]
+    command: ["swarm-router", "--listen", "tcp/${SWARM_LISTEN_HOST:-127.0.0.1}:${SWARM_PORT:-7447}"]
+    healthcheck:
+      test: ["CMD", "python3", "-c", "import socket; socket.create_connection(('${SWARM_LISTEN_HOST:-127.0.0.1}', ${SWARM_PORT:-7447}), 2)"]
+      interval: 2s
+      timeout: 3s
+      retries: 30
+
+  site-router:
+    <<: *swarm
+    profiles: ["sites"]
+    command: ["swarm-router", "--listen", "tcp/127.0.0.1:${SWARM_PORT:-7447}",
+              "--connect", "${SWARM_CORE:-tcp/127.0.0.1:7446}"]
     healthcheck:
       test: ["CMD", "python3", "-c", "import socket; socket.create_connection(('127.0.0.1', ${SWARM_PORT:-7447}), 2)"]
       interval: 2s

@@ -60,7 +60,9 @@ def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequ
 
     `tls`: ``(ca, certificate, key)`` files (`tls_files`): mutual TLS on ``tls/HOST:PORT``
     endpoints; a router presents the certificate and requires one signed by ``ca`` from every
-    client, a client presents its own and checks the router's name against the endpoint's host.
+    client, a client presents its own and checks the router's name against the endpoint's host
+    (a router with ``connect`` endpoints does both: on its links to the routers it chains to it
+    is the client).
     """
     if mode not in ("peer", "client", "router"):
         raise ValueError(f"mode must be peer, client or router, got {mode!r}")
@@ -78,12 +80,15 @@ def make_config(mode: Mode = "client", connect: Sequence[str] = (), listen: Sequ
         c.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
     if tls is not None:
         ca, cert, key = tls
-        side = "listen" if mode == "router" else "connect"
+        # A router presents its certificate to whoever connects; a router chained to another
+        # (``connect``) also presents it on that link, as a client does, and checks the other's name.
+        sides = (["listen"] if mode == "router" else []) + (["connect"] if mode != "router" or connect else [])
         c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca))
-        c.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(cert))
-        c.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(key))
+        for side in sides:
+            c.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(cert))
+            c.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(key))
         c.insert_json5("transport/link/tls/enable_mtls", "true")
-        if side == "connect":
+        if "connect" in sides:
             c.insert_json5("transport/link/tls/verify_name_on_connect", "true")
         plain = [e for e in (*connect, *listen) if not e.startswith("tls/")]
         if plain:

@@ -9,13 +9,13 @@ root and `ip netns`; skipped otherwise."""
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
 import sys
 import time
 
 import pytest
+
+from tests.integration.netns import Hosts, netns_ok, stop_all
 
 pytestmark = pytest.mark.integration
 
@@ -28,66 +28,9 @@ SET = ["--set", f"swarm.n={N_HOSTS * PER_HOST}", "--set", "swarm.box_max_m=[12.0
 LEASE = ["--lease-ms", "2000"]
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
-
-
-def _netns_ok() -> str:
-    if os.geteuid() != 0:
-        return "needs root (network namespaces)"
-    if shutil.which("ip") is None:
-        return "needs iproute2 (`ip`)"
-    probe = f"ssprobe{os.getpid()}"
-    try:
-        _ip("netns", "add", probe)
-        _ip("netns", "del", probe)
-    except (subprocess.CalledProcessError, OSError) as exc:
-        return f"`ip netns add` does not work here: {exc}"
-    return ""
-
-
-class Hosts:
-    """Namespaces ``<tag>r`` (router), ``<tag>w`` (world), ``<tag>a0..`` (agents) on a veth star."""
-
-    def __init__(self) -> None:
-        self.tag = f"ss{os.getpid() % 100000}"
-        self.names: list[str] = []
-        self.addr: dict[str, tuple[str, str]] = {}  # host -> (router side, host side)
-
-    def ns(self, role: str) -> str:
-        return f"{self.tag}{role}"
-
-    def up(self, roles: list[str]) -> None:
-        r = self.ns("r")
-        _ip("netns", "add", r)
-        self.names.append(r)
-        _ip("-n", r, "link", "set", "lo", "up")
-        for i, role in enumerate(roles, start=1):
-            h = self.ns(role)
-            _ip("netns", "add", h)
-            self.names.append(h)
-            _ip("-n", h, "link", "set", "lo", "up")
-            _ip("-n", r, "link", "add", f"v{role}", "type", "veth", "peer", "name", "eth0", "netns", h)
-            _ip("-n", r, "addr", "add", f"198.18.{i}.1/24", "dev", f"v{role}")
-            _ip("-n", h, "addr", "add", f"198.18.{i}.2/24", "dev", "eth0")
-            _ip("-n", r, "link", "set", f"v{role}", "up")
-            _ip("-n", h, "link", "set", "eth0", "up")
-            self.addr[role] = (f"198.18.{i}.1", f"198.18.{i}.2")
-
-    def cut(self, role: str) -> None:
-        _ip("-n", self.ns(role), "link", "set", "eth0", "down")
-
-    def run(self, role: str, argv: list[str], **kw) -> subprocess.Popen:
-        return subprocess.Popen(["ip", "netns", "exec", self.ns(role), *argv], stdin=subprocess.DEVNULL, **kw)
-
-    def down(self) -> None:
-        for name in reversed(self.names):
-            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
-
-
 @pytest.fixture
 def hosts():
-    why = _netns_ok()
+    why = netns_ok()
     if why:
         pytest.skip(why)
     h = Hosts()
@@ -95,18 +38,6 @@ def hosts():
         yield h
     finally:
         h.down()
-
-
-def _stop(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
@@ -170,6 +101,6 @@ def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
               f"{STEPS} ticks; wall {doc['wall_s']} s; deadline drops {doc['deadline_drops']}; "
               f"lost reported {doc['lost_agents']}")
     finally:
-        _stop(procs)
+        stop_all(procs)
         for f in logs.values():
             f.close()

@@ -12,6 +12,8 @@ role, which the router's access-control rules (`acl_config`) key on:
                    queries the agents' history
 ``bridge``         a hardware bridge: the world's rights (it stands in for the world)
 ``dashboard``      read-only observer: receives truth, beliefs, ctl and liveliness; publishes nothing
+``router``         another router of the swarm (a chain of site routers): everything under swarm/,
+                   both ways; each router enforces the rules above on its own clients
 =================  ==============================================================================
 
 Keys are EC P-256 (PKCS8 PEM, what Zenoh's rustls accepts); each ``*.key`` is written mode 0600.
@@ -34,6 +36,10 @@ ROLES = ("world", "bridge", "dashboard")
 """The non-agent roles that get a certificate (besides the router and agent-0 .. agent-N-1)."""
 
 VALID_DAYS = 365
+
+ROUTER_MESSAGES = ["put", "delete", "declare_subscriber", "declare_queryable", "query", "reply",
+                   "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+"""Every message kind of Zenoh 1.10's access control: what one router forwards to another."""
 
 
 class CertError(ValueError):
@@ -201,6 +207,11 @@ def acl_config(agent_ids: Sequence[int]) -> dict:
         policies.append({"id": mine, "subjects": [mine],
                          "rules": agent_common + [f"{mine}-put", f"{mine}-obs", f"{mine}-obs-recv", f"{mine}-alive",
                                                   f"{mine}-hist", f"{mine}-hist-query"]})
+    # another router of the swarm (chained routers): it forwards for its own clients, whose rules
+    # it enforces itself, so between routers everything under swarm/ passes both ways
+    rules.append(_rule("router-all", ROUTER_MESSAGES, ["ingress", "egress"], ["swarm/**"]))
+    subjects.append({"id": "router", "cert_common_names": ["router"]})
+    policies.append({"id": "router", "subjects": ["router"], "rules": ["router-all"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

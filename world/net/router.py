@@ -3,6 +3,13 @@
 A session opened in ``mode: "router"`` routes for clients and peers and keeps liveliness; it
 runs on Zenoh's own threads, so `Router` needs no thread of its own. Use it in-process
 (tests, the launcher) as a context manager, or as a process via `main`.
+
+Routers never find each other by themselves (multicast scouting is off): a router chained to
+others lists them with ``--connect`` (one site router per network, each connected to a core
+router; docs/deployment.md "Several sites"). Every router allows `MAX_SESSIONS` sessions and
+`ACCEPT_PENDING` handshakes at once, as rmw_zenoh configures its router for hundreds of nodes
+(Zenoh's defaults, 1000 and 100, refuse the 101st agent that connects while 100 are still
+in their handshake).
 """
 
 from __future__ import annotations
@@ -19,9 +26,13 @@ from pathlib import Path
 
 from agent.runtime.transport import TlsError, make_config, tls_files
 
-__all__ = ["Router", "main", "DEFAULT_LISTEN"]
+__all__ = ["Router", "main", "DEFAULT_LISTEN", "MAX_SESSIONS", "ACCEPT_PENDING"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+MAX_SESSIONS = 10000
+"""``transport/unicast/max_sessions`` of every router (Zenoh's default: 1000)."""
+ACCEPT_PENDING = 10000
+"""``transport/unicast/accept_pending``: sessions in their handshake at once (Zenoh's default: 100)."""
 
 
 class Router:
@@ -33,11 +44,15 @@ class Router:
                  acl: bool = True):
         """``tls_dir``: the folder of ``swarm certs``: mutual TLS on every endpoint and, unless
         ``acl=False``, the role-based access control of `world.net.certs.acl_config` for the agents
-        whose certificates are in that folder (everyone else is denied everything)."""
+        whose certificates are in that folder (everyone else is denied everything); another router
+        of the swarm (certificate ``router``) may forward everything under ``swarm/``, so chained
+        routers (``connect``) authenticate each other and each enforces the rules of its own clients."""
         self.listen = [listen] if isinstance(listen, str) else list(listen)
         self.connect = list(connect)
         tls = tls_files(tls_dir, "router") if tls_dir is not None else None
         self._config = make_config("router", self.connect, self.listen, lease_ms, tls=tls)
+        self._config.insert_json5("transport/unicast/max_sessions", str(MAX_SESSIONS))
+        self._config.insert_json5("transport/unicast/accept_pending", str(ACCEPT_PENDING))
         if tls_dir is not None and acl:
             from world.net.certs import acl_json, agent_ids_in
 
@@ -80,7 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--listen", "-l", action="append", default=None, metavar="ENDPOINT",
                    help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN})")
     p.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="another router to chain to (repeatable)")
+                   help="another router to chain to, e.g. the core router of a multi-site swarm (repeatable); "
+                        "with --tls a tls/HOST:PORT endpoint, authenticated with this router's certificate")
     p.add_argument("--lease-ms", type=int, default=None)
     p.add_argument("--tls", metavar="DIR", default=None,
                    help="mutual TLS with the certificates of `swarm certs --out DIR` (tls/ endpoints only) "
