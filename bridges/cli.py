@@ -14,12 +14,13 @@ import argparse
 import importlib
 import logging
 import sys
+from bridges import mocap
 
 __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
-    "target": ("bridges.target", "a virtual target moving on a scenario's path, for hardware runs"),
+    "target": ("bridges.target", "a virtual target at fixed points or through timed waypoints, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""
 
@@ -39,7 +40,6 @@ def main(argv: list[str] | None = None) -> int:
         _common(p)
         p.set_defaults(_module=module)
         importlib.import_module(module).add_arguments(p)
-    from bridges import mocap
 
     mocap.add_parser(sub)
     args = ap.parse_args(argv)

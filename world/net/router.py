@@ -25,6 +25,7 @@ import zenoh
 from pathlib import Path
 
 from agent.runtime.transport import TlsError, make_config, tls_files
+from world.net.certs import acl_json, agent_ids_in
 
 __all__ = ["Router", "main", "DEFAULT_LISTEN", "MAX_SESSIONS", "ACCEPT_PENDING"]
 
@@ -54,7 +55,6 @@ class Router:
         self._config.insert_json5("transport/unicast/max_sessions", str(MAX_SESSIONS))
         self._config.insert_json5("transport/unicast/accept_pending", str(ACCEPT_PENDING))
         if tls_dir is not None and acl:
-            from world.net.certs import acl_json, agent_ids_in
 
             self._config.insert_json5("access_control", acl_json(agent_ids_in(Path(tls_dir))))
         self._session: zenoh.Session | None = None

@@ -1,7 +1,7 @@
 """Figures of a finished run (Chapter 2 style), drawn after the engine has stopped.
 
 Nothing here runs inside a simulation loop: every function takes a finished
-:class:`world.engines.batch.RunResult` (or several) and writes PNG files with matplotlib's
+:class:`world.sim.record.RunResult` (or several) and writes PNG files with matplotlib's
 Agg backend (no display needed).
 
 * ``snapshots.png``  — Figure 2.6: initial, forming (~1/4 of the run), in the obstacle
@@ -31,11 +31,12 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from world.sim.metrics import obstacle_clearance  # noqa: E402
 from world.sim.physics import obstacle_arrays  # noqa: E402
+from world.viz.map_plots import map_plots
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-    from world.engines.batch import RunResult
+    from world.sim.record import RunResult
 
 __all__ = ["make_plots", "compare_plot", "snapshot_indices", "snapshot_titles", "snapshots_figure", "group_label"]
 
@@ -292,7 +293,6 @@ def make_plots(result: "RunResult", plots_dir: Path) -> list[Path]:
     out.append(_com_error(result, plots_dir / "com_error.png", single=False))
     out.append(_connectivity(result, plots_dir / "connectivity.png"))
     if "map_arrays" in result.extra or "cf_test_arrays" in result.extra:
-        from world.viz.map_plots import map_plots
 
         out.extend(map_plots(result, plots_dir))
     return out
