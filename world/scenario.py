@@ -270,6 +270,10 @@ class Process(_S):
     lease_ms: Annotated[int, msgspec.Meta(ge=500)] | None = None
     """Zenoh link lease of the agent processes [ms] (None: Zenoh's 10000): a hung (frozen) agent
     is noticed as gone after this long."""
+    loss_confirm_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 1.0
+    """The world reports an agent lost only once its liveliness token has stayed gone this long
+    [s, wall clock] (the others go on without it at once); a token back sooner is a blip,
+    counted in metrics.json ``liveliness_blips``. Keep it below the lease."""
 
 
 class Fault(_S):

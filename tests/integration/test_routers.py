@@ -13,6 +13,7 @@ Needs root and `ip netns` (skipped otherwise), as test_netns.py."""
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import json
 import math
@@ -22,11 +23,20 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
+import numpy as np
 import pytest
+import zenoh
 
+from agent.runtime.transport import make_config, tls_files
+from tests.conftest import free_port
 from tests.integration.netns import Hosts, netns_ok, stop_all
 from world.engines.batch import run_batch
+from world.engines.server import serve_world
+from world.net.certs import make_certs
+from world.net.router import Router
 from world.scenario import load_scenario
+from world.to_agent import agent_config
 
 pytestmark = pytest.mark.integration
 
@@ -96,7 +106,7 @@ class Swarm:
         for site in self.sites:
             self.start_site_router(site)
         over = _args(_set(self.steps))
-        world = self.hosts.run("w", [PY, "-m", "world.engines.server", "--scenario", "ch2_sine", *over,
+        world = self.hosts.run("w", [PY, "-m", "world.cli.swarm_world", "--scenario", "ch2_sine", *over,
                                      "--run", RUN, "--connect", f"tcp/{self.hosts.addr['w'][0]}:7447",
                                      "--out", str(self.out), "--progress", *LEASE],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -210,10 +220,6 @@ def test_routers_a_site_router_killed_and_restarted(hosts, tmp_path):
 # ---------------------------------------------------------------------- mTLS + ACL across a chain
 
 def _tls_session(certs: Path, ep: str, identity: str):
-    import zenoh
-
-    from agent.runtime.transport import make_config, tls_files
-
     return zenoh.open(make_config("client", [ep], tls=tls_files(str(certs), identity)))
 
 
@@ -228,18 +234,6 @@ def test_routers_chained_under_mtls_authenticate_each_other_and_keep_each_agents
     """A site router chained to a core router, both `--tls`: the link between them is mutual TLS
     (a router with another CA's certificate is never linked in), agents at the site keep only their
     own rights through the chain, and a full run over it gives the batch engine's positions."""
-    import asyncio
-
-    import msgspec
-    import numpy as np
-
-    from agent.runtime.transport import make_config, tls_files
-    from tests.conftest import free_port
-    from world.net.certs import make_certs
-    from world.engines.server import serve_world
-    from world.net.router import Router
-    from world.to_agent import agent_config
-
     certs, other = tmp_path / "certs", tmp_path / "other-ca"
     make_certs(certs, 6)
     make_certs(other, 1)

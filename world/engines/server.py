@@ -82,7 +82,15 @@ class WorldServer:
         self._law: dict[int, dict[str, float]] = {}
         """Observers only: each agent's newest law report (``Belief.extra``)."""
         self.lost: dict[int, int] = {}
-        """Agents whose liveliness vanished during a run -> the tick the world was at."""
+        """Agents whose liveliness vanished during a run (and stayed gone ``loss_confirm_s``) -> the
+        tick the world was at when it vanished."""
+        self.loss_confirm_s = sc.process.loss_confirm_s
+        """How long a vanished liveliness token must stay gone before the agent is reported lost."""
+        self._suspects: dict[int, tuple[int, float]] = {}
+        """Agents whose token vanished, not yet confirmed lost -> (tick, clock) when it vanished."""
+        self.blips: dict[int, int] = {}
+        """Agents whose token vanished and came back within ``loss_confirm_s`` -> how many times
+        (a session that dropped and reconnected, or a liveliness glitch; never reported as lost)."""
         self._tick: int | None = None
         self.readmitted: dict[int, int] = {}
         """Lost agents whose liveliness came back (a frozen process resumed) -> the tick."""
@@ -105,11 +113,16 @@ class WorldServer:
             if self.muted is not None:
                 self.muted.setdefault(j, []).append(alive)
             elif not alive and j in self.alive and self._tick is not None:
-                self.lost.setdefault(j, self._tick)
-                why = self.death_causes.get(j, "its liveliness token is gone: crashed, killed, or its link is down "
-                                               "for longer than its lease")
-                log.warning("agent %d lost at tick %d, t = %.3f s (%s); the others go on without it", j, self._tick,
-                            self._tick * self.sc.sim.dt_s, why)
+                # Not lost yet: the others go on without it at once, but it is reported lost only
+                # if its token stays gone for loss_confirm_s (``_confirm``).
+                self._suspects[j] = (self._tick, self.clock())
+                asyncio.get_running_loop().call_later(self.loss_confirm_s, self._confirm, j, self._suspects[j])
+            elif alive and j in self._suspects:
+                tick, since = self._suspects.pop(j)
+                self.blips[j] = self.blips.get(j, 0) + 1
+                log.warning("agent %d: its liveliness token vanished at tick %d and came back %.2f s later, within "
+                            "process.loss_confirm_s = %g s: not lost (a dropped and reconnected session, or a slow "
+                            "machine)", j, tick, self.clock() - since, self.loss_confirm_s)
             elif alive and j in self.lost and j not in self.alive and self._tick is not None:
                 self.readmitted[j] = self._tick
                 log.warning("agent %d is back at tick %d (lost at tick %d): re-admitted", j, self._tick, self.lost[j])
@@ -119,6 +132,25 @@ class WorldServer:
             self._strangers.add(j)
             log.warning("an agent with id %d joined run %r, but this world's swarm has n = %d (ids 0..%d): it runs "
                         "another scenario or swarm.n; it is ignored", j, self.run_id, self.n, self.n - 1)
+
+    def _confirm(self, j: int, suspect: tuple[int, float] | None = None) -> None:
+        """Agent j's token has stayed gone ``loss_confirm_s``: report it lost at the tick it vanished
+        (``suspect``: only if it is still that same disappearance)."""
+        if j not in self._suspects or (suspect is not None and self._suspects[j] != suspect):
+            return
+        tick, _ = self._suspects.pop(j)
+        self.lost.setdefault(j, tick)
+        self.readmitted.pop(j, None)
+        why = self.death_causes.get(j, "its liveliness token is gone: crashed, killed, or its link is down "
+                                       "for longer than its lease")
+        log.warning("agent %d lost at tick %d, t = %.3f s (%s); the others go on without it", j, tick,
+                    tick * self.sc.sim.dt_s, why)
+        self._wake.set()
+
+    def confirm_losses(self) -> None:
+        """Report every agent whose token is gone and not back yet as lost now (the end of a run)."""
+        for j in list(self._suspects):
+            self._confirm(j)
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         msg = proto.decode("cmd", payload, self.drops, known_ids=self._known, dim=self.sc.sim.dim,
@@ -386,6 +418,7 @@ class WorldServer:
             "stats_from_agents": len(self.stats),
             "law_final": {j: dict(st.law) for j, st in sorted(self.stats.items()) if st.law},
             **({"lost_agents": {str(j): t for j, t in sorted(self.lost.items())}} if self.lost else {}),
+            **({"liveliness_blips": {str(j): c for j, c in sorted(self.blips.items())}} if self.blips else {}),
             "deaths": self.deaths(),
             **self._partition_counts(),
         }
@@ -447,6 +480,7 @@ async def serve(connect: list[str], sc: Scenario, run: str, body: Callable[[Worl
             failed = exc
             raise
         finally:
+            world.confirm_losses()
             if hooks is not None:
                 hooks.finish(world)
             if summary := world.death_summary():
