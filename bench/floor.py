@@ -14,7 +14,17 @@ the Zenoh callbacks fill (nothing runs in a callback but the copy), messages are
 msgspec structs, an agent subscribes to exactly its links' ``state/<id>`` keys (so it hears
 degree messages per tick, not its 3 x 3 cells'), positions do not move (the links are fixed).
 
-``python -m bench.floor --n 120 --per 30 --steps 200``: ticks/s, start-up time, messages.
+**The discovery floor** (``cells=True``, ``--cells``): the same exchange with the engine's own
+discovery pattern instead of link keys: each actor publishes its state on the node's cell key
+(``swarm/<run>/nbr/<cell>/<id>/state``, agent/protocol.py ``nbr_key``, cells of side the comm
+range) and its process subscribes to every cell within the node's listen radius (comm range x
+(1 + ``CELL_MARGIN``), ``nbr_cell_sub``), one subscription per cell shared by the actors that
+listen to it, as ``Host.hold_cell`` does; each actor still waits for exactly its links' states,
+filing every state of its cells as a node does. Same positions and links as the links floor
+(one ``layout``). The gap links floor -> discovery floor is what discovery costs (the extra
+states a cell brings); discovery floor -> engine is the node runtime's own cost.
+
+``python -m bench.floor --n 120 --per 30 --steps 200 [--cells]``: ticks/s, start-up time, messages.
 """
 
 from __future__ import annotations
@@ -30,6 +40,8 @@ import time
 
 import msgspec
 import numpy as np
+from agent import protocol as proto
+from agent.config import CELL_MARGIN
 from agent.runtime.transport import make_config
 from world.engines.spawn import STAGGER_S, child_env, free_port, reap
 from world.net.router import Router
@@ -71,6 +83,12 @@ class Cmd(msgspec.Struct, array_like=True):
 def layout(n: int, seed: int = 1, degree: float = DEGREE) -> tuple[np.ndarray, list[list[int]]]:
     """Positions uniform in a square of side 8.2 sqrt(N) (the bench's ch2_sine density) and each
     agent's link set: every agent within the range that gives ``degree`` links on average."""
+    q, links, _ = layout_range(n, seed, degree)
+    return q, links
+
+
+def layout_range(n: int, seed: int = 1, degree: float = DEGREE) -> tuple[np.ndarray, list[list[int]], float]:
+    """``layout`` and the comm range [m] that gives its links."""
     from scipy.spatial import cKDTree
 
     side = 8.2 * n**0.5
@@ -81,7 +99,7 @@ def layout(n: int, seed: int = 1, degree: float = DEGREE) -> tuple[np.ndarray, l
         r = (lo + hi) / 2.0
         lo, hi = (r, hi) if (tree.query_pairs(r, output_type="ndarray").shape[0] * 2.0 / n) < degree else (lo, r)
     links = [sorted(j for j in js if j != i) for i, js in enumerate(tree.query_ball_point(q, hi))]
-    return q, links
+    return q, links, hi
 
 
 def children_cpu_s(parent: int | None = None) -> dict[int, float]:
@@ -124,8 +142,11 @@ def _callback(box: queue.SimpleQueue, kind: str):
 
 # --------------------------------------------------------------------------- agent process
 
-def agent_main(ids: list[int], connect: str, run: str) -> None:
-    """One OS process: the node actors ``ids`` on one session, until the world says stop."""
+def agent_main(ids: list[int], connect: str, run: str, comm_m: float | None = None) -> None:
+    """One OS process: the node actors ``ids`` on one session, until the world says stop.
+    ``comm_m``: the discovery floor (cell keys and cell subscriptions, see the module docstring)."""
+    if comm_m is not None:
+        return _cells_agent_main(ids, connect, run, comm_m)
     import zenoh
 
     box: queue.SimpleQueue = queue.SimpleQueue()
@@ -182,10 +203,76 @@ def agent_main(ids: list[int], connect: str, run: str) -> None:
         time.sleep(0.1)
 
 
+def _cells_agent_main(ids: list[int], connect: str, run: str, comm_m: float) -> None:
+    """The discovery floor's agent process: state on the node's cell key, one subscription per
+    cell within the listen radius for all the actors that listen to it, every state of a cell
+    filed by each of those actors, each waiting for exactly its links."""
+    import zenoh
+
+    box: queue.SimpleQueue = queue.SimpleQueue()
+    root = f"floor/{run}"
+    side, radius = comm_m, comm_m * (1.0 + CELL_MARGIN)
+    obs_dec, state_dec, enc = msgspec.msgpack.Decoder(Obs), msgspec.msgpack.Decoder(State), msgspec.msgpack.Encoder()
+    with zenoh.open(_config(connect)) as s:
+        keep = [s.declare_subscriber(f"{root}/obs/{i}", _callback(box, "obs")) for i in ids]
+        keep.append(s.declare_subscriber(f"{root}/ctl", _callback(box, "stop")))
+        cmd_pub = {i: _pub(s, f"{root}/cmd/{i}") for i in ids}
+        state_pub: dict[int, object] = {}
+        keep += [s.liveliness().declare_token(f"{root}/alive/{i}") for i in ids]
+        cells: dict[tuple[int, ...], list[int]] = {}
+        """Cell -> the actors here that listen to it (one subscription each)."""
+        pending: dict[int, Obs] = {}
+        inbox: dict[int, dict[int, dict[int, State]]] = {}
+        """Actor -> tick -> sender -> its state: each actor files what its cells bring, as a node."""
+
+        def finish(i: int) -> None:
+            o = pending[i]
+            got = inbox[i].get(o.tick, {})
+            if all(j in got for j in o.links):
+                ax = ay = 0.0
+                for j in o.links:
+                    ax += got[j].pos[0] - o.pos[0]
+                    ay += got[j].pos[1] - o.pos[1]
+                cmd_pub[i].put(enc.encode(Cmd(o.tick, i, [ax, ay])))
+                del pending[i]
+
+        while True:
+            kind, payload = box.get()
+            if kind == "stop":
+                break
+            if kind == "obs":
+                o = obs_dec.decode(payload)
+                if o.tick < 0:  # handshake: the cells around the actor, then ack
+                    inbox[o.id] = {}
+                    state_pub[o.id] = _pub(s, proto.nbr_key(run, proto.cell_of(o.pos, side), o.id, "state"))
+                    for cell in sorted(proto.cells_covering(o.pos, radius, side)):
+                        if cell not in cells:
+                            cells[cell] = []
+                            keep.append(s.declare_subscriber(proto.nbr_cell_sub(run, cell, "*"),
+                                                             _callback(box, ("state", cell))))
+                        cells[cell].append(o.id)
+                    cmd_pub[o.id].put(enc.encode(Cmd(o.tick, o.id, [0.0, 0.0])))
+                    continue
+                state_pub[o.id].put(enc.encode(State(o.tick, o.id, o.pos, o.vel)))
+                pending[o.id] = o
+                mine = inbox[o.id]
+                for t in [t for t in mine if t < o.tick - 1]:
+                    del mine[t]
+                finish(o.id)
+            else:
+                m = state_dec.decode(payload)
+                for i in cells[kind[1]]:
+                    if m.id != i:
+                        inbox[i].setdefault(m.tick, {})[m.id] = m
+                        if i in pending and pending[i].tick == m.tick:
+                            finish(i)
+        time.sleep(0.1)
+
+
 # --------------------------------------------------------------------------- world
 
 def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps: int, timeout_s: float,
-           t_launch: float) -> dict:
+           t_launch: float, inbound: float | None = None) -> dict:
     import zenoh
 
     n = len(q)
@@ -229,7 +316,7 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
         ctl.put(b"stop")
         time.sleep(0.2)
         del keep
-    degree = float(np.mean([len(ls) for ls in links]))
+    degree = float(np.mean([len(ls) for ls in links])) if inbound is None else inbound
     return {"engine": "floor", "n": n, "steps": steps, "ticks_per_s": round(steps / wall, 2), "wall_s": round(wall, 3),
             "startup_s": round(startup_s, 2), "inbound_state_per_agent_tick": round(degree, 2),
             "world_cpu_ms_per_tick": round(1e3 * world_cpu / steps, 3),
@@ -237,11 +324,24 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
                                                  / (n * steps), 3)}
 
 
-def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
-              degree: float = DEGREE) -> dict:
-    """Router + ceil(n / per) agent processes + the world here; the world's figures."""
+def cell_inbound(q: np.ndarray, comm_m: float) -> float:
+    """States per agent per tick that the discovery floor's actors file: everyone else standing in
+    a cell within the listen radius (what a node's cells bring it, not only its links)."""
+    side, radius = comm_m, comm_m * (1.0 + CELL_MARGIN)
+    where: dict[tuple[int, ...], int] = {}
+    for p in q.tolist():
+        c = proto.cell_of(p, side)
+        where[c] = where.get(c, 0) + 1
+    heard = [sum(where.get(c, 0) for c in proto.cells_covering(p, radius, side)) - 1 for p in q.tolist()]
+    return float(np.mean(heard))
 
-    q, links = layout(n, seed, degree)
+
+def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 120.0,
+              degree: float = DEGREE, cells: bool = False) -> dict:
+    """Router + ceil(n / per) agent processes + the world here; the world's figures.
+    ``cells``: the discovery floor (same positions and links)."""
+
+    q, links, comm_m = layout_range(n, seed, degree)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run = f"floor-{secrets.token_hex(3)}"
     procs: list[subprocess.Popen] = []
@@ -251,13 +351,16 @@ def run_floor(n: int, per: int, steps: int, seed: int = 1, timeout_s: float = 12
             for a in range(0, n, per):
                 ids = f"{a}-{min(a + per, n) - 1}"
                 procs.append(subprocess.Popen([sys.executable, "-m", "bench.floor", "agent", "--ids", ids,
-                                               "--connect", endpoint, "--run", run],
+                                               "--connect", endpoint, "--run", run,
+                                               *(["--comm-m", repr(comm_m)] if cells else [])],
                                               stdin=subprocess.DEVNULL, env=child_env()))
                 time.sleep(STAGGER_S)
-            row = _world(endpoint, run, q, links, steps, timeout_s, t_launch)
+            row = _world(endpoint, run, q, links, steps, timeout_s, t_launch,
+                         cell_inbound(q, comm_m) if cells else None)
         finally:
             reap(procs)
     row["agents_per_process"] = per
+    row["pattern"] = "cells" if cells else "links"
     return row
 
 
@@ -267,11 +370,16 @@ def rows(quick: bool, log) -> list:
     out = []
     for n, per, steps in ([(20, 10, 100), (20, 1, 100)] if quick else CONFIGS):
         r = run_floor(n, per, steps)
+        c = run_floor(n, per, steps, cells=True)
         packing = "one OS process per agent" if per == 1 else f"{per} actors/process"
-        log(f"  transport floor N={n}, {packing}: {r['ticks_per_s']} ticks/s, start-up {r['startup_s']} s")
+        log(f"  transport floor N={n}, {packing}: {r['ticks_per_s']} ticks/s (discovery pattern "
+            f"{c['ticks_per_s']}), start-up {r['startup_s']} s")
+        one = ", one process per agent" if per == 1 else ""
         out.append(Row(f"floor/n={n}/per={per}", f"transport floor, ticks/s, N = {n}, {packing}", r["ticks_per_s"],
-                       "ticks/s", n=n, series="transport floor" + (", one process per agent" if per == 1 else ""),
-                       ticks_per_s=r["ticks_per_s"], extra=r))
+                       "ticks/s", n=n, series="transport floor" + one, ticks_per_s=r["ticks_per_s"], extra=r))
+        out.append(Row(f"floor_cells/n={n}/per={per}", f"discovery floor / links floor, ticks/s, N = {n}, {packing}",
+                       c["ticks_per_s"], "ticks/s", reference=r["ticks_per_s"], reference_name="links floor, same run",
+                       n=n, series="discovery floor" + one, ticks_per_s=c["ticks_per_s"], extra=c))
     return out
 
 
@@ -282,16 +390,18 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument("--ids", required=True)
         ap.add_argument("--connect", required=True)
         ap.add_argument("--run", required=True)
+        ap.add_argument("--comm-m", type=float, default=None)
         a = ap.parse_args(argv[1:])
         lo, hi = (int(x) for x in a.ids.split("-"))
-        agent_main(list(range(lo, hi + 1)), a.connect, a.run)
+        agent_main(list(range(lo, hi + 1)), a.connect, a.run, a.comm_m)
         return 0
     ap = argparse.ArgumentParser(prog="bench.floor", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20)
     ap.add_argument("--per", type=int, default=1, help="node actors per OS process")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--cells", action="store_true", help="the discovery floor (the engine's cell keys)")
     a = ap.parse_args(argv)
-    print(json.dumps(run_floor(a.n, a.per, a.steps)))
+    print(json.dumps(run_floor(a.n, a.per, a.steps, cells=a.cells)))
     return 0
 
 

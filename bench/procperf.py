@@ -1,7 +1,9 @@
 """The processes engine against the transport floor (bench/floor.py), side by side in one run.
 
 For each configuration (N, node actors per OS process) and each repeat, in this order: the
-floor, the processes engine with the ``idle`` law (full exchange, u = 0), the processes engine
+floor (state to exactly the links), the discovery floor (the same exchange on the engine's cell
+keys and cell subscriptions, bench/floor.py ``cells=True``; the same positions), the processes
+engine with the ``idle`` law (full exchange, u = 0), the processes engine
 with ``multi_com``. Each figure is the median over the repeats; each ratio is the median of the
 per-repeat ratios (the three runs of a repeat are minutes apart at most, so a busy neighbour
 slows them alike). Also measured per engine run: launch -> all agents discovered (start-up),
@@ -161,15 +163,17 @@ def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, i
     out = []
     for n, per in configs:
         st = (steps or {}).get(n) or min(300, max(100, 6000 // n))
-        runs: dict[str, list[dict]] = {"floor": [], "idle": [], law: []}
+        runs: dict[str, list[dict]] = {"floor": [], "floor_cells": [], "idle": [], law: []}
         if plans:
             runs.update({"idle_per_actor": [], f"{law}_per_actor": []})
         for r in range(repeats):
             runs["floor"].append(run_floor(n, per, st))
+            runs["floor_cells"].append(run_floor(n, per, st, cells=True))
             runs["idle"].append(engine_row(n, per, st, "idle"))
             runs[law].append(engine_row(n, per, st, law))
             f, i, m = runs["floor"][-1]["ticks_per_s"], runs["idle"][-1]["ticks_per_s"], runs[law][-1]["ticks_per_s"]
-            line = f"  N={n} per={per} repeat {r + 1}/{repeats}: floor {f}, idle {i}, {law} {m} ticks/s"
+            line = (f"  N={n} per={per} repeat {r + 1}/{repeats}: floor {f}, discovery floor "
+                    f"{runs['floor_cells'][-1]['ticks_per_s']}, idle {i}, {law} {m} ticks/s")
             if plans:
                 runs["idle_per_actor"].append(engine_row(n, per, st, "idle", agent_args=[PER_ACTOR]))
                 runs[f"{law}_per_actor"].append(engine_row(n, per, st, law, agent_args=[PER_ACTOR]))
@@ -181,12 +185,17 @@ def compare(configs: list[tuple[int, int]], repeats: int = 3, steps: dict[int, i
                "floor_ticks_per_s": _median(runs["floor"], "ticks_per_s"),
                "idle_ticks_per_s": _median(runs["idle"], "ticks_per_s"),
                "law_ticks_per_s": _median(runs[law], "ticks_per_s"),
+               "floor_cells_ticks_per_s": _median(runs["floor_cells"], "ticks_per_s"),
                "law_over_floor": round(ratio(law, "floor"), 3), "idle_over_floor": round(ratio("idle", "floor"), 3),
+               "cells_over_floor": round(ratio("floor_cells", "floor"), 3),
+               "law_over_cells": round(ratio(law, "floor_cells"), 3),
+               "idle_over_cells": round(ratio("idle", "floor_cells"), 3),
                "law_over_idle": round(ratio(law, "idle"), 3),
                "startup_s": _median(runs[law] + runs["idle"], "startup_s"),
                "floor_startup_s": _median(runs["floor"], "startup_s"),
                "inbound_state_per_agent_tick": _median(runs[law], "inbound_state_per_agent_tick"),
                "floor_inbound_state_per_agent_tick": _median(runs["floor"], "inbound_state_per_agent_tick"),
+               "floor_cells_inbound_state_per_agent_tick": _median(runs["floor_cells"], "inbound_state_per_agent_tick"),
                "rss_peak_mb_max": _median(runs[law], "rss_peak_mb_max"),
                **{f"{k}_{what}": _median(runs[k], what) for k in runs
                   for what in ("agent_cpu_ms_per_agent_tick", "world_cpu_ms_per_tick")},
@@ -265,11 +274,14 @@ def _main(a: argparse.Namespace) -> int:
     else:
         configs = [tuple(int(x) for x in c.split(":")) for c in (a.n or ["20:1", "50:1", "120:30"])]
         rows = compare(configs, a.repeats, {n: a.steps for n, _ in configs} if a.steps else None, plans=a.plans)
-        print(f"{'N':>5} {'per':>4} {'floor':>8} {'idle':>8} {'law':>8} {'law/floor':>9} {'idle/floor':>10} "
-              f"{'law/idle':>8} {'start s':>7} {'in/agent/tick':>13} {'RSS MB':>7}")
+        print(f"{'N':>5} {'per':>4} {'floor':>8} {'cells':>8} {'idle':>8} {'law':>8} {'law/floor':>9} {'idle/floor':>10} "
+              f"{'cells/floor':>11} {'law/cells':>9} {'idle/cells':>10} {'law/idle':>8} {'start s':>7} "
+              f"{'in/agent/tick':>13} {'RSS MB':>7}")
         for r in rows:
-            print(f"{r['n']:>5} {r['agents_per_process']:>4} {r['floor_ticks_per_s']:>8} {r['idle_ticks_per_s']:>8} "
-                  f"{r['law_ticks_per_s']:>8} {r['law_over_floor']:>9} {r['idle_over_floor']:>10} {r['law_over_idle']:>8} "
+            print(f"{r['n']:>5} {r['agents_per_process']:>4} {r['floor_ticks_per_s']:>8} "
+                  f"{r['floor_cells_ticks_per_s']:>8} {r['idle_ticks_per_s']:>8} "
+                  f"{r['law_ticks_per_s']:>8} {r['law_over_floor']:>9} {r['idle_over_floor']:>10} "
+                  f"{r['cells_over_floor']:>11} {r['law_over_cells']:>9} {r['idle_over_cells']:>10} {r['law_over_idle']:>8} "
                   f"{r['startup_s']:>7} {r['inbound_state_per_agent_tick']:>13} {r['rss_peak_mb_max']:>7}")
         if a.plans:
             print(f"\n{'N':>5} {'per':>4} {'law/floor':>9} {'(per actor)':>11} {'idle/floor':>10} {'(per actor)':>11} "

@@ -6,7 +6,8 @@
 * one OS process per node at N = 20 (and 50), start-up of those nodes; N = 500 packed (full run);
 * each processes figure is divided by the transport floor's row of the same N and packing when a
   part of the suite measures it (keys ``floor/n=<N>/per=<agents per process>``, e.g.
-  ``floor/n=20/per=1``): goal >= 0.8;
+  ``floor/n=20/per=1``): goal >= 0.8; the packed Multi-CoM rows also by the discovery floor's
+  (``floor_cells/...``: the engine's cell keys, bench/floor.py), goal >= 0.8;
 * Chapter 5 learning, Chapter 6 mapping (cf messages per agent per step), ``swarm-bridge mocap``
   (bench/mocap.py) and the MAVLink bridges' latency on the simulated fleet.
 """
@@ -56,6 +57,9 @@ def _processes_rows(quick: bool, log: Log) -> list[Row]:
         out.append(Row(f"processes/multi_com/n={n}/per={per}", f"processes, ticks/s, N = {n}, {_packing(per)} "
                        "(Multi-CoM)", law["ticks_per_s"], "ticks/s", reference_key=floor, goal=">= 0.8", n=n,
                        series="processes Multi-CoM, packed", ticks_per_s=law["ticks_per_s"], extra=law))
+        out.append(Row(f"processes/multi_com_vs_cells/n={n}/per={per}", f"processes / discovery floor, ticks/s, N = {n}, "
+                       f"{_packing(per)} (Multi-CoM)", law["ticks_per_s"], "ticks/s",
+                       reference_key=f"floor_cells/n={n}/per={per}", goal=">= 0.8", extra=law))
         out.append(Row(f"processes/idle/n={n}/per={per}", f"processes, ticks/s, N = {n}, {_packing(per)} (idle)",
                        idle["ticks_per_s"], "ticks/s", reference_key=floor, n=n, series="processes idle, packed",
                        ticks_per_s=idle["ticks_per_s"], extra=idle))

@@ -270,6 +270,10 @@ class Process(_S):
     lease_ms: Annotated[int, msgspec.Meta(ge=500)] | None = None
     """Zenoh link lease of the agent processes [ms] (None: Zenoh's 10000): a hung (frozen) agent
     is noticed as gone after this long."""
+    site_routers: Annotated[int, msgspec.Meta(ge=1, le=64)] = 1
+    """1: one router for everyone. S > 1: the launcher's router becomes the core (the world's), and
+    S site routers, each its own process, are chained to it; the agent processes are spread over
+    the sites by start position (a multi-site deployment on loopback, docs/deployment.md)."""
     loss_confirm_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 1.0
     """The world reports an agent lost only once its liveliness token has stayed gone this long
     [s, wall clock] (the others go on without it at once); a token back sooner is a blip,

@@ -32,6 +32,7 @@ from agent.runtime.transport import make_config, tls_files
 from tests.conftest import free_port
 from tests.integration.netns import Hosts, netns_ok, stop_all
 from world.engines.batch import run_batch
+from world.engines.launch import run_processes
 from world.engines.server import serve_world
 from world.net.certs import make_certs
 from world.net.router import Router
@@ -303,3 +304,17 @@ def test_routers_chained_under_mtls_authenticate_each_other_and_keep_each_agents
         assert np.array_equal(a, b)
     assert secured.extra["deadline_drops"] == 0 and secured.extra["dropped"] == {}
     assert secured.extra["deaths"] == []
+
+
+def test_routers_the_launcher_chains_site_routers_and_keeps_the_bits():
+    """``process.site_routers = 3``: the launcher's router is the core, three site routers (own
+    processes) are chained to it and the agent processes spread over them: the batch engine's bits."""
+    sc = load_scenario("ch2_sine", ["swarm.n=12", "swarm.box_max_m=[14.0, 14.0]", "sim.steps=60",
+                                    "sim.record_every=10", "process.agents_per_process=4",
+                                    "process.site_routers=3"])
+    res = run_processes(sc)
+    assert res.extra["site_routers"] == 3 and res.extra["processes"] == 3
+    assert res.extra["deadline_drops"] == 0 and res.extra["deaths"] == []
+    assert res.extra["messages"]["sent"]["state"] == 12 * 60
+    batch = run_batch(sc)
+    assert np.array_equal(batch.final_q, res.final_q) and np.array_equal(batch.final_p, res.final_p)

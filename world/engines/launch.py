@@ -73,6 +73,20 @@ def _lease_args(sc: Scenario) -> list[str]:
     return ["--lease-ms", str(sc.process.lease_ms)] if sc.process.lease_ms is not None else []
 
 
+def _site_routers(sc: Scenario, core: str, children: Children) -> list[str]:
+    """``process.site_routers`` > 1: that many `swarm-router` processes on free loopback ports,
+    each chained to ``core``; their endpoints (none for a single router)."""
+    if sc.process.site_routers <= 1:
+        return []
+    out = []
+    for s in range(sc.process.site_routers):
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        children.start(f"site-router-{s}", [sys.executable, "-m", "world.net.router", "--listen", ep,
+                                            "--connect", core, *_lease_args(sc)])
+        out.append(ep)
+    return out
+
+
 def run_processes(sc: Scenario, progress: Callable[[int, int], None] | None = None,
                   log: Callable[[str], None] | None = None, agents_per_process: int | None = None,
                   extra_agent_args: list[str] | None = None, observers: list | None = None,
@@ -108,16 +122,22 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
         try:
             groups = (process_groups(sc, per) if sc.faults  # fault targets in processes of their own
                       else spatial_groups(sc.swarm.n, per, initial_state(sc)[0]))
-            say(f"swarm: router on {endpoint}; starting {packing(groups)}, run {run!r}")
             t0 = time.perf_counter()
-            for ids in groups:
-                cmd = [sys.executable, "-m", "agent.cli", "--ids", ids_arg(ids), "--connect", endpoint,
+            sites = _site_routers(sc, endpoint, children)
+            say(f"swarm: router on {endpoint}" + (f", {len(sites)} site routers chained to it" if sites else "")
+                + f"; starting {packing(groups)}, run {run!r}")
+            for g, ids in enumerate(groups):
+                # chained: contiguous spatial groups share a site (its router), as nearby robots would
+                agent_ep = sites[g * len(sites) // len(groups)] if sites else endpoint
+                cmd = [sys.executable, "-m", "agent.cli", "--ids", ids_arg(ids), "--connect", agent_ep,
                        "--run", run, "--config", str(spec), *_lease_args(sc), *(extra_agent_args or [])]
                 procs.append((ids, children.start(f"agent-{ids[0]}", cmd)))
                 time.sleep(STAGGER_S)
 
             def exited(name: str, code: int, tail: str) -> LaunchError:
-                ids = next(ids for ids, _ in procs if f"agent-{ids[0]}" == name)
+                ids = next((ids for ids, _ in procs if f"agent-{ids[0]}" == name), None)
+                if ids is None:  # a site router
+                    return LaunchError(f"{name} exited with status {code} during start-up:\n{tail}")
                 return LaunchError(f"agent process for ids {ids_arg(ids)} exited with status {code} "
                                    f"during start-up:\n{tail}")
 
@@ -138,8 +158,12 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
                 res.extra["startup_s"] = round((up_at[0] if up_at else time.perf_counter()) - t0, 2)
                 res.extra["agents_per_process"] = per
                 res.extra["processes"] = len(groups)
+                res.extra["site_routers"] = max(1, len(sites))
             return res
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
         finally:
+            for name, pr in children.procs:  # site routers never stop on their own: the run is over
+                if name.startswith("site-router-") and pr.poll() is None:
+                    pr.terminate()
             children.reap()
