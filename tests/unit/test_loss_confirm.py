@@ -57,3 +57,12 @@ async def test_a_second_disappearance_after_a_blip_is_judged_on_its_own():
     world._on_alive(proto.alive_key(RUN, 0), False)
     assert await world._wait(lambda: 0 in world.lost, 30.0)
     assert world.lost == {0: 20} and world.blips == {0: 1}
+
+
+async def test_an_injected_fault_is_reported_at_once():
+    world = _world(confirm_s=30.0)
+    world.death_causes[2] = "fault 0 (freeze at t = 0.1 s): frozen (SIGSTOP); its lease ran out"
+    world._on_alive(proto.alive_key(RUN, 2), False)
+    assert world.lost == {2: 7}
+    world._on_alive(proto.alive_key(RUN, 2), True)
+    assert world.readmitted == {2: 7} and world.blips == {}

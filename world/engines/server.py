@@ -85,7 +85,8 @@ class WorldServer:
         """Agents whose liveliness vanished during a run (and stayed gone ``loss_confirm_s``) -> the
         tick the world was at when it vanished."""
         self.loss_confirm_s = sc.process.loss_confirm_s
-        """How long a vanished liveliness token must stay gone before the agent is reported lost."""
+        """How long a vanished liveliness token must stay gone before the agent is reported lost
+        (not waited for when ``death_causes`` names an injected fault for it)."""
         self._suspects: dict[int, tuple[int, float]] = {}
         """Agents whose token vanished, not yet confirmed lost -> (tick, clock) when it vanished."""
         self.blips: dict[int, int] = {}
@@ -116,7 +117,10 @@ class WorldServer:
                 # Not lost yet: the others go on without it at once, but it is reported lost only
                 # if its token stays gone for loss_confirm_s (``_confirm``).
                 self._suspects[j] = (self._tick, self.clock())
-                asyncio.get_running_loop().call_later(self.loss_confirm_s, self._confirm, j, self._suspects[j])
+                if j in self.death_causes:  # an injected fault (kill, freeze): a known loss, no doubt to wait out
+                    self._confirm(j)
+                else:
+                    asyncio.get_running_loop().call_later(self.loss_confirm_s, self._confirm, j, self._suspects[j])
             elif alive and j in self._suspects:
                 tick, since = self._suspects.pop(j)
                 self.blips[j] = self.blips.get(j, 0) + 1
