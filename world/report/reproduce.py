@@ -112,7 +112,8 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
                   for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
                              "dq_mean", "q_abs_max")})
         return {"summary": s, "wall_s": time.perf_counter() - t0}
-    return single_task({"spec": payload["spec"], "record": payload["record"], "overrides": payload["overrides"],
+    return single_task({"spec": payload["spec"], "recording": payload["record"], "plots": payload["record"],
+                        "overrides": payload["overrides"],
                         "extra": {"reproduce": {"quick": payload["quick"], "overrides": payload["overrides"][1:]}}},
                        dest, progress)
 

@@ -170,8 +170,8 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     """One scenario run as a task (in this process or on a Dask worker), with its outputs.
 
     ``task``: {"spec": the resolved Scenario as msgpack, "engine": "batch" (default) | "processes" |
-    "vehicles", "overrides": the --set words as typed (provenance), "record": write recording.rrd and
-    plots as ``swarm run`` does (default False), "extra": entries for metrics.json's extra,
+    "vehicles", "overrides": the --set words as typed (provenance), "recording": write recording.rrd
+    (default True, as ``swarm run`` does), "plots": write plots/ (default False), "extra": entries for metrics.json's extra,
     "outputs": write the run folder (default True; False: return the RunResult itself)}.
     With ``dest`` the folder is written there; without, into a temporary one returned as
     {"files": {relative path: bytes}} for the caller to write (a worker's disk is not the caller's).
@@ -187,9 +187,9 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     t0 = time.perf_counter()
     engine = task.get("engine", "batch")
     if engine != "batch":
-        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("record")), overrides=task.get("overrides"))
+        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("plots")), overrides=task.get("overrides"))
         return {"doc": doc, "wall_s": time.perf_counter() - t0}
-    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("record") else None
+    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("recording", True) else None
     try:
         res: RunResult = run_batch(sc, progress=progress, observers=[dash] if dash is not None else [])
     finally:
@@ -198,5 +198,5 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     res.extra.update(task.get("extra") or {})
     if task.get("overrides") is not None:
         res.extra["overrides"] = list(task["overrides"])
-    doc = write_outputs(res, dest, plots=bool(task.get("record")))
+    doc = write_outputs(res, dest, plots=bool(task.get("plots")))
     return {"doc": doc, "wall_s": time.perf_counter() - t0}
