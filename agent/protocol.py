@@ -759,6 +759,11 @@ def cmd_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/cmd"
 
 
+def obs_sub(run: str) -> str:
+    """Every agent's obs (observers such as swarm-bridge ros2 on robots, where no world runs)."""
+    return f"{_root(run)}/agent/*/obs"
+
+
 def config_differences(here: dict[str, str], there: dict[str, str], where: str, limit: int = 6) -> str:
     """'dt_s = 0.05 here, 0.002 at the world; ...' for the keys whose values differ ("" if none)."""
     keys = sorted(k for k in here.keys() | there.keys() if here.get(k) != there.get(k))

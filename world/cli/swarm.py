@@ -27,6 +27,7 @@ from world.scenario import Scenario as _Sc
 from agent.runtime.transport import tls_files
 from world.net.certs import make_certs
 from world.runs.sweep import main as sweep_main
+from world.runs.export_mcap import export_mcap
 from agent.learning.predator import learned_memory
 
 __all__ = ["main"]
@@ -84,6 +85,15 @@ def _repeat(args: argparse.Namespace, sc: Scenario, overrides: list[str], out: P
         print(failure_summary("swarm run --repeat", args.repeat,
                               [(f"{args.repeat_key}={f['value']}", f["error"]) for f in doc["failed"]]), file=sys.stderr)
         return 1
+    return 0
+
+
+def _export(run_dir: Path, mcap: Path) -> int:
+    counts = export_mcap(run_dir, mcap)
+    agents = sum(1 for t in counts if t.endswith("/odom"))
+    print(f"swarm export: {mcap}: {sum(counts.values())} ROS 2 messages on {len(counts)} topics "
+          f"({counts.get('/swarm/poses', 0)} PoseArray, {agents} agents' Odometry, "
+          f"{counts.get('/diagnostics', 0)} metrics rows)")
     return 0
 
 
@@ -277,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
                      help="processes engine: node actors per OS process (each still a separate Zenoh node)")
     run.add_argument("--no-plots", action="store_true")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                     help="also write the run as a ROS 2 MCAP file (as swarm export --mcap)")
     _add_dashboard_args(run)
 
     demo = sub.add_parser("demo", help="the embedded demo: 30 Zenoh agent nodes, Multi-CoM through a gap")
@@ -353,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
     certs.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
                        help="another name or address the router is reached at (repeatable; "
                             "localhost and 127.0.0.1 are always in)")
+    export = sub.add_parser("export", help="a run folder as a ROS 2 MCAP file (Foxglove, ros2 bag): truth, markers, metrics")
+    export.add_argument("run_dir", type=Path, help="a run folder (swarm run --out)")
+    export.add_argument("--mcap", type=Path, required=True, metavar="FILE", help="the .mcap file to write")
     bench = sub.add_parser("bench", help="throughput of both engines, ratios measured side by side (JSON)")
     bench.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     bench.add_argument("--out", type=Path, default=None, help="JSON file; the table (.md) and the plot (.png) "
@@ -393,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
             return target_main(args)
         if args.verb == "report":
             return _report(args)
+        if args.verb == "export":
+            return _export(args.run_dir, args.mcap)
         if args.verb == "learn":
             return _learn(args)
         if args.verb == "dashboard":
@@ -413,11 +430,15 @@ def main(argv: list[str] | None = None) -> int:
         sc = load_scenario(args.scenario, overrides, seed=args.seed)
         out = args.out or _default_out(sc, args.engine)
         if args.repeat is not None:
+            if args.mcap is not None:
+                raise ScenarioError("--mcap goes with one run, not --repeat: export a run-*/ folder with swarm export")
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
         run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides,
                    announce=lambda doc: _print_summary(doc, out))
+        if args.mcap is not None:
+            _export(out, args.mcap)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError
         print(f"swarm: error: {exc}", file=sys.stderr)

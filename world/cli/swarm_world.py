@@ -21,6 +21,7 @@ from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
 from world.runs.output import headline_line, metrics_document, write_outputs
 from world.runs.partial import Capture, exit_now, save_partial, stop_on_signals
+from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
@@ -84,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"swarm-world: run {args.run!r}, waiting for {sc.swarm.n} agents on {connect}", file=sys.stderr)
     capture = Capture()
+    traj = TrajectoryRecorder()  # trajectory.npz with --out: swarm export --mcap reads it
 
     dash = None
 
@@ -99,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
         with stop_on_signals(capture):
             res = asyncio.run(serve_world(connect, sc, args.run, capture.checked(progress), config=zconfig,
-                                          observers=[capture] + ([dash] if dash is not None else []),
+                                          observers=[capture, traj] + ([dash] if dash is not None else []),
                                           connect_timeout_s=max(0.0, args.connect_timeout)))
     except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
         print(f"swarm-world: error: {exc}", file=sys.stderr)
@@ -124,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         dash.close()
         doc = write_outputs(res, Path(args.out))
+        traj.write(Path(args.out))
     else:
         doc = metrics_document(res)
     print(f"swarm-world: {headline_line(doc)}; {plural(sc.sim.steps, 'tick')} in {fmt_s(res.wall_s)}"

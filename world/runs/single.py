@@ -24,6 +24,7 @@ from world.engines.vehicles import run_vehicles, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, stop_on_signals
+from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard
@@ -131,19 +132,20 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
     dash = open_run_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     capture = Capture()
+    traj = TrajectoryRecorder()  # trajectory.npz: the recorded truth, for swarm export --mcap
     try:
         with stop_on_signals(capture), partial_on_failure(capture, out, sc, engine, bar):
             progress = capture.checked(bar)  # a signal stops the run between two steps (partial.py)
             if engine == "batch":
-                res = run_batch(sc, progress=progress, observers=[dash, capture])
+                res = run_batch(sc, progress=progress, observers=[dash, capture, traj])
             elif engine == "vehicles":
                 res = run_vehicles(sc, progress=progress, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
-                                   observers=[dash, capture])
+                                   observers=[dash, capture, traj])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
                 try:
                     res = run_processes(sc, progress=progress, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture], startup=capture.checked(up))
+                                        observers=[dash, capture, traj], startup=capture.checked(up))
                 finally:
                     up.close()
         bar.close()
@@ -151,6 +153,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
         if overrides is not None:  # metrics.json provenance: the --set overrides as typed
             res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
+        traj.write(out)
         if announce is not None:
             announce(doc)
         linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
@@ -162,7 +165,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
 
 def results_line(out: Path) -> str:
     """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
-    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
+    names = [n for n in ("metrics.json", "timeseries.csv", "trajectory.npz", "recording.rrd") if (out / n).exists()]
     if (out / "plots").is_dir() and any((out / "plots").iterdir()):
         names.append("plots/")
     return f"results in {out}/ ({', '.join(names)})"
@@ -172,8 +175,8 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     """One scenario run as a task (in this process or on a Dask worker), with its outputs.
 
     ``task``: {"spec": the resolved Scenario as msgpack, "engine": "batch" (default) | "processes" |
-    "vehicles", "overrides": the --set words as typed (provenance), "record": write recording.rrd and
-    plots as ``swarm run`` does (default False), "extra": entries for metrics.json's extra,
+    "vehicles", "overrides": the --set words as typed (provenance), "recording": write recording.rrd
+    (default True, as ``swarm run`` does), "plots": write plots/ (default False), "extra": entries for metrics.json's extra,
     "outputs": write the run folder (default True; False: return the RunResult itself)}.
     With ``dest`` the folder is written there; without, into a temporary one returned as
     {"files": {relative path: bytes}} for the caller to write (a worker's disk is not the caller's).
@@ -189,9 +192,9 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     t0 = time.perf_counter()
     engine = task.get("engine", "batch")
     if engine != "batch":
-        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("record")), overrides=task.get("overrides"))
+        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("plots")), overrides=task.get("overrides"))
         return {"doc": doc, "wall_s": time.perf_counter() - t0}
-    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("record") else None
+    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("recording", True) else None
     try:
         res: RunResult = run_batch(sc, progress=progress, observers=[dash] if dash is not None else [])
     finally:
@@ -200,5 +203,5 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     res.extra.update(task.get("extra") or {})
     if task.get("overrides") is not None:
         res.extra["overrides"] = list(task["overrides"])
-    doc = write_outputs(res, dest, plots=bool(task.get("record")))
+    doc = write_outputs(res, dest, plots=bool(task.get("plots")))
     return {"doc": doc, "wall_s": time.perf_counter() - t0}
