@@ -257,7 +257,7 @@ times [s]; the wall clock is ~1.8e9 s). A square or a product of two stays far f
 MAX_ABS_VALUE = 1e150
 """Largest magnitude of any other float (round values, Q values, map states, belief scalars): a
 product of two stays finite. (A diverging Q table is flagged long before, at
-``learning.divergence_threshold``.)"""
+``learning.divergence_k`` times r_max / (1 - gamma).)"""
 
 MAX_ABS_INT = 2**53
 """Largest magnitude of any integer on the wire (ticks, ids, rounds, cells, counters): numpy's

@@ -352,7 +352,9 @@ def _learn(args: argparse.Namespace) -> int:
     s = meta["summary"]
     print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
           f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
-          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
+          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: "
+          + (f"yes, in episode {s['q_diverged_episode']} (|Q| > {sc.learning.divergence_bound:.3g})"
+             if s["q_diverged"] else "no"))
     print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0
 

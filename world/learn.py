@@ -77,6 +77,7 @@ class EpisodeRow:
     """Mean |Delta Q| over this episode's Q updates (all agents)."""
     q_abs_max: float
     diverged: bool
+    """Some agent's |Q| passed ``learning.divergence_bound`` (or went non-finite) in this episode."""
     maf_rounds: int
     episode_s: float
 
@@ -233,6 +234,7 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
         "dq_mean_last10": float(np.mean([r.dq_mean for r in last])),
         "episodes_to_agreement": reached,
         "q_diverged": any(r.diverged for r in rows),
+        "q_diverged_episode": next((r.episode for r in rows if r.diverged), None),
         "q_abs_max": max(r.q_abs_max for r in rows),
     }
 

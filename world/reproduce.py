@@ -107,7 +107,7 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
         s = summary(res.rows)
         s.update({key: [getattr(r, key) for r in res.rows]
                   for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
-                             "dq_mean", "q_abs_max")})
+                             "dq_mean", "q_abs_max", "diverged")})
         return {"summary": s, "wall_s": time.perf_counter() - t0}
     from world.batch import run_batch
     from world.output import write_outputs

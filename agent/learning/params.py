@@ -18,6 +18,17 @@ The methods (what each row does per learning step; MAF = Algorithm 4, agent.lear
   {i} u N_i (a convex write-back); the action from Q_i(s_i, .), then MAF.
 
 ``independent_maf`` is the ablation "MAF without any Q sharing" of CLAIMS C5.2's check.
+
+The learning rate (``alpha_schedule``): ``constant`` uses alpha at every update (Algorithm 5 as
+written); ``visits`` (our corrected variant, docs/claims.md C5.2) uses alpha / n_i(s, a) at the
+n-th update of Q_i(s, a) by row i, which meets the Robbins-Monro conditions (sum of the rates
+infinite, sum of their squares finite) in every state-action pair visited infinitely often, so
+that |Delta Q| -> 0 can be asked of a method at all (with a constant alpha it plateaus).
+
+Divergence: the (5.3) table started at zero with rewards in [0, reward_cap] never leaves
+[0, reward_cap / (1 - gamma)] (the bound is an invariant of the update), and the convex
+write-back of ``cooperative_average`` keeps that; so any |Q| above ``divergence_k`` times that
+bound (or a non-finite Q) is divergence (``divergence_bound``).
 """
 
 from __future__ import annotations
@@ -26,8 +37,9 @@ from typing import Annotated, Literal
 
 import msgspec
 
-__all__ = ["LearningParams", "Method", "Exploration"]
+__all__ = ["LearningParams", "Method", "Exploration", "AlphaSchedule"]
 
+AlphaSchedule = Literal["constant", "visits"]
 Method = Literal["independent", "independent_maf", "cooperative_literal", "cooperative_sum",
                  "cooperative_average"]
 Exploration = Literal["greedy", "epsilon", "boltzmann"]
@@ -42,7 +54,11 @@ class LearningParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     """Which update / selection table (module docstring). Default: the sane cooperative variant
     of CLAIMS C5.2 (Q_i by (5.3), the neighbour sum as a separate selection table)."""
     alpha: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.5
-    """Learning rate alpha of (5.3), 0 < alpha <= 1 [-]."""
+    """Learning rate alpha of (5.3), 0 < alpha <= 1 [-]; with ``alpha_schedule = "visits"`` the
+    rate of the first update of each (s, a)."""
+    alpha_schedule: AlphaSchedule = "constant"
+    """``constant``: alpha at every update (as written); ``visits``: alpha / n_i(s, a), n the
+    number of (5.3) updates row i has made of Q_i(s, a) including this one (module docstring)."""
     gamma: Annotated[float, msgspec.Meta(ge=0, lt=1)] = 0.05
     """Discount factor gamma of (5.3), 0 <= gamma < 1 [-]. (Theorem 4 asks gamma < 1/n; that
     bound comes from its all-to-all sum, CLAIMS C5.2, so only gamma < 1 is enforced.)"""
@@ -62,9 +78,11 @@ class LearningParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     maf_max_rounds: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 20
     """Bound on the synchronous MAF rounds per decision (Algorithm 4 loops "back to Step 3"
     with no bound; a synchronous majority can oscillate with period 2, e.g. on a 4-cycle)."""
-    divergence_threshold: Pos = 1e12
-    """|Q| above this (or a non-finite Q) flags the run as diverged (``qlearning.divergence``);
-    the literal (5.4) grows geometrically, CLAIMS C5.2."""
+    divergence_k: Annotated[float, msgspec.Meta(ge=1)] = 2.0
+    """k of the divergence bound k reward_cap / (1 - gamma): |Q| above it (or a non-finite Q)
+    flags the run as diverged (``qlearning.divergence``). Any k >= 1 never flags a (5.3) table
+    started at zero (module docstring); 2 leaves room for a table loaded with ``--load-q``
+    under another gamma. The literal (5.4) grows geometrically past it, CLAIMS C5.2 [-]."""
     reset_each_episode: bool = False
     """Zero Q_i at the start of every episode. Algorithm 5 literally initialises Q_i inside the
     episode loop, but that throws away all experience between episodes, while 5.5.1 reports
@@ -86,6 +104,11 @@ class LearningParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     reach_m: Pos = 5.0
     """An agent within this distance of its chosen safe place has reached it: if it still senses
     the predator it generates new safe places (the predator keeps attacking, Section 5.3.1)."""
+
+    @property
+    def divergence_bound(self) -> float:
+        """|Q| above this is divergence: divergence_k * reward_cap / (1 - gamma) [reward units]."""
+        return self.divergence_k * self.reward_cap / (1.0 - self.gamma)
 
     @property
     def uses_maf(self) -> bool:

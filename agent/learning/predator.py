@@ -48,8 +48,8 @@ from agent.control.law import LawBase, Needs
 from agent.exchange import DenseRound, SparseRound
 from agent.learning.maf import maf_round
 from agent.learning.qlearning import (
-    N_DRAWS, coop_average, coop_literal, coop_sum_table, divergence, n_states, q_update, reward, select_actions,
-    state_index,
+    N_DRAWS, coop_average, coop_literal, coop_sum_table, divergence, learning_rates, n_states, q_update, reward,
+    select_actions, state_index,
 )
 from agent.learning.safe_places import safe_places
 from agent.protocol import MAX_ABS_PHYS, RoundMsg, Values, register_round
@@ -89,6 +89,9 @@ class LearningMemory(msgspec.Struct):
 
     q: np.ndarray
     """(n, S, A) Q tables; kept across episodes."""
+    visits: np.ndarray
+    """(n, S, A) int64: (5.3) updates of each Q_i(s, a) so far (``alpha_schedule = "visits"``);
+    kept and reset with ``q``."""
     episode: int
     state: np.ndarray
     """(n,) current state index s_i (-1: not learning yet)."""
@@ -108,13 +111,19 @@ class LearningMemory(msgspec.Struct):
     """MAF rounds of the last learning tick (the most any controlled row took)."""
     q_abs_max: float = 0.0
     diverged: bool = False
+    """Some controlled row's |Q| passed ``learning.divergence_bound`` (or went non-finite) in this episode."""
+    diverged_tick: int = -1
+    """The first tick of this episode at which it did (-1: not yet)."""
 
 
-def fresh_memory(n: int, dim: int, lp, q: np.ndarray | None, episode: int, max_nbrs: int) -> LearningMemory:
+def fresh_memory(n: int, dim: int, lp, q: np.ndarray | None, episode: int, max_nbrs: int,
+                 visits: np.ndarray | None = None) -> LearningMemory:
     shape = (n, n_states(lp.max_predators, max_nbrs), lp.n_actions)
     if q is None or q.shape != shape or lp.reset_each_episode:
-        q = np.zeros(shape)
-    return LearningMemory(q=q, episode=episode, state=np.full(n, -1, dtype=np.int64),
+        q, visits = np.zeros(shape), None
+    if visits is None or visits.shape != shape:
+        visits = np.zeros(shape, dtype=np.int64)
+    return LearningMemory(q=q, visits=visits, episode=episode, state=np.full(n, -1, dtype=np.int64),
                           action=np.full(n, -1, dtype=np.int64), places=np.zeros((n, lp.n_actions, dim)),
                           stamp=np.full(n, NO_STAMP, dtype=np.int64), source=np.full(n, -1, dtype=np.int64),
                           dq_sum=np.zeros(n), updates=np.zeros(n, dtype=np.int64))
@@ -161,14 +170,18 @@ def reported_places(report: dict[str, float]) -> np.ndarray | None:
 
 def episode_summary(reports: list[dict[str, float]]) -> dict[str, float | bool | int]:
     """One episode of the swarm from every agent's ``belief`` report (either engine):
-    agreement, mean |Delta Q| per update, max |Q|, whether Q diverged, the most MAF rounds."""
+    agreement, mean |Delta Q| per update, max |Q|, whether Q diverged and the first tick it did
+    (-1: it did not), the most MAF rounds."""
     if not reports or any("action" not in r for r in reports):
-        return {"agreement": 0.0, "dq_mean": 0.0, "q_abs_max": 0.0, "diverged": False, "maf_rounds": 0}
+        return {"agreement": 0.0, "dq_mean": 0.0, "q_abs_max": 0.0, "diverged": False, "diverged_tick": -1,
+                "maf_rounds": 0}
+    ticks = [int(r["diverged_tick"]) for r in reports if r.get("diverged_tick", -1) >= 0]
     updates = sum(r["updates"] for r in reports)
     return {"agreement": agreement(np.array([int(r["action"]) for r in reports], dtype=np.int64)),
             "dq_mean": float(sum(r["dq_sum"] for r in reports) / max(1.0, updates)),
             "q_abs_max": float(max(r["q_abs_max"] for r in reports)),
             "diverged": any(r["diverged"] > 0 for r in reports),
+            "diverged_tick": min(ticks, default=-1),
             "maf_rounds": int(max(r["maf_rounds"] for r in reports))}
 
 
@@ -187,7 +200,8 @@ class _PredatorAvoidance(LawBase):
         n, dim = x.n_out, x.q.shape[1]
         max_nbrs = lp.max_neighbours_for(cfg.n_agents)
         if memory is None or memory.episode != x.episode:
-            memory = fresh_memory(n, dim, lp, None if memory is None else memory.q, x.episode, max_nbrs)
+            memory = fresh_memory(n, dim, lp, None if memory is None else memory.q, x.episode, max_nbrs,
+                                  None if memory is None else memory.visits)
         mem = memory
         sensed = x.predators.mask if x.predators is not None else np.zeros((n, 0), dtype=bool)
         n_p = sensed.sum(axis=1)
@@ -237,7 +251,8 @@ class _PredatorAvoidance(LawBase):
         first = active & (mem.action < 0)
         upd = active & (mem.action >= 0) & (s_new != mem.state)
         s_old, a_old = np.maximum(mem.state, 0), np.maximum(mem.action, 0)
-        q, dq = q_update(mem.q, s_old, a_old, r, s_new, lp.alpha, lp.gamma, upd)
+        rate, visits = learning_rates(mem.visits, s_old, a_old, lp.alpha, lp.alpha_schedule, upd)
+        q, dq = q_update(mem.q, s_old, a_old, r, s_new, rate, lp.gamma, upd)
         method = lp.method
         table = q[rows, s_new]
         if method.startswith("cooperative"):
@@ -262,16 +277,17 @@ class _PredatorAvoidance(LawBase):
         initial = np.minimum((draws[:, N_DRAWS] * lp.n_actions).astype(np.int64), lp.n_actions - 1)
         action = np.where(first, initial, np.where(upd, chosen, mem.action))
         state = np.where(active, s_new, mem.state)
-        q_abs_max, diverged = divergence(q, lp.divergence_threshold)
+        q_abs_max, diverged = divergence(q, lp.divergence_bound)
         if diverged and not mem.diverged:
-            log.warning("learning: Q diverged (max |Q| = %.3g > %.3g), method %s", q_abs_max,
-                        lp.divergence_threshold, method)
+            log.warning("learning: Q diverged in episode %d (max |Q| = %.3g > %.3g = %g r_max / (1 - gamma)), "
+                        "method %s", x.episode, q_abs_max, lp.divergence_bound, lp.divergence_k, method)
         rounds = 0
         if lp.uses_maf:
             action, rounds = yield from self._maf(x, ae, action, lp)
         return msgspec.structs.replace(
-            mem, q=q, state=state, action=action, dq_sum=mem.dq_sum + dq, updates=mem.updates + upd,
-            maf_rounds=rounds, q_abs_max=q_abs_max, diverged=mem.diverged or diverged)
+            mem, q=q, visits=visits, state=state, action=action, dq_sum=mem.dq_sum + dq, updates=mem.updates + upd,
+            maf_rounds=rounds, q_abs_max=q_abs_max, diverged=mem.diverged or diverged,
+            diverged_tick=mem.diverged_tick if mem.diverged or not diverged else x.tick)
 
     def _maf(self, x: LawInputs, ae: Edges, action: np.ndarray, lp):
         """Algorithm 4 as sparse rounds with a local stop (see the module docstring)."""
@@ -363,6 +379,7 @@ class _PredatorAvoidance(LawBase):
         out = {"action": float(memory.action[row]), "q_abs_max": q_abs_max,
                "dq_sum": float(memory.dq_sum[row]), "updates": float(memory.updates[row]),
                "maf_rounds": float(memory.maf_rounds), "diverged": float(memory.diverged),
+               "diverged_tick": float(memory.diverged_tick),
                "episode": float(memory.episode), "places_stamp": float(memory.stamp[row]),
                "places_source": float(memory.source[row])}
         if memory.stamp[row] >= 0:

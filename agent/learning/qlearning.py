@@ -23,7 +23,7 @@ from agent.control.flocking import Edges, row_sum
 
 __all__ = [
     "QTables", "N_DRAWS", "state_index", "n_states", "reward", "zeros", "q_of_state", "q_of_action",
-    "q_update", "coop_literal", "coop_average", "coop_sum_table", "select_actions", "divergence",
+    "q_update", "learning_rates", "coop_literal", "coop_average", "coop_sum_table", "select_actions", "divergence",
 ]
 
 QTables: TypeAlias = np.ndarray
@@ -82,9 +82,32 @@ def _mask(mask: np.ndarray | None, n: int) -> np.ndarray:
     return np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
 
 
+def learning_rates(visits: np.ndarray, s: np.ndarray, a: np.ndarray, alpha: float, schedule: str,
+                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row learning rate of this step's (5.3) update and the visit counts after it.
+
+    ``visits`` (n_rows, S, A) int64: how many (5.3) updates row i has made of Q_i(s, a). The rows
+    in ``mask`` (None: all) update Q_i(s_i, a_i) now, so their count goes up by one first; the
+    rate is then ``alpha`` (schedule ``constant``) or ``alpha / n_i(s_i, a_i)`` (``visits``:
+    sum_n alpha / n diverges, sum_n (alpha / n)^2 converges, the Robbins-Monro conditions).
+    Rows outside the mask get the rate their next update would have (unused by ``q_update``).
+    Returns (rates (n_rows,), new visits); ``visits`` is not changed.
+    """
+    rows = np.arange(visits.shape[0])
+    s, a = np.asarray(s), np.asarray(a)
+    out = visits.copy()
+    out[rows, s, a] += _mask(mask, visits.shape[0]).astype(np.int64)
+    if schedule == "constant":
+        return np.full(visits.shape[0], float(alpha)), out
+    if schedule != "visits":
+        raise ValueError(f"unknown alpha schedule {schedule!r}")
+    return float(alpha) / np.maximum(out[rows, s, a], 1).astype(np.float64), out
+
+
 def q_update(Q: QTables, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray,
-             alpha: float, gamma: float, mask: np.ndarray | None = None) -> tuple[QTables, np.ndarray]:
-    """One Q-learning step (5.3) on the rows in ``mask`` (None: all).
+             alpha: float | np.ndarray, gamma: float, mask: np.ndarray | None = None) -> tuple[QTables, np.ndarray]:
+    """One Q-learning step (5.3) on the rows in ``mask`` (None: all); ``alpha`` one rate for all
+    rows or one per row (``learning_rates``).
 
     Q_i(s_i, a_i) += alpha (r_i + gamma max_a' Q_i(s_i', a') - Q_i(s_i, a_i)), with the max over
     the table before the update. Returns a new array (``Q`` is not changed) and the per-row
@@ -218,6 +241,9 @@ def select_actions(table: np.ndarray, exploration: str, epsilon: float, temperat
 
 def divergence(Q: np.ndarray, threshold: float) -> tuple[float, bool]:
     """(max |Q|, diverged): diverged when any |Q| > threshold or any entry is non-finite.
+
+    The learning law passes ``LearningParams.divergence_bound``, k r_max / (1 - gamma): the
+    (5.3) table started at zero never exceeds r_max / (1 - gamma).
 
     max |Q| is inf when an entry is non-finite, 0.0 for an empty table. For the caller to warn
     and flag the run; it never raises.

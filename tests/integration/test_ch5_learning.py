@@ -43,13 +43,15 @@ def test_every_learning_method_is_identical_on_both_engines(method):
     assert (mem.action >= 0).all() and mem.updates.sum() > 0
 
 
-@pytest.mark.parametrize("method", ["cooperative_sum", "independent_maf"])
-def test_episodes_are_identical_on_both_engines(tmp_path, method):
+@pytest.mark.parametrize("method, schedule", [("cooperative_sum", "constant"), ("independent_maf", "constant"),
+                                              ("cooperative_literal", "visits")])
+def test_episodes_are_identical_on_both_engines(tmp_path, method, schedule):
     """`swarm learn --engine processes`: the agent processes live through all episodes (Q tables
-    carried over in their own memory, reported at each episode's handshake, written by
-    --save-q at the stop); every episode row and every table equals the batch engine's."""
+    and visit counts carried over in their own memory, reported at each episode's handshake,
+    written by --save-q at the stop); every episode row and every table equals the batch
+    engine's, also with the decaying rate alpha / visits and the divergence flag."""
     over = ["swarm.n=8", "sim.steps=300", "sim.record_every=50", "predators.0.appear_s=0.1",
-            "predators.0.spawn_distance_m=70.0"]
+            "predators.0.spawn_distance_m=70.0", f"learning.alpha_schedule={schedule!r}"]
     sc = load_scenario("ch5_predator", [*over, f"learning.method={method!r}"])
     batch = run_episodes(sc, 3)
     out = tmp_path / "proc"
@@ -62,6 +64,7 @@ def test_episodes_are_identical_on_both_engines(tmp_path, method):
         for key in ("agreement", "connectivity_final", "connectivity_min", "topology_T", "reward_final", "dq_mean",
                     "q_abs_max", "maf_rounds"):
             assert float(r[key]) == float(getattr(b, key)), (key, b.episode)
+        assert (r["diverged"] == "True") == b.diverged
     assert np.array_equal(np.stack([np.load(out / "q" / f"agent-{i}.npy") for i in range(8)]), batch.q)
     meta = json.loads((out / "metrics.json").read_text())
     assert meta["engine"] == "processes" and meta["deadline_drops"] == 0
@@ -88,11 +91,16 @@ def test_literal_write_back_grows_and_is_flagged_not_fatal():
     """(5.4) written back into Q_i is not a contraction: over 3 episodes its max |Q| outgrows the
     (5.3)-bounded variants' (measured on ch5_predator, 8 episodes: 8.0, 46.8, 207, 1089, 2478,
     23304, 59518, 119982 against <= 5.4 for cooperative_sum and <= 2.6 for cooperative_average), and the
-    divergence detector flags it (threshold lowered to 25 so 3 episodes reach it)."""
-    over = ["learning.divergence_threshold=25.0"]
-    lit = run_episodes(load_scenario("ch5_predator", [*over, "learning.method='cooperative_literal'"]), 3)
-    summ = run_episodes(load_scenario("ch5_predator", [*over, "learning.method='cooperative_sum'"]), 3)
+    divergence detector flags it at the default bound 2 r_max / (1 - gamma) = 12.6, in the episode
+    where |Q| first passes it."""
+    lit = run_episodes(load_scenario("ch5_predator", ["learning.method='cooperative_literal'"]), 3)
+    summ = run_episodes(load_scenario("ch5_predator", ["learning.method='cooperative_sum'"]), 3)
+    bound = lit.scenario.learning.divergence_bound
+    assert bound == pytest.approx(2 * 6 / 0.95)
     assert any(r.diverged for r in lit.rows) and np.isfinite(lit.q).all()
+    first = next(r.episode for r in lit.rows if r.q_abs_max > bound)
+    assert [r.diverged for r in lit.rows][first:] == [True] * (3 - first)   # from that episode on, every one
+    assert not any(r.diverged for r in lit.rows[:first])
     assert not any(r.diverged for r in summ.rows)
     assert lit.rows[-1].q_abs_max > 4 * summ.rows[-1].q_abs_max
     assert summ.rows[-1].q_abs_max <= 6 / (1 - 0.05) + 1e-9    # bounded by max r / (1 - gamma)
@@ -119,7 +127,8 @@ def test_swarm_learn_writes_episodes_metrics_and_tables(tmp_path, capsys):
         assert key in rows[0]
     meta = json.loads((out / "metrics.json").read_text())
     assert meta["method"] == "independent_maf"
-    for key in ("agreement_last10", "connectivity_final_last10", "episodes_to_agreement", "q_diverged"):
+    for key in ("agreement_last10", "connectivity_final_last10", "episodes_to_agreement", "q_diverged",
+                "q_diverged_episode"):
         assert key in meta["summary"]
     assert len(list((out / "q").glob("agent-*.npy"))) == 8
     code = swarm_main(["learn", "ch5_predator", "--episodes", "1", "--quiet", "--out", str(tmp_path / "again"),

@@ -51,7 +51,8 @@ def test_params_defaults_and_decoding():
     p = LearningParams()
     assert (p.method, p.alpha, p.gamma, p.exploration, p.epsilon, p.temperature) == \
         ("cooperative_sum", 0.5, 0.05, "epsilon", 0.1, 1.0)
-    assert (p.reward_cap, p.max_predators, p.maf_max_rounds, p.divergence_threshold, p.n_actions) == (6, 1, 20, 1e12, 4)
+    assert (p.reward_cap, p.max_predators, p.maf_max_rounds, p.divergence_k, p.n_actions) == (6, 1, 20, 2.0, 4)
+    assert p.alpha_schedule == "constant" and p.divergence_bound == pytest.approx(2 * 6 / 0.95)
     assert p.reset_each_episode is False and p.uses_maf
     assert msgspec.convert({}, LearningParams) == p
     q = msgspec.toml.decode(b'method = "independent"\nalpha = 0.3\nmax_neighbours = 6', type=LearningParams)
@@ -61,7 +62,8 @@ def test_params_defaults_and_decoding():
 
 @pytest.mark.parametrize("bad", [
     {"alpha": 0.0}, {"alpha": 1.5}, {"gamma": 1.0}, {"gamma": -0.1}, {"epsilon": 1.1}, {"temperature": 0.0},
-    {"max_predators": 0}, {"maf_max_rounds": 0}, {"maf_max_rounds": 1001}, {"divergence_threshold": 0.0},
+    {"max_predators": 0}, {"maf_max_rounds": 0}, {"maf_max_rounds": 1001}, {"divergence_k": 0.5},
+    {"divergence_threshold": 1e12}, {"alpha_schedule": "harmonic"},
     {"n_actions": 5}, {"method": "cooperative"}, {"exploration": "softmax"}, {"alpah": 0.1}, {"reward_cap": 1.5},
 ])
 def test_params_reject(bad):
@@ -150,7 +152,61 @@ def test_cooperative_node_view_equals_batch_bit_for_bit():
             assert np.array_equal(ql.coop_sum_table(q_row[view], star, 1)[0], table[i])
 
 
-def run_rounds(update: str, rounds: int, adj, edges, epsilon: float, seed=0):
+def test_learning_rates_by_hand():
+    visits = np.zeros((3, 2, 2), dtype=np.int64)
+    visits[0, 1, 0] = 3
+    s, a, mask = np.array([1, 1, 0]), np.array([0, 1, 1]), np.array([True, True, False])
+    rate, after = ql.learning_rates(visits, s, a, 0.5, "visits", mask)
+    assert rate.tolist() == [0.5 / 4, 0.5 / 1, 0.5 / 1] and after[0, 1, 0] == 4 and after[1, 1, 1] == 1
+    assert after[2].sum() == 0 and visits[0, 1, 0] == 3           # masked out row not counted; input kept
+    const, after_c = ql.learning_rates(visits, s, a, 0.5, "constant", mask)
+    assert const.tolist() == [0.5] * 3 and np.array_equal(after_c, after)  # visits are counted either way
+    with pytest.raises(ValueError):
+        ql.learning_rates(visits, s, a, 0.5, "harmonic")
+    Q = ql.zeros(3, 2, 2)
+    out, dq = ql.q_update(Q, s, a, np.array([4.0, 4.0, 4.0]), s, rate, GAMMA, mask)
+    assert out[0, 1, 0] == 0.5 and out[1, 1, 1] == 2.0 and dq.tolist() == [0.5, 2.0, 0.0]
+
+
+def test_decaying_rate_converges_where_a_constant_one_plateaus():
+    """One state, one action, rewards uniform on {0..6} (the reward's range): with alpha / visits
+    (5.3) is a running average, Q -> E r / (1 - gamma) and |Delta Q| -> 0; with a constant alpha
+    |Delta Q| stays near alpha E|TD error| (the plateau CLAIMS C5.2 measures)."""
+    r = np.random.default_rng(5).integers(0, 7, 20000).astype(float)
+    out = {}
+    for schedule in ("constant", "visits"):
+        Q, visits, dqs = ql.zeros(1, 1, 1), np.zeros((1, 1, 1), dtype=np.int64), []
+        zero = np.zeros(1, dtype=np.int64)
+        for rk in r:
+            rate, visits = ql.learning_rates(visits, zero, zero, ALPHA, schedule)
+            Q, dq = ql.q_update(Q, zero, zero, np.array([rk]), zero, rate, GAMMA)
+            dqs.append(dq[0])
+        out[schedule] = (float(Q[0, 0, 0]), float(np.mean(dqs[:100])), float(np.mean(dqs[-1000:])))
+    q_star = 3.0 / (1 - GAMMA)
+    q_v, first_v, last_v = out["visits"]
+    assert abs(q_v - q_star) < 0.05 and last_v < 1e-3 * first_v
+    _, first_c, last_c = out["constant"]
+    assert last_c > 0.5 * first_c and last_c > 0.5                # a plateau, no convergence
+
+
+def test_divergence_bound_flags_the_literal_write_back_early_and_never_a_sane_table():
+    """At the bound k r_max / (1 - gamma) (k = 1 here, the tightest) the literal (5.4) is flagged
+    in the first rounds, (5.3)-bounded methods never, over 400 rounds; the old 1e12 threshold
+    let it grow to ~1e12 first (rounds 20-32, the test above)."""
+    adj, edges, _ = lattice_graph()
+    bound = LearningParams(divergence_k=1.0).divergence_bound
+    assert bound == pytest.approx(6 / (1 - GAMMA))
+    peaks, _, _ = run_rounds("literal", 40, adj, edges, epsilon=0.3, threshold=bound)
+    flagged = peaks[:, 1].astype(bool).tolist()
+    first = flagged.index(True)
+    assert first <= 3 and all(flagged[first:])                    # |Q| never comes back under the bound
+    assert peaks[first, 0] > bound >= peaks[first - 1, 0] if first else True
+    for update in ("none", "average", "sum"):
+        peaks, _, _ = run_rounds(update, 400, adj, edges, epsilon=0.3, threshold=bound)
+        assert not peaks[:, 1].any()
+
+
+def run_rounds(update: str, rounds: int, adj, edges, epsilon: float, seed=0, threshold: float = 1e12):
     """Each agent in the state [1, |N_i|]; per round (5.3), the cooperative step, then an
     epsilon-greedy action on the method's table. Returns per round (max |Q|, diverged), the
     last Q and the last selection table."""
@@ -165,7 +221,7 @@ def run_rounds(update: str, rounds: int, adj, edges, epsilon: float, seed=0):
             Q, _ = step(Q, s, a, ql.q_of_action(Q, s, a), edges, n)
         table = ql.coop_sum_table(ql.q_of_state(Q, s), edges, n) if update == "sum" else ql.q_of_state(Q, s)
         a = ql.select_actions(table, "epsilon", epsilon, 1.0, rng.random((n, ql.N_DRAWS)))
-        peaks.append(ql.divergence(Q, 1e12))
+        peaks.append(ql.divergence(Q, threshold))
     return np.array(peaks), Q, table
 
 
