@@ -144,8 +144,12 @@ class AgentControl(LawConfig, frozen=True, kw_only=True, forbid_unknown_fields=T
 class PartitionSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Splitting the network when a new target appears (Section 3.3); the scenario's [partition]."""
 
-    method: Literal["none", "sggp", "rs"] = "none"
-    """sggp: seed-growing graph partition by message passing; rs: random selection baseline."""
+    method: Literal["none", "sggp", "sggp_wait", "sggp_connected", "rs"] = "none"
+    """sggp: seed-growing graph partition by message passing (as written); sggp_wait: stragglers
+    (components smaller than Theta_S) select nobody and join their nearest new neighbour's group
+    when they connect; sggp_connected: sggp_wait, and the group grows only by agents whose leaving
+    keeps the rest connected (agent/partition/reference.py, docs/claims.md C3.3); rs: random
+    selection baseline."""
     rs_seed: int = 0
     """RS: the pre-shared seed every agent draws the same selection from."""
 
@@ -197,7 +201,7 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         self.control.check()
         if self.control.law == "potential_field" and self.dim != 2:
             raise ConfigError("dim: the potential_field law (2.6-2.11) is planar; use dim = 2")
-        if self.partition.method == "sggp" and self.clock == "realtime":
+        if self.partition.method.startswith("sggp") and self.clock == "realtime":
             raise ConfigError("partition.method: sggp runs its rounds in lockstep only (clock = 'lockstep')")
         if self.listen_radius_m is not None and self.listen_radius_m < self.comm_m:
             raise ConfigError(f"listen_radius_m: must be >= the comm range ({self.comm_m:g} m)")

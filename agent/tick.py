@@ -191,6 +191,13 @@ def _partition_round(k: int, rows: Rows, s: Sensing, nb: Neighbourhood, r_m: flo
                 part.incoming(msgs)
     for i, part in enumerate(parts):
         rows.group[i], rows.assigned[i] = update_group(part, int(rows.group[i]), bool(rows.assigned[i]), mask[i])
+        if part.waiting:  # a straggler of sggp_wait / sggp_connected: join once connected
+            js = local[i]
+            got_group = part.join_when_connected(
+                [int(nb.ids[j]) for j in js], [float(np.linalg.norm(nb.q[j] - nb.q[i])) for j in js],
+                [int(nb.sent.target[j]) for j in js])
+            if got_group is not None:
+                rows.group[i], rows.assigned[i] = got_group, True
 
 
 def plan(cfg: DecideConfig, rows: Rows, s: Sensing) -> Generator[Exchange, Any, Decision]:

@@ -386,7 +386,7 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError("sensing.obstacle_range_m: must be >= r' = r_prime_ratio * k * d_m (the beta "
                             "term looks that far; the batch engine assumes it)")
     _validate_noisy(sc)
-    if sc.partition.method == "sggp" and sc.sim.clock == "realtime":
+    if sc.partition.method.startswith("sggp") and sc.sim.clock == "realtime":
         raise ScenarioError("partition.method: sggp runs its rounds in lockstep only (sim.clock = 'lockstep')")
     if sc.radio.gate == "estimated" and sc.radio.range_m is not None:
         raise ScenarioError("radio.gate = 'estimated' sets the radio's reach itself: leave radio.range_m unset")

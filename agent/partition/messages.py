@@ -20,6 +20,10 @@ Count      Step 4, counting number CN: per-generation head count of the sender's
 Admit      Step 4 stop + final "done" broadcast: cut generation ``cut_gen``, whether
            the component is short of Theta_S, and each counted son's share of the
            cut generation as ``(son, share)`` pairs
+Topo       ``sggp_connected`` only, instead of Count: the sender's subtree's graph
+           (each agent's id and its protocol neighbours), to ``dst``
+Pick       ``sggp_connected`` only, instead of Admit: the seed's selection
+           ``members`` flowing down the counting tree (and ``short``)
 =========  ===========================================================================
 """
 
@@ -29,7 +33,7 @@ import msgspec
 
 from agent.protocol import RoundMsg, register_round
 
-__all__ = ["Cand", "Echo", "Grow", "Count", "Admit", "Message", "kind_name", "well_formed", "SggpRound", "CHANNEL",
+__all__ = ["Cand", "Echo", "Grow", "Count", "Admit", "Topo", "Pick", "Message", "kind_name", "well_formed", "SggpRound", "CHANNEL",
            "NO_ID"]
 
 NO_ID = -1
@@ -93,7 +97,25 @@ class Admit(_Msg, frozen=True):
     """(son, how many agents of generation cut_gen in the son's subtree join)."""
 
 
-Message = Cand | Echo | Grow | Count | Admit
+class Topo(_Msg, frozen=True):
+    """``sggp_connected``: the graph of the sender's subtree, to its priority father."""
+
+    dst: int
+    adj: tuple[tuple[int, ...], ...]
+    """One row per agent of the subtree: (id, its protocol neighbours...)."""
+
+
+class Pick(_Msg, frozen=True):
+    """``sggp_connected``: the seed's decision flowing down the counting tree; the 'done' broadcast."""
+
+    seed: int
+    short: bool
+    """The group has fewer than Theta_S agents (a straggler component, or the growth stopped)."""
+    members: tuple[int, ...]
+    """The selected agents, sorted."""
+
+
+Message = Cand | Echo | Grow | Count | Admit | Topo | Pick
 
 
 
@@ -125,6 +147,12 @@ def well_formed(msg: Message, sender: int, n_agents: int) -> bool:
     if isinstance(msg, Admit):
         return (agent(msg.seed) and msg.seed != NO_ID and 0 <= msg.cut_gen <= n_agents
                 and all(agent(son) and son != NO_ID and 0 <= k <= n_agents for son, k in msg.shares))
+    if isinstance(msg, Topo):
+        return (agent(msg.dst) and 0 < len(msg.adj) <= n_agents
+                and all(0 < len(row) <= n_agents and all(0 <= i < n_agents for i in row) for row in msg.adj))
+    if isinstance(msg, Pick):
+        return (agent(msg.seed) and msg.seed != NO_ID and len(msg.members) <= n_agents
+                and all(0 <= i < n_agents for i in msg.members))
     return False
 
 

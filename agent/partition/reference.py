@@ -8,6 +8,20 @@ by the lexicographic order of their id path (seed, priority fathers..., agent); 
 theta_s of that order join (all of them if the component is smaller). Written independently of
 the state machine (global sort instead of per-subtree counting) so a test can compare the two.
 
+The corrected variants (``method``; docs/claims.md C3.3):
+
+* ``sggp_wait`` (straggler-aware): a component with fewer than theta_s agents (a straggler, cut
+  off from the flock when the target appears) selects nobody: its agents wait (keep their group)
+  and join the group of their nearest new neighbour once they connect (``runtime.py``). As
+  written, every such component elects its own seed and joins whole, so 60 + stragglers join.
+* ``sggp_connected``: ``sggp_wait``'s straggler rule, and the growth keeps the remainder
+  connected: starting from the seed, the next agent is the first in SGGP order that is
+  adjacent to the selection and whose removal does not split the remaining agents (it is not an
+  articulation point of the remainder's graph: the number of the remainder's connected pieces
+  never grows); growth stops at theta_s or when no agent qualifies (then the group is short).
+  ``connected_growth`` is that rule; the state machine's seed applies it to the component's
+  graph gathered by the counting convergecast.
+
 Merging (C3.4): when a target disappears, its group's members are split among the R remaining
 groups in parts whose sizes differ by at most one. Rule:
 
@@ -32,7 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "ReferenceResult", "target_distances", "components", "sggp_order", "sggp_reference",
+    "ReferenceResult", "target_distances", "components", "growth_ranks", "articulation_points", "connected_growth",
+    "PARTITION_METHODS", "sggp_order", "sggp_reference",
     "random_selection", "merge_table", "merge_capacities", "merge_choice", "merge_assignment",
     "merge_reference",
 ]
@@ -42,13 +57,15 @@ __all__ = [
 class ReferenceResult:
     selected: frozenset[int]
     seeds: tuple[int, ...]
-    """One seed per connected component, in component order (by smallest member id)."""
+    """One seed per connected component, in component order (by smallest member id); the
+    corrected variants: none for a component smaller than theta_s."""
     gen: dict[int, int]
     """Generation (hops from the component's seed) of every agent."""
     order: dict[int, list[int]]
     """Per seed: the component's agents in joining order."""
     short: bool
-    """Some component had fewer than theta_s agents."""
+    """Some component had fewer than theta_s agents (or, ``sggp_connected``, the growth stopped
+    before theta_s)."""
 
 
 def target_distances(positions: Mapping[int, Sequence[float]], target_pos_m: Sequence[float]) -> dict[int, float]:
@@ -77,37 +94,121 @@ def components(neighbours: Mapping[int, Sequence[int]]) -> list[list[int]]:
     return comps
 
 
+PARTITION_METHODS = ("sggp", "sggp_wait", "sggp_connected")
+"""SGGP as written and its corrected variants (module docstring)."""
+
+
+def growth_ranks(nbrs: Mapping[int, Sequence[int]], comp: Sequence[int], seed: int
+                 ) -> tuple[dict[int, int], dict[int, tuple[int, ...]]]:
+    """(generation, id path from the seed) of every agent of ``comp``: BFS hops from ``seed``; the
+    path goes through the priority fathers (smallest-id neighbour one generation up). SGGP's
+    order is by (generation, path)."""
+    gen = {seed: 0}
+    queue = deque([seed])
+    while queue:
+        i = queue.popleft()
+        for j in nbrs[i]:
+            if j not in gen:
+                gen[j] = gen[i] + 1
+                queue.append(j)
+    path = {seed: (seed,)}
+    for i in sorted(comp, key=lambda i: gen[i]):
+        if i != seed:
+            father = min(j for j in nbrs[i] if gen.get(j, -2) == gen[i] - 1)
+            path[i] = path[father] + (i,)
+    return gen, path
+
+
+def articulation_points(nbrs: Mapping[int, Sequence[int]], nodes: set[int]) -> set[int]:
+    """Cut vertices of the graph ``nbrs`` restricted to ``nodes`` (iterative Hopcroft-Tarjan)."""
+    disc: dict[int, int] = {}
+    low: dict[int, int] = {}
+    cut: set[int] = set()
+    t = 0
+    for root in sorted(nodes):
+        if root in disc:
+            continue
+        disc[root] = low[root] = t
+        t += 1
+        children = 0
+        stack = [(root, -1, iter(nbrs[root]))]
+        while stack:
+            v, parent, it = stack[-1]
+            for w in it:
+                if w not in nodes or w == parent:
+                    continue
+                if w in disc:
+                    low[v] = min(low[v], disc[w])
+                else:
+                    disc[w] = low[w] = t
+                    t += 1
+                    if v == root:
+                        children += 1
+                    stack.append((w, v, iter(nbrs[w])))
+                    break
+            else:
+                stack.pop()
+                if parent != -1:
+                    low[parent] = min(low[parent], low[v])
+                    if parent != root and low[v] >= disc[parent]:
+                        cut.add(parent)
+        if children > 1:
+            cut.add(root)
+    return cut
+
+
+def connected_growth(nbrs: Mapping[int, Sequence[int]], comp: Sequence[int], seed: int, theta_s: int) -> list[int]:
+    """``sggp_connected``'s selection in joining order (module docstring): grown from ``seed`` one
+    agent at a time, each adjacent to the selection and not a cut vertex of the remainder."""
+    if theta_s <= 0:
+        return []
+    _, path = growth_ranks(nbrs, comp, seed)
+    gen = {i: len(p) - 1 for i, p in path.items()}
+    rank = {i: (gen[i], path[i]) for i in comp}
+    chosen, rest = [seed], set(comp) - {seed}
+    frontier = {j for j in nbrs[seed] if j in rest}
+    while len(chosen) < theta_s and frontier:
+        cut = articulation_points(nbrs, rest)
+        ok = [j for j in frontier if j not in cut]
+        if not ok:
+            break
+        v = min(ok, key=rank.__getitem__)
+        chosen.append(v)
+        rest.discard(v)
+        frontier.discard(v)
+        frontier.update(j for j in nbrs[v] if j in rest)
+    return chosen
+
+
 def sggp_order(
     neighbours: Mapping[int, Sequence[int]],
     distances: Mapping[int, float],
     theta_s: int,
     *,
     border_max: int = 4,
+    method: str = "sggp",
 ) -> ReferenceResult:
-    """The SGGP selection computed centrally (same seed, growth order and tie-breaks)."""
+    """The SGGP selection computed centrally (same seed, growth order and tie-breaks), as
+    written (``method = "sggp"``) or a corrected variant (``PARTITION_METHODS``)."""
+    if method not in PARTITION_METHODS:
+        raise ValueError(f"unknown SGGP method {method!r}")
     nbrs = {int(i): sorted({int(j) for j in js if int(j) != int(i)}) for i, js in neighbours.items()}
     selected: set[int] = set()
     seeds, gen, order, short = [], {}, {}, False
     for comp in components(nbrs):
         seed = min(comp, key=lambda i: (0 if len(nbrs[i]) <= border_max else 1, float(distances[i]), i))
-        gen[seed] = 0
-        path = {seed: (seed,)}
-        queue = deque([seed])
-        while queue:  # BFS; the priority father is the smallest-id neighbour one generation up
-            i = queue.popleft()
-            for j in nbrs[i]:
-                if j not in gen:
-                    gen[j] = gen[i] + 1
-                    queue.append(j)
-        for i in sorted(comp, key=lambda i: gen[i]):
-            if i != seed:
-                father = min(j for j in nbrs[i] if gen[j] == gen[i] - 1)
-                path[i] = path[father] + (i,)
-        ranked = sorted(comp, key=lambda i: (gen[i], path[i]))
+        g, path = growth_ranks(nbrs, comp, seed)
+        gen.update(g)
+        ranked = sorted(comp, key=lambda i: (g[i], path[i]))
+        short = short or len(comp) < theta_s
+        if method != "sggp" and len(comp) < theta_s:
+            continue  # a straggler: no seed, nobody joins, they wait
         seeds.append(seed)
+        if method == "sggp_connected":
+            ranked = connected_growth(nbrs, comp, seed, theta_s)
         order[seed] = ranked
         selected.update(ranked[:theta_s])
-        short = short or len(comp) < theta_s
+        short = short or len(ranked) < theta_s
     return ReferenceResult(frozenset(selected), tuple(seeds), gen, order, short)
 
 

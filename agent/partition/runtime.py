@@ -9,6 +9,11 @@ has never sensed), the agent starts a partition event for it with Theta_S = n / 
   flag "I send again next round"; a neighbour waits only for peers that said so, so a finished
   agent stops sending without making anyone wait: a protocol whose rounds end on a local stop
   condition, with the round bound of sggp.py.
+* ``sggp_wait``, ``sggp_connected``: the corrected variants (reference.py). An agent whose
+  component was smaller than Theta_S (a straggler) ends the event *waiting*: it keeps its group
+  until it first has an alpha-neighbour outside its protocol snapshot (it has connected), then
+  joins the group that neighbour tracks, the nearest such neighbour (ties: smallest id), read
+  from the target index in the neighbour's state broadcast (``join_when_connected``).
 * ``rs``: random selection (the baseline): every agent draws the same Theta_S ids from a
   generator seeded with (rs_seed, target) - a pre-shared seed, no messages.
 
@@ -33,7 +38,7 @@ __all__ = ["PartitionConfig", "Partitioner", "CHANNEL", "SggpRound"]
 @dataclass(frozen=True)
 class PartitionConfig:
     method: str = "none"
-    """none | sggp | rs"""
+    """none | sggp | sggp_wait | sggp_connected | rs"""
     n_agents: int = 1
     rs_seed: int = 0
 
@@ -61,6 +66,8 @@ class Partitioner:
     """Protocol messages left out as malformed (messages.well_formed), over all events."""
     applied: int = -1
     """The event whose group switch has been applied."""
+    waiting: bool = False
+    """A straggler of a corrected SGGP variant: waits to connect, then joins a neighbour's group."""
 
     @property
     def active(self) -> bool:
@@ -83,7 +90,8 @@ class Partitioner:
             if self.id in chosen:
                 self.joined_events.append(target)
             return self.id in chosen
-        self.agent = SggpAgent(self.id, theta_s)
+        self.agent = SggpAgent(self.id, theta_s, method=self.cfg.method)
+        self.waiting = False
         self._distance, self._nbrs = distance_m, sorted(neighbours)
         self.peers = set(self._nbrs)
         self.inbox = []
@@ -97,7 +105,22 @@ class Partitioner:
         self.messages += len(out)
         if self.agent.done and self.agent.joined:
             self.joined_events.append(self.event)
+        if self.agent.done and self.agent.short and not self.agent.joined and self.cfg.method != "sggp":
+            self.waiting = True
         return SggpRound(tick, self.id, 0, list(out), not self.agent.done)
+
+    def join_when_connected(self, nbr_ids: list[int], nbr_dist_m: list[float], nbr_target: list[int]) -> int | None:
+        """A waiting straggler's new group: the target tracked by its nearest alpha-neighbour
+        outside its protocol snapshot (ties: smallest id), or None while it has none (or is not
+        waiting). Ends the wait when it returns a group."""
+        if not self.waiting or self.active:
+            return None
+        snapshot = set(self._nbrs)
+        new = [(d, j, g) for j, d, g in zip(nbr_ids, nbr_dist_m, nbr_target) if j not in snapshot and j != self.id]
+        if not new:
+            return None
+        self.waiting = False
+        return int(min(new)[2])
 
     def expected(self) -> list[int]:
         return sorted(self.peers)

@@ -40,6 +40,17 @@ the same rules centrally):
 * **Short component.** If the component holds fewer than theta_s agents, all join and every
   agent's ``short`` flag is set.
 
+Corrected variants (``method``; the rules and why in reference.py and docs/claims.md C3.3):
+
+* ``sggp_wait``: the seed of a component smaller than theta_s learns it from the counts and
+  resigns: nobody joins (``Admit`` with cut 0 and ``short``), no seed is reported, every agent
+  of it is ``short`` and waits (runtime.py: it joins its nearest new neighbour's group later).
+* ``sggp_connected``: the same straggler rule; the counting convergecast carries the subtree's
+  graph (``Topo``, each agent's id and its snapshot neighbours) instead of head counts, the seed
+  picks the group with ``reference.connected_growth`` (each new member adjacent to the group,
+  none splitting the rest) and ``Pick`` carries the members down the same tree.
+  Same rounds as the counting, so the same bound.
+
 Bound (lockstep rounds, all agents starting in round 0): with e the seed's eccentricity
 (<= hop diameter D) and rounds indexed from 0, the winning wave reaches hop h in round h and
 its echo is back at the seed by round 2e+1, where it broadcasts Grow; hop h speaks Grow in round
@@ -56,18 +67,18 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from agent.partition.messages import (
-    NO_ID, Admit, Cand, Count, Echo, Grow, Message, SggpRound, kind_name,
+    NO_ID, Admit, Cand, Count, Echo, Grow, Message, Pick, SggpRound, Topo, kind_name,
 )
 from agent.partition.reference import (
-    ReferenceResult, merge_assignment, merge_capacities, merge_choice, merge_reference, merge_table,
-    random_selection, sggp_order, sggp_reference, target_distances,
+    PARTITION_METHODS, ReferenceResult, connected_growth, merge_assignment, merge_capacities, merge_choice,
+    merge_reference, merge_table, random_selection, sggp_order, sggp_reference, target_distances,
 )
 
 __all__ = [
     "SggpAgent", "SggpEvent", "Phase", "SggpResult", "run_sggp", "round_bound",
     "BORDER_MAX_NEIGHBOURS",
     # messages and wire helpers
-    "Cand", "Echo", "Grow", "Count", "Admit", "Message", "SggpRound",
+    "Cand", "Echo", "Grow", "Count", "Admit", "Topo", "Pick", "Message", "SggpRound", "PARTITION_METHODS",
     # central reference, baseline and merging
     "ReferenceResult", "sggp_order", "sggp_reference", "target_distances", "random_selection",
     "merge_table", "merge_capacities", "merge_assignment", "merge_choice", "merge_reference",
@@ -112,9 +123,13 @@ _Key = tuple[int, float, int]
 class SggpAgent:
     """One agent's SGGP state machine for one new target."""
 
-    def __init__(self, id: int, theta_s: int, *, border_max: int = BORDER_MAX_NEIGHBOURS) -> None:
+    def __init__(self, id: int, theta_s: int, *, border_max: int = BORDER_MAX_NEIGHBOURS,
+                 method: str = "sggp") -> None:
         if theta_s < 0:
             raise ValueError(f"theta_s must be >= 0, got {theta_s}")
+        if method not in PARTITION_METHODS:
+            raise ValueError(f"unknown SGGP method {method!r}")
+        self.method = method
         self.id = int(id)
         self.theta_s = int(theta_s)
         self.border_max = int(border_max)
@@ -145,6 +160,7 @@ class SggpAgent:
         self._nbr_gen: dict[int, int] = {}
         self._sons: list[int] = []
         self._son_counts: dict[int, tuple[int, ...]] = {}
+        self._son_topo: dict[int, tuple[tuple[int, ...], ...]] = {}
 
     # ------------------------------------------------------------------ public
     @property
@@ -242,9 +258,14 @@ class SggpAgent:
         for m in inbox:
             if isinstance(m, Count) and m.dst == self.id:
                 self._son_counts[m.src] = m.counts
+            elif isinstance(m, Topo) and m.dst == self.id:
+                self._son_topo[m.src] = m.adj
         if self.phase is Phase.GROW and len(self._nbr_gen) == len(self.nbrs):
             self._sons.sort()  # every neighbour has spoken: fathers, {DB} and sons are known
             self.phase = Phase.COUNT
+        if self.method == "sggp_connected":
+            self._grow_connected(inbox, out, events)
+            return
         if self.phase is Phase.COUNT and len(self._son_counts) == len(self._sons):
             counts = self._subtree_counts()
             if self.is_seed:
@@ -259,6 +280,37 @@ class SggpAgent:
                     self._finish(m.cut_gen, share, m.short, out, events)
                     break
 
+    def _grow_connected(self, inbox: Sequence[Message], out: list[Message], events: list[SggpEvent]) -> None:
+        """``sggp_connected``: the subtree's graph up the counting tree, the seed's pick down it."""
+        if self.phase is Phase.COUNT and len(self._son_topo) == len(self._sons):
+            adj = ((self.id, *self.nbrs),) + tuple(row for son in self._sons for row in self._son_topo[son])
+            if self.is_seed:
+                graph = {row[0]: sorted(row[1:]) for row in adj}
+                comp = sorted(graph)
+                if len(comp) < self.theta_s or any(j not in graph for js in graph.values() for j in js):
+                    members: tuple[int, ...] = ()  # a straggler (or a broken report): nobody joins
+                    self.is_seed = False
+                else:
+                    members = tuple(sorted(connected_growth(graph, comp, self.id, self.theta_s)))
+                self._finish_pick(members, len(members) < self.theta_s, out, events)
+            else:
+                out.append(Topo(self.id, self.pfather, adj))
+                self.phase = Phase.ADMIT
+        if self.phase is Phase.ADMIT:
+            for m in inbox:
+                if isinstance(m, Pick) and m.src == self.pfather:
+                    self._finish_pick(m.members, m.short, out, events)
+                    break
+
+    def _finish_pick(self, members: tuple[int, ...], short: bool, out: list[Message],
+                     events: list[SggpEvent]) -> None:
+        self.short = short
+        self.joined = self.id in members
+        if self._sons:
+            out.append(Pick(self.id, self.seed_id, short, members))
+        self.phase = Phase.DONE
+        events.append(SggpEvent("decided", self.id, self.seed_id, self.joined, short))
+
     def _subtree_counts(self) -> tuple[int, ...]:
         depth = 1 + max((len(c) for c in self._son_counts.values()), default=0)
         counts = [1] + [0] * (depth - 1)
@@ -269,7 +321,10 @@ class SggpAgent:
 
     def _decide_at_seed(self, counts: tuple[int, ...], out: list[Message], events: list[SggpEvent]) -> None:
         total = sum(counts)
-        if total < self.theta_s:
+        if total < self.theta_s and self.method != "sggp":
+            cut, k, short = 0, 0, True  # a straggler component: the seed resigns, nobody joins
+            self.is_seed = False
+        elif total < self.theta_s:
             cut, k, short = len(counts), 0, True
         else:
             cut, below = 0, 0
@@ -327,10 +382,12 @@ def run_sggp(
     max_rounds: int | None = None,
     *,
     border_max: int = BORDER_MAX_NEIGHBOURS,
+    method: str = "sggp",
 ) -> SggpResult:
     """Step one ``SggpAgent`` per id synchronously, delivering each outbox to the sender's neighbours.
 
-    Each connected component runs its own partition (its own seed, theta_s agents each). Raises
+    Each connected component runs its own partition (its own seed, theta_s agents each; with a
+    corrected ``method`` a component smaller than theta_s has no seed and selects nobody). Raises
     ValueError on an asymmetric neighbour relation and RuntimeError if the agents are not all
     done within ``max_rounds`` (default: ``round_bound(n - 1)``).
     """
@@ -341,7 +398,7 @@ def run_sggp(
                 raise ValueError(f"neighbour relation is not symmetric: {j} in N({i}) but not {i} in N({j})")
     if max_rounds is None:
         max_rounds = round_bound(max(len(nbrs) - 1, 0))
-    agents = {i: SggpAgent(i, theta_s, border_max=border_max) for i in sorted(nbrs)}
+    agents = {i: SggpAgent(i, theta_s, border_max=border_max, method=method) for i in sorted(nbrs)}
     inbox: dict[int, list[Message]] = {i: [] for i in agents}
     messages = deliveries = 0
     by_kind: dict[str, int] = {}
