@@ -133,7 +133,7 @@ def test_adaptive_agreement_round_shrinks_the_lattice():
     assert min(r["d_alpha_min"] for r in rows) < 0.8 * max(r["d_alpha_mean"] for r in rows)  # some shrank
 
 
-@pytest.mark.parametrize("method", ["sggp", "rs"])
+@pytest.mark.parametrize("method", ["sggp", "sggp_wait", "sggp_connected", "rs"])
 def test_partition_selects_the_same_agents_on_both_engines(method):
     """SGGP by message passing between Zenoh nodes selects exactly what the batch engine's
     reference run of the same protocol selects, and the trajectories stay identical."""
@@ -146,11 +146,35 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
     b, p = batch.extra["partition"], proc.extra["partition"]
     assert len(b["selected"]) == 12
     assert p["selected"] == b["selected"]
-    if method == "sggp":
+    if method.startswith("sggp"):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
         assert p["seeds"] == b["seeds"] == [b["seed"]]  # one seed: the protocol graph was connected
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+
+
+@pytest.mark.parametrize("method", ["sggp", "sggp_wait", "sggp_connected"])
+def test_stragglers_of_each_sggp_variant_are_identical_on_both_engines(method):
+    """Target 2 appears at t = 0.05 s, before the random deployment has gathered: the protocol graph
+    is in pieces. As written 3 components elect a seed each and 14 of 24 join (Theta_S = 12);
+    sggp_wait selects 12 with one seed; sggp_connected 4 (the sparse main piece has few agents
+    whose leaving keeps the rest whole). Both engines agree on the selection, the groups at every
+    recorded step (waiting agents joining a neighbour's group included) and the trajectories, to
+    the bit."""
+    sc = load_scenario("ch3_sggp", [
+        "swarm.n=24", "swarm.box_max_m=[30.0, 30.0]", "sim.steps=1300", "sim.record_every=50",
+        "targets.0.offset_m=[15.0, 15.0]", "targets.0.velocity_mps=[5.0, 0.0]", "targets.0.amplitude_m=[0.0, 0.0]",
+        "targets.1.offset_m=[15.0, -60.0]", "targets.1.appear_s=0.05", f"partition.method={method!r}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=12)
+    b, p = batch.extra["partition"], proc.extra["partition"]
+    assert p["selected"] == b["selected"] and p["seeds"] == b["seeds"]
+    assert np.array_equal(batch.final_q, proc.final_q)
+    assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+    if method == "sggp":
+        assert len(b["seeds"]) > 1 and len(b["selected"]) > 12
+    else:
+        assert len(b["seeds"]) == 1 and len(b["selected"]) <= 12
 
 
 @pytest.mark.parametrize("law", ["no_com", "single_com", "adaptive", "consensus_rendezvous", "predator_avoidance"])
