@@ -177,7 +177,7 @@ class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
 
 class Sensing(MappingParams, forbid_unknown_fields=True, kw_only=True):
     """The ``[sensing]`` table. The Chapter 6 keys (cell_range_m, c_v, filter, fusion, cf_rounds,
-    measure_every, c1_w, c2_w, confidence_low/high, c_att, c_rep, c_dist, h_active) are declared
+    measure_every, c1_w, c2_w, confidence_low/high, confidence_scale, c_att, c_rep, c_dist, h_active) are declared
     with the agent (agent/mapping/params.py ``MappingParams``)."""
 
     target_range_m: float = math.inf

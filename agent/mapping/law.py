@@ -36,7 +36,7 @@ from agent.control.informed import INFORMED_LAWS, NavMemory, nav_memory
 from agent.control.law import LawBase, Needs
 from agent.control.primitives import bump, phi_alpha, sigma_grad, sigma_norm
 from agent.exchange import SparseRound
-from agent.mapping.active import attraction, distance_factor, repulsion
+from agent.mapping.active import attraction, confidence_bounds, distance_factor, repulsion
 from agent.mapping.filters import cf_step, initial
 from agent.mapping.fusion import fuse
 from agent.mapping.params import CellObs, covered
@@ -205,7 +205,8 @@ def mapping_step(x: LawInputs, cfg, mem: MapMemory):
         y_val = cf_step(y_val, y_j, wm[0], wm[1], lo)
     e = x_val / y_val if mp.filter == "ratio" else x_val
     before = mem.conf[obs.row, obs.cell]
-    mem.wasted += np.bincount(obs.row[before > mp.confidence_high], minlength=n)[:n]
+    _, w_high = confidence_bounds(mem.conf, mp.confidence_low, mp.confidence_high, mp.confidence_scale)
+    mem.wasted += np.bincount(obs.row[before > w_high[obs.row, 0]], minlength=n)[:n]
     fuse(mem, mp.fusion, obs.row, obs.cell, e, y_val)
     mem.steps += 1
     mem.rounds = mp.cf_rounds + 1
@@ -312,7 +313,9 @@ class _ActiveDistance(_Mapping):
         mp = cfg.mapping
         n = x.n_out
         _, cov = self._covered(x, cfg)
-        factor = distance_factor(x.memory.conf, cov, mp.confidence_low, mp.distance_c())
+        w_low, _ = confidence_bounds(x.memory.conf, mp.confidence_low, mp.confidence_high, mp.confidence_scale)
+        c = w_low[:, 0] if mp.c_dist is None and mp.confidence_scale == "mean" else mp.distance_c()
+        factor = distance_factor(x.memory.conf, cov, w_low, c)
         x.memory.d_factor = factor
         u = _alpha_term_d(x.q, x.p, x.edges, n, prm, factor * prm.d_m)
         u = u + _tracking(x, prm)
@@ -343,11 +346,10 @@ class _ActivePotential(_Mapping):
         centers, cov = self._covered(x, cfg)
         q = x.q[:n]
         u = alpha_term(x.q, x.p, x.edges, n, prm) + _tracking(x, prm)
-        u = u + attraction(q, centers, x.memory.conf, cov, mp.confidence_low, mp.c_att, mp.cell_range_m, prm.eps,
-                           mp.h_active)
+        w_low, w_high = confidence_bounds(x.memory.conf, mp.confidence_low, mp.confidence_high, mp.confidence_scale)
+        u = u + attraction(q, centers, x.memory.conf, cov, w_low, mp.c_att, mp.cell_range_m, prm.eps, mp.h_active)
         if self.repulse:
-            u = u + repulsion(q, centers, x.memory.conf, cov, mp.confidence_high, mp.c_rep, mp.cell_range_m,
-                              prm.eps, mp.h_active)
+            u = u + repulsion(q, centers, x.memory.conf, cov, w_high, mp.c_rep, mp.cell_range_m, prm.eps, mp.h_active)
         return u
 
 

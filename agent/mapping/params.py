@@ -52,12 +52,18 @@ class MappingParams(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     """W_d^L: lower bound of the desired confidence (Algorithms 7, 8)."""
     confidence_high: NonNeg = 1.9e5
     """W_d^H: upper bound (Algorithm 9); measuring a cell above it is a wasted measurement."""
+    confidence_scale: Literal["absolute", "mean"] = "absolute"
+    """How W_d^L / W_d^H are read (agent/mapping/active.py ``confidence_bounds``): ``absolute``
+    as given (as written); ``mean``: the pair divided by its midpoint, times the agent's mean
+    confidence over the cells it has seen: the run's own scale (docs/claims.md C6.4). The wasted
+    measurements count against the W_d^H in use."""
     c_att: NonNeg = 1.0
     """c_a of Algorithm 8: amplitude of the attractive force."""
     c_rep: NonNeg = 1.0
     """c_r of Algorithm 9: amplitude of the repulsive force."""
     c_dist: Pos | None = None
-    """c of Algorithm 7's K^c = d / (mean Delta_W + c); None: W_d^L."""
+    """c of Algorithm 7's K^c = d / (mean Delta_W + c); None: W_d^L (the row's, with
+    ``confidence_scale = "mean"``)."""
     h_active: Open01 = 0.2
     """h of the bump rho_h (6.42) in phi_att and phi_rep."""
 

@@ -219,6 +219,24 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     assert proc.extra["messages"]["sent"]["cf"] == sc.swarm.n * steps * rounds
 
 
+@pytest.mark.parametrize("law", ["active_distance", "active_attract_repulse"])
+def test_active_sensing_in_the_runs_own_confidence_scale_is_identical_on_both_engines(law):
+    """sensing.confidence_scale = 'mean' (C6.4's corrected variant): W_d^L / W_d^H follow each
+    agent's own mean confidence. Both engines: the same trajectories and every agent's map and
+    confidence map bit for bit; and not the absolute bounds' run (the bounds act)."""
+    from agent.mapping.law import map_digest
+
+    name, overrides = registry.get_law(law).example
+    base = [*overrides, f"control.law={law!r}"]
+    sc = load_scenario(name, [*base, "sensing.confidence_scale='mean'"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
+    assert np.array_equal(batch.final_q, proc.final_q)
+    mem = batch.rows.memory[law]
+    assert all(proc.extra["law_final"][i] == map_digest(mem, i) for i in range(sc.swarm.n))
+    assert np.abs(batch.final_q - run_batch(load_scenario(name, base)).final_q).max() > 1e-6
+
+
 def test_estimated_radio_gate_is_identical_on_both_engines():
     """radio.gate = 'estimated' (C4.1's Figure 4.1 baseline) widens the radio to r + 6 sqrt(2) sigma on
     both engines; the agents' own estimated-distance gate does the rest: bit-identical, and not the
