@@ -134,7 +134,7 @@ class _Adaptive(LawBase):
         dist = np.sqrt(np.einsum("ek,ek->e", z, z))
         mask = dist <= r_i[e.i]                                            # (3.9)
         n_nbrs = np.bincount(e.i, weights=mask.astype(float), minlength=n)[:n]
-        weak = n_nbrs < 3
+        weak = n_nbrs < prm.weak_neighbours
         c1a = np.where(weak, prm.c1_alpha_weak, prm.c1_alpha)              # (3.7)
         c1t = np.where(weak, prm.c1_mt_weak, prm.c1_mt)                    # (3.8)
         sn = sigma_norm(z, prm.eps)

@@ -111,6 +111,9 @@ class FlockingParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     """Adaptive flocking (3.7): c1_alpha' < c1_alpha for agents with < 3 neighbours (None: c1_alpha / 2)."""
     c1_mt_weak: NonNeg | None = None
     """Adaptive flocking (3.8): c1_mt' > c1_mt for agents with < 3 neighbours (None: 2 c1_mt)."""
+    weak_neighbours: Annotated[int, msgspec.Meta(ge=1, le=100)] = 3
+    """Adaptive flocking (3.7)-(3.8): an agent with fewer alpha-neighbours than this has a weak
+    connection and takes the gains c1_alpha', c1_mt' (the text: 3)."""
     r_w_m: NonNeg = 0.0
     """Multi-CoM-Shrink (4.10): noise bound r_w; the law's lattice distance is r - 2 r_w."""
     c_pos: NonNeg = 30.0
