@@ -14,10 +14,12 @@ from world.cli.swarm import main
 # C2.2 / C3.4 partly: Multi-CoM does not beat the gain-matched No-CoM (its edge is extra gain); Single-CoM does.
 # C3.1 partly: Algorithm 3 keeps C = 1 where (3.1) breaks it, but the damping term leaves 0.46 x overshoot.
 # C5.2 does not hold: with a constant learning rate the mean |Delta Q| plateaus for every method.
-EXPECTED = {"C2.1": "partly", "C2.2": "partly", "C2.3": "holds", "C3.1": "partly", "C3.3": "holds",
-            "C3.4": "partly", "C5.2": "does not hold"}
-STATUS = r"(holds|partly|does not hold)"
-ROW = r"^\| {id} \| (?P<theirs>.+?) \| (?P<ours>.+?) \| (?P<status>holds|partly|does not hold) \| (?P<reason>.+) \|$"
+# C2.3 and C3.3 hold at that seed, but "holds" needs >= 3 seeds: "not enough seeds (1 of 1)".
+EXPECTED = {"C2.1": "partly", "C2.2": "partly", "C2.3": "not enough seeds (1 of 1)", "C3.1": "partly",
+            "C3.3": "not enough seeds (1 of 1)", "C3.4": "partly", "C5.2": "does not hold"}
+STATUS = r"(holds|partly|does not hold|not enough seeds \(\d+ of \d+\))"
+ROW = (r"^\| {id} \| (?P<theirs>.+?) \| (?P<ours>.+?) \| (?P<status>holds|partly|does not hold|not enough seeds "
+       r"\(\d+ of \d+\)) \| (?P<reason>.+) \|$")
 
 
 @pytest.mark.timeout(900)  # ~5 min alone; the suite's 300 s hang guard is too tight on a busy 2-core machine
@@ -26,7 +28,8 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert "Quick variant" in report and "1 seed per run where the full report runs 5" in report
     rows = {}
-    for cid in CLAIMS:
+    as_written = [cid for cid in CLAIMS if not CLAIMS[cid].variant_of]
+    for cid in as_written:
         m = re.search(ROW.format(id=re.escape(cid)), report, re.M)
         assert m, cid
         rows[cid] = m
@@ -50,10 +53,16 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert "http" not in html.replace("http-equiv", "")  # self-contained: no external resource
     imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
     assert len(imgs) == len(pngs) and all(base64.b64decode(i)[:4] == b"\x89PNG" for i in imgs)
-    for cid in CLAIMS:
+    for cid in CLAIMS:  # the claims as written from the verdict table, the variants from theirs
         assert f'<a href="#{cid}">' in html and f'<section id="{cid}">' in html
     assert len(list((tmp_path / "runs").glob("*/recording.rrd"))) == len([s for s in run_specs() if not s.episodes and not s.full_only])
-    assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == 4 * 2  # methods x seeds
+    assert len(list((tmp_path / "runs").glob("ch5_predator-*/seed-*/episodes.csv"))) == (4 + 2) * 2  # methods x seeds
+    # every corrected variant has its row beside its claim as written, and its own section
+    variants = report.split("## Corrected variants beside the method as written")[1].split("\n## ")[0]
+    for cid, c in CLAIMS.items():
+        if c.variant_of:
+            assert f"| {c.variant_of} |" in variants and f"`{c.variant}`" in variants, cid
+            assert f"## {cid}\n" in report and f'<section id="{cid}">' in html
     assert len(list((tmp_path / "runs").glob("ch5_predator_soft-*/seed-*/episodes.csv"))) == 3 * 2
     # rebuilding the report from the folder gives the same verdicts, and the README table from it
     readme = tmp_path / "README.md"

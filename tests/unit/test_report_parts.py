@@ -67,11 +67,11 @@ def test_three_verdicts_over_seeds_with_k_of_n_mean_and_spread():
     assert o.numbers()["err"] == (3.0, 1.0, 5.0, 3)
     assert o.ours() == "err 3 (1-5)"
     assert o.reason() == "holds in 1 of 3 seeds (1, 2, 3); fails: p 2 of 3, q 1 of 3"
-    assert Outcome(_claim(), [(1, good), (2, good)]).status == "holds"
+    assert Outcome(_claim(), [(1, good), (2, good), (3, good)]).status == "holds"
     assert Outcome(_claim(), [(1, none), (2, none)]).status == "does not hold"
     # a part only we add ("ours: ...") is reported, never judged
     ours = Verdict("d", True, parts={"p": True, "ours: ratio filter": False})
-    assert Outcome(_claim(per_seed=False), [(None, ours)]).status == "holds"
+    assert Outcome(_claim(per_seed=False), [(None, ours)]).judged == "holds"
 
 
 def test_seeds_start_with_the_scenarios_own_and_are_recorded():
@@ -85,10 +85,14 @@ def test_every_claim_quotes_the_briefs_text_and_docs_claims_md_says_the_same():
     from world.report.text import CLAIM_TEXT
 
     docs = re.sub(r"\s+", " ", (Path(__file__).parents[2] / "docs" / "claims.md").read_text())
-    assert set(CLAIMS) <= set(CLAIM_TEXT)
+    assert {c.quoted for c in CLAIMS.values()} <= set(CLAIM_TEXT)
     for cid, text in CLAIM_TEXT.items():
         assert f"{cid} {text}" in docs, cid
     assert all(c.theirs for c in CLAIMS.values())
+    for c in CLAIMS.values():   # every corrected variant sits beside a claim and docs/claims.md says why
+        if c.variant_of:
+            assert c.variant_of in CLAIMS and not CLAIMS[c.variant_of].variant_of and c.variant and c.why
+            assert f"`{c.variant}`" in docs and c.id in docs, c.id
 
 
 def test_readme_table_is_replaced_between_its_markers(tmp_path):
@@ -108,8 +112,8 @@ def test_the_readme_table_is_the_reports():
     head, rest = table.strip().split("\n", 1)
     assert head.startswith("_Generated ") and "from the full report (`--reproduce`, up to 5 seeds" in head  # which report
     assert rest.strip().startswith("| claim | dissertation | ours | verdict | reason |")
-    ids = re.findall(r"^\| (C\d\.\d) \|", table, re.M)
-    assert ids == list(CLAIMS)  # every claim, in the registry's order
+    ids = re.findall(r"^\| (C\d\.\d) \|", table.split("| claim | as written |")[0], re.M)
+    assert ids == [c for c in CLAIMS if not CLAIMS[c].variant_of]  # every claim as written, in the registry's order
 
 
 def test_estimated_radio_gate_widens_the_radio_only_when_asked():

@@ -107,6 +107,8 @@ def _report(args: argparse.Namespace) -> int:
     for d in dirs:  # before any run: a typo fails at once
         if not d.exists():
             raise ScenarioError(f"swarm report: {d}: no such folder")
+    if args.readme_table is not None and not args.readme_table.is_file():
+        raise ScenarioError(f"swarm report: --readme-table {args.readme_table}: no such file")
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"

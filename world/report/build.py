@@ -28,14 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from world.report.claims import FULL_SEEDS, QUICK_SEEDS, Claim, Run, RunSpec, Verdict, load_run, match_runs, spec_seeds
+from world.report.claims import (
+    FULL_SEEDS, MIN_SEEDS, QUICK_SEEDS, Claim, Run, RunSpec, Verdict, load_run, match_runs, seed_rule, spec_seeds,
+)
 from world.report.registry import CLAIMS, run_specs
 from world.report.text import CLAIM_TEXT, notes_for
 
 __all__ = ["build_report", "find_runs", "evaluate", "Outcome", "readme_table", "update_readme"]
 
-STATUS = ("holds", "partly", "does not hold")
-_COLOUR = {"holds": "#1a7f37", "partly": "#b35900", "does not hold": "#cf222e"}
+STATUS = ("holds", "partly", "does not hold", "not enough seeds")
+_COLOUR = {"holds": "#1a7f37", "partly": "#b35900", "does not hold": "#cf222e", "not enough seeds": "#6e7781"}
+
+
+def _colour(status: str) -> str:
+    return next(c for name, c in _COLOUR.items() if status.startswith(name))
 _README_START, _README_END = "<!-- claims-table:start -->", "<!-- claims-table:end -->"
 
 
@@ -132,13 +138,30 @@ class Outcome:
         return {name: (k, n) for name, (k, n) in out.items()}
 
     @property
-    def status(self) -> str:
+    def judged(self) -> str:
+        """holds / partly / does not hold from the parts and seeds, before the seed rule."""
         judged = {p: kn for p, kn in self.parts().items() if not p.startswith("ours:")}
         if self.k == self.n and all(k == n for k, n in judged.values()):
             return "holds"
         if self.k == 0 and not any(k for k, _ in judged.values()):
             return "does not hold"
         return "partly"
+
+    @property
+    def seeds_judged(self) -> tuple[int, int] | None:
+        """(k, n): seeds where the claim holds and seeds judged; None for a claim without random state."""
+        if not any(s.seeded for s in self.claim.runs):
+            return None
+        if self.claim.per_seed:
+            return self.k, self.n
+        n = len(self.seeds)
+        return (n if self.judged == "holds" else 0), n
+
+    @property
+    def status(self) -> str:
+        """The verdict: "holds" needs >= MIN_SEEDS seeds, else "not enough seeds (k of n)" (seed_rule)."""
+        kn = self.seeds_judged
+        return self.judged if kn is None else seed_rule(self.judged, *kn)
 
     def numbers(self) -> dict[str, tuple[float, float, float, int]]:
         """Headline number -> (mean, min, max, seeds) over the seeds."""
@@ -262,9 +285,9 @@ def build_report(dirs: list[Path], out: Path, quick: bool = False, wall_s: float
     path = out / "report.md"
     path.write_text(md)
     (out / "report.html").write_text(_html(head, outcomes, runs, out, quick))
-    table = readme_table(outcomes, runs, quick, n_seeds)
-    (out / "readme_table.md").write_text(table)
-    if readme is not None:
+    if readme is not None:  # only when asked: a README table from ad-hoc runs says nothing
+        table = readme_table(outcomes, runs, quick, n_seeds)
+        (out / "readme_table.md").write_text(table)
         update_readme(readme, table)
     return path
 
@@ -289,13 +312,65 @@ def _header(runs: list[Run], quick: bool, wall_s: float | None, n_seeds: int) ->
     return lines
 
 
+VARIANT_HEAD = ("claim", "as written", "corrected", "baseline", "verdicts", "reason")
+
+
+def variant_rows(outcomes: list[Outcome]) -> list[tuple[str, ...]]:
+    """One row per corrected variant, beside its claim as written: (claim, as written, corrected,
+    baseline, verdicts, reason)."""
+    by_id = {o.claim.id: o for o in outcomes}
+    rows = []
+    for o in outcomes:
+        c = o.claim
+        if not c.variant_of:
+            continue
+        base = by_id.get(c.variant_of)
+        rows.append((c.variant_of, f"{base.ours()}" if base else "not in these runs", f"`{c.variant}`: {o.ours()}",
+                     c.baseline or "-", f"as written: {base.status if base else '-'}; corrected: {o.status}",
+                     f"{c.why} Corrected: {o.reason()}"))
+    return rows
+
+
+def _variants_md(outcomes: list[Outcome]) -> list[str]:
+    rows = variant_rows(outcomes)
+    if not rows:
+        return []
+    return ["## Corrected variants beside the method as written", "",
+            "Where the cause of a shortfall is understood, a variant under its own name repairs it; the method as "
+            "written is unchanged and keeps its own row above (docs/claims.md, \"Corrected variants\", says why).", "",
+            "| " + " | ".join(VARIANT_HEAD) + " |", "|" + "---|" * len(VARIANT_HEAD),
+            *["| " + " | ".join(_cell(x) for x in r) + " |" for r in rows], ""]
+
+
 def _cell(s: str) -> str:
     return s.replace("|", "\\|").replace("\n", " ")
 
 
 def _spec_lines(o: Outcome, quick: bool) -> list[str]:
-    """The command that re-makes each run of the first deployment (each scenario at its own seed)."""
-    return [_command(spec, quick, spec_seeds(spec, 1)[0]) for spec in o.claim.runs if not (quick and spec.full_only)]
+    """The command that re-makes each run of the first deployment (each scenario at its own seed),
+    for the runs the report was given only (a claim judged on part of its runs lists that part)."""
+    present = {k for r in o.runs for k in r.keys}
+    return [_command(spec, quick, spec_seeds(spec, 1)[0]) for spec in o.claim.runs
+            if spec.key in present and not (quick and spec.full_only)]
+
+
+def unused_reason(r: Run, outcomes_ids: set[str]) -> str:
+    """Why no claim of the report uses run ``r`` (refused, another scenario or law, a lone `swarm
+    learn` history, or a claim that needs runs not given), or "" when some claim uses it."""
+    if r.refused:
+        return f"refused: {r.refused}"
+    used = sorted({c.id for c in CLAIMS.values() if {s.key for s in c.runs} & r.keys and c.id in outcomes_ids})
+    if used:
+        return ""
+    if r.doc.get("method") and not r.doc.get("learning"):
+        return ("not used: a `swarm learn` history of one seed; Chapter 5's claims judge the learning runs of "
+                "`swarm report --reproduce` (every seed of a method in one folder, metrics.json with 'learning')")
+    if not r.keys:
+        return (f"not used: no claim runs {r.scenario or 'this scenario'} under {r.law or 'this law'}"
+                if r.scenario else "not used: metrics.json names no scenario")
+    waiting = sorted({c.id for c in CLAIMS.values() if {s.key for s in c.runs} & r.keys})
+    return (f"not used: {', '.join(waiting)} needs runs not given here (`swarm report --reproduce` makes them "
+            "all; each claim's section lists the command for each)")
 
 
 def _markdown(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, quick: bool) -> str:
@@ -304,14 +379,18 @@ def _markdown(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Pa
         lines += [h, ""]
     lines += ["| claim | dissertation | ours | verdict | reason |", "|---|---|---|---|---|"]
     for o in outcomes:
-        lines.append(f"| {o.claim.id} | {_cell(o.claim.theirs or '-')} | {_cell(o.ours())} | {o.status} "
-                     f"| {_cell(o.reason())} |")
+        if not o.claim.variant_of:
+            lines.append(f"| {o.claim.id} | {_cell(o.claim.theirs or '-')} | {_cell(o.ours())} | {o.status} "
+                         f"| {_cell(o.reason())} |")
     if not outcomes:
         lines.append("| - | - | the given folders cover no claim of docs/claims.md | - | - |")
     lines.append("")
+    lines += _variants_md(outcomes)
     for o in outcomes:
-        lines += [f"## {o.claim.id}", "", f"**Claim (as stated).** {CLAIM_TEXT.get(o.claim.id, o.claim.text)}", "",
-                  *[f"> *The brief's note.* {n}\n" for n in notes_for(o.claim.id)],
+        c = o.claim
+        lines += [f"## {c.id}", "", f"**Claim (as stated).** {CLAIM_TEXT.get(c.quoted, c.text)}", "",
+                  *([f"**Corrected variant** `{c.variant}` of {c.variant_of}: {c.why}", ""] if c.variant_of else []),
+                  *[f"> *The brief's note.* {n}\n" for n in notes_for(c.quoted)],
                   f"**Checked here.** {o.claim.text}", "",
                   f"**Dissertation.** {o.claim.theirs or '-'}", "",
                   f"**Verdict: {o.status}.** {o.reason()}", ""]
@@ -326,26 +405,60 @@ def _markdown(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Pa
         lines += [f"![{o.claim.id}]({_rel(f, out)})" for f in o.first.figures] + [""]
         lines += ["Re-make (first seed; `--seed S` for the others, `swarm report --reproduce` for all):", "", "```",
                   *_spec_lines(o, quick), "```", ""]
-    lines += _runs_table(runs, out)
+    lines += _runs_table(runs, out, outcomes)
+    lines += _run_figures_md(shown_runs(runs, outcomes), out)
     return "\n".join(lines) + "\n"
 
 
-def _runs_table(runs: list[Run], out: Path) -> list[str]:
+def _runs_table(runs: list[Run], out: Path, outcomes: list[Outcome]) -> list[str]:
     lines = ["## Runs", "", "| folder | scenario | law | seed | agents | steps | wall [s] | config hash | overrides | used |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    judged = {o.claim.id for o in outcomes}
     for r in runs:
         prov = r.doc.get("provenance", {})
         ov = prov.get("overrides", r.doc.get("reproduce", {}).get("overrides"))
-        used = (f"refused: {r.refused}" if r.refused else
-                ", ".join(sorted({c.id for c in CLAIMS.values() if {s.key for s in c.runs} & r.keys})) or "-")
-        lines.append(f"| {_rel(r.path, out)} | {r.scenario} | {r.law} | {r.seed} | {r.doc.get('agents')} "
-                     f"| {r.doc.get('steps')} | {r.doc.get('wall_s')} | {prov.get('config_hash', '-')} "
-                     f"| {_cell(' '.join(ov)) if ov else '-'} | {_cell(used)} |")
+        used = unused_reason(r, judged) or ", ".join(
+            sorted({c.id for c in CLAIMS.values() if {s.key for s in c.runs} & r.keys and c.id in judged}))
+        law = r.law or (f"predator_avoidance ({r.doc['method']})" if r.doc.get("method") else "-")
+        steps = r.doc.get("steps", r.doc.get("steps_per_episode"))
+        lines.append(f"| {_rel(r.path, out)} | {r.scenario} | {law} | {r.seed} | {r.doc.get('agents')} "
+                     f"| {steps if steps is not None else '-'} | {r.doc.get('wall_s', '-')} "
+                     f"| {prov.get('config_hash', '-')} | {_cell(' '.join(ov)) if ov else '-'} | {_cell(used)} |")
     refused = [r for r in runs if r.refused]
     if refused:
         lines += ["", f"**{len(refused)} run(s) refused**: a claim is judged only on runs of its own scenario "
                       "(the provenance config hash must match)."]
     return lines
+
+
+def run_figures(r: Run) -> list[Path]:
+    """The plots a run folder holds (`swarm run` and `swarm learn` write them in plots/)."""
+    return sorted((r.path / "plots").glob("*.png")) if (r.path / "plots").is_dir() else []
+
+
+def shown_runs(runs: list[Run], outcomes: list[Outcome]) -> list[Run]:
+    """The runs whose own plots the report shows: those no claim with figures of its own used (an
+    ad-hoc run, or one of a claim judged without figures), so no report is without figures."""
+    drew = {o.claim.id for o in outcomes if o.first.figures}
+    keys = {k for c in CLAIMS.values() if c.id in drew for k in (s.key for s in c.runs)}
+    return [r for r in runs if not (r.keys & keys) and run_figures(r)]
+
+
+def _run_figures_md(runs: list[Run], out: Path) -> list[str]:
+    lines = []
+    for r in runs:
+        figs = run_figures(r)
+        if figs:
+            lines += [f"### {_rel(r.path, out)}", "", *[f"![{f.stem}]({_rel(f, out)})" for f in figs], ""]
+    return (["", "## Each run's own figures", ""] + lines) if lines else []
+
+
+def _run_figures_html(runs: list[Run], out: Path) -> str:
+    """Every run's own plots inline (ad-hoc runs too: a claim's figures need all of its runs)."""
+    e = html.escape
+    parts = [f"<details><summary>{e(_rel(r.path, out))} ({len(figs)} figure{'s' if len(figs) != 1 else ''})</summary>"
+             + "".join(_img(f) for f in figs) + "</details>" for r in runs if (figs := run_figures(r))]
+    return ("<h2>Each run's own figures</h2>" + "".join(parts)) if parts else ""
 
 
 def _img(p: Path) -> str:
@@ -366,13 +479,15 @@ def _html(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, 
 
     rows = []
     for o in outcomes:
-        c = _COLOUR[o.status]
+        if o.claim.variant_of:
+            continue
+        c = _colour(o.status)
         rows.append(f'<tr><td><a href="#{e(o.claim.id)}">{e(o.claim.id)}</a></td><td>{e(o.claim.theirs or "-")}</td>'
                     f'<td>{e(o.ours())}</td><td class="v" style="background:{c}">{e(o.status)}</td>'
                     f'<td>{e(o.reason())}</td></tr>')
     secs = []
     for o in outcomes:
-        c = _COLOUR[o.status]
+        c = _colour(o.status)
         per = ""
         if o.claim.per_seed and o.n > 1:
             per = ("<table><tr><th>seed</th><th>holds</th><th>ours</th></tr>"
@@ -380,18 +495,21 @@ def _html(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, 
                              for s, v in o.per_seed) + "</table>")
         else:
             per = f"<p><b>Ours.</b> {e(o.first.figure)}</p>"
+        cl = o.claim
         secs.append(
-            f'<section id="{e(o.claim.id)}"><h2>{e(o.claim.id)} <span class="v" style="background:{c}">'
+            f'<section id="{e(cl.id)}"><h2>{e(cl.id)} <span class="v" style="background:{c}">'
             f'{e(o.status)}</span></h2>'
-            f'<blockquote>{e(CLAIM_TEXT.get(o.claim.id, o.claim.text))}</blockquote>'
-            + "".join(f'<blockquote class="n"><i>The brief\'s note.</i> {e(n)}</blockquote>' for n in notes_for(o.claim.id))
+            f'<blockquote>{e(CLAIM_TEXT.get(cl.quoted, cl.text))}</blockquote>'
+            + (f"<p><b>Corrected variant</b> <code>{e(cl.variant)}</code> of {e(cl.variant_of)}: {e(cl.why)}</p>"
+               if cl.variant_of else "")
+            + "".join(f'<blockquote class="n"><i>The brief\'s note.</i> {e(n)}</blockquote>' for n in notes_for(cl.quoted))
             + f'<p><b>Checked here.</b> {e(o.claim.text)}</p><p><b>Dissertation.</b> {e(o.claim.theirs or "-")}</p>'
             f'<p><b>Verdict: {e(o.status)}.</b> {e(o.reason())}</p>{per}'
             + (f"<p><i>Note.</i> {e(o.first.note)}</p>" if o.first.note else "")
             + "".join(_img(f) for f in o.first.figures if f.exists())
             + "<p>Re-make (first seed):</p><pre>" + e("\n".join(_spec_lines(o, quick))) + "</pre>"
             + '<p><a href="#top">back to the table</a></p></section>')
-    runs_md = _runs_table(runs, out)
+    runs_md = _runs_table(runs, out, outcomes)
     run_rows = "".join("<tr>" + "".join(f"<td>{e(c.strip().replace(chr(92) + '|', '|'))}</td>"
                                           for c in line.strip("|").split(" | ")) + "</tr>"
                        for line in runs_md[4:] if line.startswith("|"))
@@ -404,10 +522,23 @@ def _html(head: list[str], outcomes: list[Outcome], runs: list[Run], out: Path, 
             f"<style>{style}</style></head><body><h1 id=\"top\">swarmsense: reproduction report</h1>"
             + "".join(f"<p>{md_inline(h)}</p>" for h in head)
             + "<table><tr><th>claim</th><th>dissertation</th><th>ours</th><th>verdict</th><th>reason</th></tr>"
-            + "".join(rows) + "</table>" + "".join(secs)
+            + "".join(rows) + "</table>" + _variants_html(outcomes) + "".join(secs)
             + "<h2>Runs</h2><table><tr><th>folder</th><th>scenario</th><th>law</th><th>seed</th><th>agents</th>"
               "<th>steps</th><th>wall [s]</th><th>config hash</th><th>overrides</th><th>used</th></tr>"
-            + run_rows + "</table></body></html>\n")
+            + run_rows + "</table>" + _run_figures_html(shown_runs(runs, outcomes), out)
+            + "</body></html>\n")
+
+
+def _variants_html(outcomes: list[Outcome]) -> str:
+    rows = variant_rows(outcomes)
+    if not rows:
+        return ""
+    e = html.escape
+    return ("<h2>Corrected variants beside the method as written</h2><table><tr>"
+            + "".join(f"<th>{e(h)}</th>" for h in VARIANT_HEAD) + "</tr>"
+            + "".join("<tr>" + "".join(f'<td><a href="#{e(cid)}">{e(x)}</a></td>' if k == 2 else f"<td>{e(x)}</td>"
+                                       for k, x in enumerate(r)) + "</tr>"
+                      for cid, r in zip([o.claim.id for o in outcomes if o.claim.variant_of], rows)) + "</table>")
 
 
 def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: bool = False,
@@ -424,7 +555,11 @@ def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: 
                      if commits else "") + "._", ""]
     lines += ["| claim | dissertation | ours | verdict | reason |", "|---|---|---|---|---|"]
     lines += [f"| {o.claim.id} | {_cell(o.claim.theirs or '-')} | {_cell(o.ours())} | {o.status} | {_cell(o.reason())} |"
-              for o in outcomes]
+              for o in outcomes if not o.claim.variant_of]
+    rows = variant_rows(outcomes)
+    if rows:
+        lines += ["", "| " + " | ".join(VARIANT_HEAD) + " |", "|" + "---|" * len(VARIANT_HEAD),
+                  *["| " + " | ".join(_cell(x) for x in r) + " |" for r in rows]]
     return "\n".join(lines) + "\n"
 
 
@@ -432,6 +567,8 @@ def update_readme(readme: Path, table: str) -> None:
     """Replace the text between the README's claims-table markers with ``table``."""
     from world.scenario import ScenarioError
 
+    if not readme.is_file():
+        raise ScenarioError(f"--readme-table: {readme}: no such file")
     text = readme.read_text()
     if _README_START not in text or _README_END not in text:
         raise ScenarioError(f"--readme-table: {readme} has no {_README_START} ... {_README_END} markers")

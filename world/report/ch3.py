@@ -124,14 +124,37 @@ def _split_line(run: Run, when: str) -> tuple[bool, str]:
     return exact, line
 
 
+_C33_VARIANTS = ("sggp_wait", "sggp_connected")
+"""C3.3's corrected variants (partition.method; agent/partition/reference.py)."""
+
+
+def _c33_runs(method: str) -> tuple[RunSpec, ...]:
+    over = (f"partition.method={method!r}",)
+    return (RunSpec("ch3_sggp", "no_com", over, _Q, tag=method),
+            RunSpec("ch3_sggp", "no_com", ("partition.method='rs'",), _Q, tag="rs"),
+            RunSpec("ch3_sggp", "no_com", (*over, *_C33_ITER840), _Q, tag=f"{method}-iter840"))
+
+
 def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
-    sg, rs = find(runs, "ch3_sggp", "no_com"), find(runs, "ch3_sggp", "no_com", "rs")
+    return _c33_check(runs, figdir, "")
+
+
+def _c33_wait(runs: list[Run], figdir: Path) -> Verdict | None:
+    return _c33_check(runs, figdir, "sggp_wait")
+
+
+def _c33_connected(runs: list[Run], figdir: Path) -> Verdict | None:
+    return _c33_check(runs, figdir, "sggp_connected")
+
+
+def _c33_check(runs: list[Run], figdir: Path, method: str) -> Verdict | None:
+    sg, rs = find(runs, "ch3_sggp", "no_com", method), find(runs, "ch3_sggp", "no_com", "rs")
     if sg is None or rs is None:
         return None
     gs = sg.doc.get("groups", [])
     part = sg.doc.get("partition", {})
     exact, split = _split_line(sg, "1.26 s")
-    late = find(runs, "ch3_sggp", "no_com", "iter840")
+    late = find(runs, "ch3_sggp", "no_com", f"{method}-iter840" if method else "iter840")
     formed = all(g["formation_time_s"] == 0.0 for g in gs)
     t_sggp = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or 0.0) for g in gs)
     t_rs = sum(max(g["tracking_time_s"] or math.inf, g["formation_time_s"] or math.inf) for g in rs.doc.get("groups", []))
@@ -153,8 +176,11 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
         else:
             totals.append(f"{what}: {'RS gives none (it never tracks within the run)' if a is not None else 'none'}")
     rs_dtt = "total D_tt SGGP vs RS (Table 3.1: 14311.6 vs 15378.7, 7% shorter): " + "; ".join(totals)
-    figs = [plot_series({"SGGP": sg, "RS (one draw)": rs}, "com_error_g1", figdir / "c3_3_group2_error.png",
-                         "C3.3: group 2's CoM error to target 2", "error [m]", shade=None)]
+    label = f"SGGP ({method})" if method else "SGGP"
+    figs = [plot_series({label: sg, "RS (one draw)": rs}, "com_error_g1",
+                        figdir / f"c3_3{'_' + method if method else ''}_group2_error.png",
+                        f"C3.3: group 2's CoM error to target 2{' (' + method + ')' if method else ''}", "error [m]",
+                        shade=None)]
     numbers = {f"G{g['id'] + 1} t_T [s]": g["tracking_time_s"] if g["tracking_time_s"] is not None else math.nan
                for g in gs}
     numbers["SGGP selected"] = len(part.get("selected", []))
@@ -162,6 +188,19 @@ def _c33(runs: list[Run], figdir: Path) -> Verdict | None:
         numbers["SGGP selected, iteration 840"] = len(late.doc.get("partition", {}).get("selected", []))
     for key, what in _DTT_READINGS:  # Table 3.1's G1: 1185.6
         numbers[f"G1 D_tt as {what}"] = gs[0].get(key) if gs and gs[0].get(key) is not None else math.nan
+    if method:
+        return Verdict(f"{split}; {label} ({part.get('rounds')} rounds, {part.get('messages')} messages): "
+                       f"{_group_line(sg.doc)}; RS: {_group_line(rs.doc)}; sum of max(t_T, t_F): {label} {t_sggp:.2f} s "
+                       f"vs RS {'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}; {rs_dtt}",
+                       all(v for k, v in parts.items() if not k.startswith("ours:")), figs,
+                       f"Corrected variant partition.method = '{method}' (agent/partition/reference.py): "
+                       + ("a component smaller than Theta_S selects nobody; its agents wait and join their nearest "
+                          "new neighbour's group once connected."
+                          if method == "sggp_wait" else
+                          "sggp_wait's straggler rule, and the group grows only by agents whose leaving keeps the "
+                          "rest connected (no cut vertex of the remainder); the growth may stop short of Theta_S.")
+                       + " Same scenario, thresholds and RS draw as the method as written.",
+                       parts=parts, numbers=numbers)
     return Verdict(f"{split}; SGGP ({part.get('rounds')} rounds, {part.get('messages')} messages): {_group_line(sg.doc)}; "
                    f"RS: {_group_line(rs.doc)}; sum of max(t_T, t_F): SGGP {t_sggp:.2f} s vs RS "
                    f"{'not reached in the run' if math.isinf(t_rs) else f'{t_rs:.2f} s'}; {rs_dtt}",
@@ -238,6 +277,16 @@ CLAIMS.append(Claim("C3.3", "SGGP splits off exactly n/2 agents by message passi
                 RunSpec("ch3_sggp", "no_com", _C33_ITER840, _Q, tag="iter840")), _c33,
                theirs="Table 3.1, G1 / G2: SGGP D_tt 1185.6 / 13126, t_T 1.20 / 9.01 s, t_F 0 / 0; RS (mean of 50) "
                       "D_tt 1184.7 / 14194, t_T 1.00 / 11.77 s, t_F 8.35 / 11.13 s; sum of max(t_T, t_F) 10.2 vs 20.1 s"))
+for _m, _why in (("sggp_wait", "At t = 1.26 s stragglers are separate components of the protocol graph: as written each "
+                              "elects itself seed and joins whole, so 61-64 are selected instead of 60 (4 of 5 seeds)."),
+                 ("sggp_connected", "SGGP keeps the selected group connected, not the rest: at iteration 840 the agents "
+                                    "left behind fall into 3-5 pieces in 3 of 5 seeds and group 1's t_F never comes.")):
+    CLAIMS.append(Claim(f"C3.3-{_m}", f"C3.3 with partition.method = '{_m}': exactly n/2 by message passing, both "
+                        "groups keep their lattice (t_F = 0), faster than random selection (Table 3.1).",
+                        _c33_runs(_m), {"sggp_wait": _c33_wait, "sggp_connected": _c33_connected}[_m],
+                        theirs="Table 3.1: sum of max(t_T, t_F) SGGP 10.2 s vs RS 20.1 s; t_F 0 / 0",
+                        variant_of="C3.3", variant=f"partition.method='{_m}'",
+                        baseline="random selection (RS, one draw), the same scenario", why=_why))
 CLAIMS.append(Claim("C3.4", "SGGP merge: when target 2 disappears its group rejoins group 1 and the whole network tracks "
                "target 1; SGGP + Multi-CoM tracks better than SGGP + No-CoM in the obstacle space (and than a "
                "gain-matched No-CoM, the fair baseline).",

@@ -20,18 +20,24 @@ _C5_SOFT_METHODS = ("independent", "independent_maf", "cooperative_sum")
 _C5_EPISODES, _C5_SEEDS = 10, (1, 2, 3, 4, 5)
 
 
-def _c5_runs(scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS) -> tuple[RunSpec, ...]:
-    return tuple(RunSpec(scenario, "predator_avoidance", overrides=(f"learning.method={m!r}",), tag=m,
+_VISITS = "learning.alpha_schedule='visits'"
+"""C5.2's corrected variant: the decaying learning rate alpha / n_i(s, a) (agent/learning/params.py)."""
+_C52_VISITS_METHODS = ("independent", "cooperative_sum")
+
+
+def _c5_runs(scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS, extra: tuple[str, ...] = (),
+             suffix: str = "") -> tuple[RunSpec, ...]:
+    return tuple(RunSpec(scenario, "predator_avoidance", overrides=(f"learning.method={m!r}", *extra), tag=m + suffix,
                          episodes=_C5_EPISODES, seeds=_C5_SEEDS, quick_episodes=3, quick_seeds=(1, 2),
                          quick_overrides=("sim.steps=3000",))
                  for m in methods)
 
 
-def _learning(runs: list[Run], scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS
-              ) -> dict[str, dict]:
+def _learning(runs: list[Run], scenario: str = "ch5_predator", methods: tuple[str, ...] = _C5_METHODS,
+              suffix: str = "") -> dict[str, dict]:
     out = {}
     for m in methods:
-        r = find(runs, scenario, "predator_avoidance", tag=m)
+        r = find(runs, scenario, "predator_avoidance", tag=m + suffix)
         if r is not None and r.doc.get("learning"):
             out[m] = r.doc["learning"]
     return out
@@ -133,8 +139,37 @@ def _c51(runs: list[Run], figdir: Path) -> Verdict | None:
                    numbers={f"agreement {m}": [float(a) for a in v] for m, v in agree.items()})
 
 
+def _detector(runs: list[Run]) -> tuple[int, int, str] | None:
+    """The divergence detector on the literal write-back: (seeds flagged where |Q| passed the bound,
+    seeds where it passed, one line), from the per-episode q_abs_max / diverged of the learning run."""
+    r = find(runs, "ch5_predator", "predator_avoidance", tag="cooperative_literal")
+    if r is None or not r.doc.get("learning"):
+        return None
+    spec = next(s for s in _c5_runs() if s.tag == "cooperative_literal")
+    bound = spec.resolve().learning.divergence_bound
+    passed = flagged = 0
+    first = []
+    for s in r.doc["learning"].values():
+        over = [e for e, q in enumerate(s["q_abs_max"]) if q > bound]
+        if over:
+            passed += 1
+            flagged += bool(s.get("q_diverged"))
+            first.append(s.get("q_diverged_episode"))
+    return flagged, passed, (f"the divergence detector (|Q| > {bound:.3g} = 2 r_max / (1 - gamma)) flags "
+                             f"cooperative_literal in {flagged} of the {passed} seeds where |Q| passes the bound "
+                             f"(first flagged in episode {', '.join(str(e) for e in first)})")
+
+
 def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
-    got = _learning(runs)
+    return _c52_check(runs, figdir, "")
+
+
+def _c52_visits(runs: list[Run], figdir: Path) -> Verdict | None:
+    return _c52_check(runs, figdir, "-visits")
+
+
+def _c52_check(runs: list[Run], figdir: Path, suffix: str) -> Verdict | None:
+    got = _learning(runs, methods=_C52_VISITS_METHODS if suffix else _C5_METHODS, suffix=suffix)
     if "cooperative_sum" not in got or "independent" not in got:
         return None
     parts, numbers = [], {}
@@ -155,14 +190,28 @@ def _c52(runs: list[Run], figdir: Path) -> Verdict | None:
     holds = all(contrast)
     verdict_parts = {"cooperative_sum Delta Q to zero (< 0.1 x the first episode's), independent's not":
                      (sum(contrast), len(contrast))}
-    figs = [_plot_learning(got, "dq_mean", figdir / "c5_2_dq.png", "C5.2: mean |Delta Q| per update, per episode"),
-            _plot_learning(got, "reward_final", figdir / "c5_2_reward.png", "C5.2: global reward R at the end")]
-    return Verdict("; ".join(parts), bool(holds), figs,
-                   "With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
-                   "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
-                   "and uses an all-to-all sum). The dissertation's R = 62 is what a complete 15-agent hexagonal "
-                   "lattice gives (interior agents 6 neighbours, border agents fewer).", parts=verdict_parts,
-                   numbers=numbers)
+    for m, f in falls.items():
+        verdict_parts[f"ours: {m} Delta Q to zero (< 0.1 x the first episode's)"] = (sum(f), len(f))
+    name = "c5_2" + suffix.replace("-", "_")
+    what = "alpha / visits" if suffix else "constant alpha"
+    figs = [_plot_learning(got, "dq_mean", figdir / f"{name}_dq.png", f"C5.2 ({what}): mean |Delta Q| per update, per episode"),
+            _plot_learning(got, "reward_final", figdir / f"{name}_reward.png", f"C5.2 ({what}): global reward R at the end")]
+    if suffix:
+        note = ("Corrected variant: learning.alpha_schedule = 'visits', the rate alpha / n_i(s, a) of each table entry's "
+                "n-th update (Robbins-Monro), so that |Delta Q| -> 0 is possible at all; the contrast with independent "
+                "learning is then what the claim asserts. Same scenario, seeds and episodes as the method as written.")
+    else:
+        note = ("With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
+                "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
+                "and uses an all-to-all sum). The dissertation's R = 62 is what a complete 15-agent hexagonal "
+                "lattice gives (interior agents 6 neighbours, border agents fewer).")
+        det = _detector(runs)
+        if det is not None:
+            flagged, passed, line = det
+            parts.append(line)
+            verdict_parts["ours: the detector flags the literal write-back in every seed where |Q| passes the bound"] = \
+                (flagged, passed)
+    return Verdict("; ".join(parts), bool(holds), figs, note, parts=verdict_parts, numbers=numbers)
 
 
 CLAIMS.append(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action following agrees on one safe place by episode "
@@ -173,3 +222,10 @@ CLAIMS.append(Claim("C5.1", "Cooperative Q-learning (5.4) + majority action foll
 CLAIMS.append(Claim("C5.2", "Mean Delta-Q goes to zero for cooperative learning, not for independent; the global reward reaches "
                "a stable maximum for cooperative only.", _c5_runs(), _c52,
                theirs="mean Delta Q -> 0 and a stable maximum of R (cooperative only)", per_seed=False))
+CLAIMS.append(Claim("C5.2-visits", "C5.2 with the decaying learning rate alpha / n_i(s, a): mean Delta-Q goes to zero for "
+               "cooperative learning, not for independent.",
+               _c5_runs(methods=_C52_VISITS_METHODS, extra=(_VISITS,), suffix="-visits"), _c52_visits,
+               theirs="mean Delta Q -> 0 and a stable maximum of R (cooperative only)", per_seed=False,
+               variant_of="C5.2", variant=_VISITS, baseline="independent Q-learning (5.3), same rate schedule",
+               why="With a constant alpha |Delta Q| plateaus for every method (last / first 0.35-0.67): no contrast "
+                   "can show; a rate meeting the Robbins-Monro conditions lets |Delta Q| -> 0."))

@@ -199,12 +199,24 @@ CLAIMS.append(Claim("C6.3", "Mapping with a minority of informed agents (Algorit
 _C64_QUICK = ("sim.steps=1500", "sim.record_every=500")
 
 
-def _c64_runs() -> tuple[RunSpec, ...]:
-    return tuple(spec for law in ACTIVE for spec in _specs("ch6_active", law, "", quick=_C64_QUICK))
+_MEAN_SCALE = "sensing.confidence_scale='mean'"
+"""C6.4's corrected variant: W_d^L / W_d^H in the run's own confidence scale (agent/mapping/active.py)."""
+
+
+def _c64_runs(tag: str = "", overrides: tuple[str, ...] = ()) -> tuple[RunSpec, ...]:
+    return tuple(spec for law in ACTIVE for spec in _specs("ch6_active", law, tag, overrides, quick=_C64_QUICK))
 
 
 def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
-    per = {law: _get(runs, "ch6_active", law, "") for law in ACTIVE}
+    return _c64_check(runs, "")
+
+
+def _c64_mean(runs: list[Run], figdir: Path) -> Verdict | None:
+    return _c64_check(runs, "mean")
+
+
+def _c64_check(runs: list[Run], tag: str) -> Verdict | None:
+    per = {law: _get(runs, "ch6_active", law, tag) for law in ACTIVE}
     seeds = sorted(set.intersection(*(set(v) for v in per.values())))
     if not seeds:
         return None
@@ -237,6 +249,10 @@ def _c64(runs: list[Run], figdir: Path) -> Verdict | None:
                                [v["confidence_min"] for v in s[law]] for law in ACTIVE},
                             "CV (6.46)": [v["confidence_cv"] for v in att], "CV (6.48)": [v["confidence_cv"] for v in ar]},
                    note=
+                   "Corrected variant sensing.confidence_scale = 'mean': W_d^L / W_d^H are the printed pair over its "
+                   "midpoint (0.417 and 1.583) times each agent's mean confidence over the cells it has seen, so the "
+                   "bounds are in the run's own confidence scale and (6.48)'s repulsion acts; the wasted measurements "
+                   "count against that W_d^H (for every law, so they compare)." if tag else
                    "bounds W_d^L / W_d^H are the printed 0.5e5 / 1.9e5 divided by 100 (our confidence unit: "
                    "sum over measurement steps of the observers' average 1/V, one step every 0.05 s); with them no "
                    "cell under (6.46) exceeds W_d^H, so (6.48) equals (6.46); with W_d^H = 700 (seed 1) the repulsion "
@@ -249,3 +265,11 @@ CLAIMS.append(Claim("C6.4", "Active sensing on a 110-cell field: the Distance Co
                _c64_runs(), _c64,
                theirs="Algorithm 7 and (6.46) raise the lowest confidence; (6.48) most uniform with fewer wasted "
                       "measurements", per_seed=False))
+CLAIMS.append(Claim("C6.4-mean", "C6.4 with W_d^L / W_d^H in the run's own confidence scale: (6.48) gives the most "
+               "uniform confidence and fewer wasted measurements; Algorithm 7 and (6.46) raise the lowest confidences.",
+               _c64_runs("mean", (_MEAN_SCALE,)), _c64_mean,
+               theirs="Algorithm 7 and (6.46) raise the lowest confidence; (6.48) most uniform with fewer wasted "
+                      "measurements", per_seed=False, variant_of="C6.4", variant=_MEAN_SCALE,
+               baseline="normal cooperative sensing (6.40) and attraction alone (6.46), the same bounds",
+               why="With the printed bounds (in our unit) no cell ever exceeds W_d^H, so (6.48) equals (6.46) and "
+                   "'most uniform, fewer wasted' holds in 0 of 5."))

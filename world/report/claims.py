@@ -23,7 +23,7 @@ import numpy as np
 from world.runs.provenance import scenario_hash
 
 __all__ = ["Run", "RunSpec", "Verdict", "Claim", "load_run", "find", "match_runs", "plot_series", "spec_seeds", "FULL_SEEDS",
-           "QUICK_SEEDS", "MATCHED", "MATCHED_TAG"]
+           "QUICK_SEEDS", "MATCHED", "MATCHED_TAG", "MIN_SEEDS", "seed_rule"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,33 @@ class Claim:
     per_seed: bool = True
     """True: ``check`` judges one seed, the report calls it once per seed and counts "holds in k
     of n". False: ``check`` itself covers every seed (Chapters 5 and 6)."""
+    variant_of: str = ""
+    """A corrected variant: the id of the claim as written that it sits beside (its own row in the
+    report's variants table; docs/claims.md says why). Empty: the method as written."""
+    variant: str = ""
+    """The variant's name: the law, partition method or option value that differs from the method
+    as written (e.g. ``learning.alpha_schedule='visits'``)."""
+    baseline: str = ""
+    """What both the method as written and the variant are compared against, in words."""
+    why: str = ""
+    """One line: the cause of the shortfall the variant repairs (the table's reason column)."""
+
+    @property
+    def quoted(self) -> str:
+        """The id of the claim whose text the brief states (the variant's as-written claim)."""
+        return self.variant_of or self.id
+
+
+MIN_SEEDS = 3
+"""A claim "holds" only over at least this many seeds; over fewer its verdict is "not enough seeds"."""
+
+
+def seed_rule(status: str, k: int, n: int) -> str:
+    """The verdict after the seed rule: "holds" over fewer than MIN_SEEDS seeds becomes
+    "not enough seeds (k of n)" (k: seeds where it holds; n: seeds judged). Other verdicts stand."""
+    if status == "holds" and n < MIN_SEEDS:
+        return f"not enough seeds ({k} of {n})"
+    return status
 
 
 FULL_SEEDS = 5
