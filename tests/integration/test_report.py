@@ -26,7 +26,7 @@ ROW = (r"^\| {id} \| (?P<theirs>.+?) \| (?P<ours>.+?) \| (?P<status>holds|partly
 def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     assert main(["report", "--reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "Quick variant" in report and "1 seed per run where the full report runs 5" in report
+    assert "Quick variant" in report and "1 seed per run where the full report runs 10" in report
     rows = {}
     as_written = [cid for cid in CLAIMS if not CLAIMS[cid].variant_of]
     for cid in as_written:

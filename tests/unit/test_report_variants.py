@@ -83,3 +83,10 @@ def test_report_on_ad_hoc_runs_shows_their_figures_lists_what_exists_and_says_wh
     assert (out / "readme_table.md").exists()
     meta = json.loads((runs / "learn" / "metrics.json").read_text())
     assert unused_reason(Run(runs / "learn", meta, {}), set()).startswith("not used: a `swarm learn` history")
+
+
+def test_claims_option_is_checked_before_any_run(capsys):
+    assert main(["report", "--reproduce", "--claims", "C9.9", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown claim C9.9" in err[0]
+    assert main(["report", "some-dir", "--claims", "C5.2"]) == 2

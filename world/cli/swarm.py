@@ -107,13 +107,25 @@ def _report(args: argparse.Namespace) -> int:
     for d in dirs:  # before any run: a typo fails at once
         if not d.exists():
             raise ScenarioError(f"swarm report: {d}: no such folder")
+    specs = None
+    if args.claims is not None:
+        from world.report.registry import CLAIMS
+
+        if not args.reproduce:
+            raise ScenarioError("swarm report: --claims goes with --reproduce")
+        ids = [c.strip() for c in args.claims.split(",") if c.strip()]
+        unknown = [c for c in ids if c not in CLAIMS]
+        if unknown or not ids:
+            raise ScenarioError(f"swarm report: --claims: unknown claim {', '.join(unknown) or '(none given)'} "
+                                f"(known: {', '.join(CLAIMS)})")
+        specs = list({(s.scenario, s.law, s.overrides, s.tag): s for c in ids for s in CLAIMS[c].runs}.values())
     if args.readme_table is not None and not args.readme_table.is_file():
         raise ScenarioError(f"swarm report: --readme-table {args.readme_table}: no such file")
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
         try:
-            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds, where=where)
+            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, specs=specs, seeds=args.seeds, where=where)
         except ReproduceFailed as exc:
             failed = str(exc)
             dirs += exc.dirs
@@ -313,7 +325,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
     rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
     rep.add_argument("--seeds", type=int, default=None, metavar="K",
-                     help="with --reproduce: run each scenario at K seeds, its own first (default 5; --quick: 1)")
+                     help="with --reproduce: run each scenario at K seeds, its own first (default 10; --quick: 1)")
+    rep.add_argument("--claims", default=None, metavar="ID,ID,...",
+                     help="with --reproduce: only the runs these claims need (e.g. C5.2,C5.2-visits)")
     rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
                      help="also write the claims table into README (between its claims-table markers)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,7 +17,7 @@ CLAIMS: list[Claim] = []
 _C5_METHODS = ("independent", "independent_maf", "cooperative_sum", "cooperative_literal")
 _C5_SOFT_METHODS = ("independent", "independent_maf", "cooperative_sum")
 """Methods run on ch5_predator_soft, where disagreement can break the network (C5.1's connectivity)."""
-_C5_EPISODES, _C5_SEEDS = 10, (1, 2, 3, 4, 5)
+_C5_EPISODES, _C5_SEEDS = 10, tuple(range(1, 11))
 
 
 _VISITS = "learning.alpha_schedule='visits'"

@@ -1,6 +1,6 @@
 """Claims C6.1-C6.4 (Chapter 6) for the report (world/report/registry.py), over several seeds.
 
-Each claim runs its scenario at seeds 1..5 (``--quick``: seeds 1, 2 and shorter runs) and
+Each claim runs its scenario at seeds 1..10 (``--quick``: seeds 1, 2 and shorter runs) and
 reports each part of the claim as "holds in k of n". A claim holds only if every part holds
 in every seed; the figure says which parts do not.
 """
@@ -19,7 +19,7 @@ __all__ = ["CLAIMS"]
 CLAIMS: list[Claim] = []
 """This chapter's claims, in the report's order (world/report/registry.py assembles every chapter's)."""
 
-SEEDS = (1, 2, 3, 4, 5)
+SEEDS = tuple(range(1, 11))
 QUICK_SEEDS = (1,)
 """``--quick`` runs seed 1 only (C6.1: seeds 1 and 2, it is cheap): the suite stays fast."""
 FILTERS = ("wd1", "wd2", "metropolis", "ratio")

@@ -155,7 +155,7 @@ def seed_rule(status: str, k: int, n: int) -> str:
     return status
 
 
-FULL_SEEDS = 5
+FULL_SEEDS = 10
 """Seeds per run in the full report (``--seeds`` changes it)."""
 QUICK_SEEDS = 1
 """Seeds per run in ``--quick`` (CI's budget): the scenario's own seed only; the report says so."""
