@@ -219,6 +219,25 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     assert proc.extra["messages"]["sent"]["cf"] == sc.swarm.n * steps * rounds
 
 
+@pytest.mark.parametrize("method", ["cooperative_sum", "cooperative_literal"])
+def test_decaying_learning_rate_is_identical_on_both_engines(method):
+    """learning.alpha_schedule = 'visits' (C5.2's corrected variant): each node counts its own
+    visits; the Q tables, the divergence flag and the trajectories equal the batch engine's, and
+    differ from the constant rate's run."""
+    name, overrides = registry.get_law("predator_avoidance").example
+    base = [*overrides, f"learning.method={method!r}", "sim.steps=800"]  # long enough to revisit an entry
+    sc = load_scenario(name, [*base, "learning.alpha_schedule='visits'"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=5)
+    assert np.array_equal(batch.final_q, proc.final_q) and proc.extra["deadline_drops"] == 0
+    mem = batch.rows.memory["predator_avoidance"]
+    got = proc.extra["law_final"]
+    assert all(got[i]["q_abs_max"] == float(np.abs(mem.q[i]).max()) for i in range(sc.swarm.n))
+    assert mem.visits.sum() == mem.updates.sum() > 0 and mem.visits.max() >= 2   # one visit per (5.3) update
+    const = run_batch(load_scenario(name, base)).rows.memory["predator_avoidance"]
+    assert not np.array_equal(const.q, mem.q)
+
+
 @pytest.mark.parametrize("law", ["active_distance", "active_attract_repulse"])
 def test_active_sensing_in_the_runs_own_confidence_scale_is_identical_on_both_engines(law):
     """sensing.confidence_scale = 'mean' (C6.4's corrected variant): W_d^L / W_d^H follow each
