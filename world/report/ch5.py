@@ -197,9 +197,17 @@ def _c52_check(runs: list[Run], figdir: Path, suffix: str) -> Verdict | None:
     figs = [_plot_learning(got, "dq_mean", figdir / f"{name}_dq.png", f"C5.2 ({what}): mean |Delta Q| per update, per episode"),
             _plot_learning(got, "reward_final", figdir / f"{name}_reward.png", f"C5.2 ({what}): global reward R at the end")]
     if suffix:
+        ratio = {m: [s["dq_mean"][-1] / s["dq_mean"][0] for s in per_seed.values() if s["dq_mean"][0]]
+                 for m, per_seed in got.items()}
+        span = "; ".join(f"{m} {min(v):.2g}-{max(v):.2g} (below 0.1 in {sum(x < 0.1 for x in v)} of {len(v)})"
+                         for m, v in ratio.items() if v)
+        both = all(falls["independent"]) and all(falls["cooperative_sum"])
         note = ("Corrected variant: learning.alpha_schedule = 'visits', the rate alpha / n_i(s, a) of each table entry's "
                 "n-th update (Robbins-Monro), so that |Delta Q| -> 0 is possible at all; the contrast with independent "
-                "learning is then what the claim asserts. Same scenario, seeds and episodes as the method as written.")
+                "learning is then what the claim asserts. Same scenario, seeds and episodes as the method as written. "
+                f"Mean |Delta Q| last / first episode: {span}."
+                + (" Both fall: with a decaying rate |Delta Q| -> 0 is the rate's doing, for independent learners as "
+                   "for cooperative ones, so the contrast the claim asserts does not appear." if both else ""))
     else:
         note = ("With a constant alpha the mean |Delta Q| plateaus instead of going to zero, for every method; "
                 "the literal write-back of (5.4) grows without bound (Theorem 4's proof drops the write-back "
