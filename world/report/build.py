@@ -33,6 +33,7 @@ from world.report.claims import (
 )
 from world.report.registry import CLAIMS, run_specs
 from world.report.text import CLAIM_TEXT, notes_for
+from world.scenario import ScenarioError
 
 __all__ = ["build_report", "find_runs", "evaluate", "Outcome", "readme_table", "update_readme"]
 
@@ -258,7 +259,6 @@ def _seed_rank(seed: int | None, own: int | None) -> int:
 # --------------------------------------------------------------------------- report.md, report.html
 
 def _check_dirs(dirs: list[Path]) -> None:
-    from world.scenario import ScenarioError
 
     for d in dirs:
         d = Path(d)
@@ -565,7 +565,6 @@ def readme_table(outcomes: list[Outcome], runs: list[Run] | None = None, quick: 
 
 def update_readme(readme: Path, table: str) -> None:
     """Replace the text between the README's claims-table markers with ``table``."""
-    from world.scenario import ScenarioError
 
     if not readme.is_file():
         raise ScenarioError(f"--readme-table: {readme}: no such file")

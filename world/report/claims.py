@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from world.runs.provenance import scenario_hash
+from world.scenario import load_scenario
 
 __all__ = ["Run", "RunSpec", "Verdict", "Claim", "load_run", "find", "match_runs", "plot_series", "spec_seeds", "FULL_SEEDS",
            "QUICK_SEEDS", "MATCHED", "MATCHED_TAG", "MIN_SEEDS", "seed_rule"]
@@ -51,7 +52,6 @@ class RunSpec:
 
     def resolve(self, quick: bool = False, seed: int | None = None):
         """The Scenario this spec runs (``--quick`` form; at ``seed`` unless the overrides fix it)."""
-        from world.scenario import load_scenario
 
         pinned = any(o.startswith("seed=") for o in self.overrides)
         return load_scenario(self.scenario, [f"control.law={self.law!r}", *self.overrides,
@@ -172,7 +172,7 @@ def spec_seeds(spec: RunSpec, n: int) -> list[int | None]:
 
 MATCHED = ("control.c1_mt=6.0", f"control.c2_mt={4.0 * math.sqrt(3.0)!r}")
 """No-CoM with the total tracking gain of Multi-CoM / Single-CoM (c1_mt + c1_mc = 3 + 3, c2 = 2 sqrt 3
-+ 2 sqrt 3): the fair baseline for the CoM terms (CLAIMS.md, Chapter 2 "Checked here")."""
++ 2 sqrt 3): the fair baseline for the CoM terms (docs/claims.md, Chapter 2)."""
 MATCHED_TAG = "matched"
 
 
