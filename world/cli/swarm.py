@@ -16,6 +16,7 @@ from world.scenario import Scenario, ScenarioError, load_scenario, scenario_name
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
 from world.report.build import build_report
+from world.report.registry import CLAIMS
 from world.report.reproduce import ReproduceFailed, reproduce
 from agent.config import dump_agent_config
 from world.to_agent import agent_config
@@ -117,8 +118,6 @@ def _report(args: argparse.Namespace) -> int:
             raise ScenarioError(f"swarm report: {d}: no such folder")
     specs = None
     if args.claims is not None:
-        from world.report.registry import CLAIMS
-
         if not args.reproduce:
             raise ScenarioError("swarm report: --claims goes with --reproduce")
         ids = [c.strip() for c in args.claims.split(",") if c.strip()]
