@@ -19,6 +19,8 @@ The corrected variants (``method``; docs/claims.md C3.3):
   adjacent to the selection and whose removal does not split the remaining agents (it is not an
   articulation point of the remainder's graph: the number of the remainder's connected pieces
   never grows); growth stops at theta_s or when no agent qualifies (then the group is short).
+  The seed itself is the election's (as written) and may be a cut vertex: the rule holds for
+  every agent the growth adds.
   ``connected_growth`` is that rule; the state machine's seed applies it to the component's
   graph gathered by the counting convergecast.
 

@@ -84,9 +84,12 @@ def test_any_graph_the_variants_equal_their_reference(g, theta, method):
             assert not (set(comp) & res.selected) and not (set(comp) & set(res.seeds))
     if method == "sggp_connected":
         assert all(connected(res.selected & set(c), nbrs) for c in comps)
-        before = len(components(nbrs))
-        rest = {i: [j for j in nbrs[i] if j not in res.selected] for i in nbrs if i not in res.selected}
-        assert len(components(rest)) <= before if rest else True
+        # the rest falls into no more pieces than removing the seeds alone makes (the election picks
+        # the seed, which may itself be a cut vertex; every agent the growth adds is not)
+        def pieces(gone):
+            rest = {i: [j for j in nbrs[i] if j not in gone] for i in nbrs if i not in gone}
+            return len(components(rest)) if rest else 0
+        assert pieces(res.selected) <= pieces(set(res.seeds) & res.selected)
 
 
 @settings(max_examples=40, deadline=None)
