@@ -437,11 +437,18 @@ def run_figures(r: Run) -> list[Path]:
 
 
 def shown_runs(runs: list[Run], outcomes: list[Outcome]) -> list[Run]:
-    """The runs whose own plots the report shows: those no claim with figures of its own used (an
-    ad-hoc run, or one of a claim judged without figures), so no report is without figures."""
+    """The runs whose own plots the report shows, so that no report is without figures: every run
+    no judged claim used (ad-hoc runs), and for a claim judged without figures of its own, its runs
+    at its first seed (the others' plots would only repeat them)."""
     drew = {o.claim.id for o in outcomes if o.first.figures}
     keys = {k for c in CLAIMS.values() if c.id in drew for k in (s.key for s in c.runs)}
-    return [r for r in runs if not (r.keys & keys) and run_figures(r)]
+    first: set[int] = set()
+    for o in outcomes:
+        if o.claim.id not in drew:
+            seeds = [r.seed for r in o.runs if r.seed is not None]
+            first |= {id(r) for r in o.runs if not seeds or r.seed == min(seeds)}
+    used = {id(r) for o in outcomes for r in o.runs}
+    return [r for r in runs if not (r.keys & keys) and run_figures(r) and (id(r) not in used or id(r) in first)]
 
 
 def _run_figures_md(runs: list[Run], out: Path) -> list[str]:
