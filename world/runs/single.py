@@ -24,6 +24,7 @@ from world.engines.vehicles import run_vehicles, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard
@@ -129,18 +130,19 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
     dash = open_run_dashboard(sc, out / "recording.rrd", args or argparse.Namespace(), serve_default)
     bar = Bar(sc.sim.steps, f"{sc.name} [{engine}, n={sc.swarm.n}, {sc.control.law}]", quiet)
     capture = Capture()
+    traj = TrajectoryRecorder()  # trajectory.npz: the recorded truth, for swarm export --mcap
     try:
         with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
             if engine == "batch":
-                res = run_batch(sc, progress=bar, observers=[dash, capture])
+                res = run_batch(sc, progress=bar, observers=[dash, capture, traj])
             elif engine == "vehicles":
                 res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
-                                   observers=[dash, capture])
+                                   observers=[dash, capture, traj])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
                 try:
                     res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture], startup=up)
+                                        observers=[dash, capture, traj], startup=up)
                 finally:
                     up.close()
         bar.close()
@@ -148,6 +150,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
         if overrides is not None:  # metrics.json provenance: the --set overrides as typed
             res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
+        traj.write(out)
         linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
         bar.close()
@@ -157,7 +160,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
 
 def results_line(out: Path) -> str:
     """'results in DIR/ (...)' naming only what the run wrote (no plots/ after --no-plots)."""
-    names = [n for n in ("metrics.json", "timeseries.csv", "recording.rrd") if (out / n).exists()]
+    names = [n for n in ("metrics.json", "timeseries.csv", "trajectory.npz", "recording.rrd") if (out / n).exists()]
     if (out / "plots").is_dir() and any((out / "plots").iterdir()):
         names.append("plots/")
     return f"results in {out}/ ({', '.join(names)})"
