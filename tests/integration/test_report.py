@@ -50,7 +50,8 @@ def test_reproduce_quick_reports_every_covered_claim(tmp_path):
     for p in pngs:
         assert (tmp_path / p).stat().st_size > 5000, p
     html = (tmp_path / "report.html").read_text()
-    assert "http" not in html.replace("http-equiv", "")  # self-contained: no external resource
+    # self-contained: no external resource (outside the inline images: base64 can spell "http" by chance)
+    assert "http" not in re.sub(r'src="data:image/png;base64,[^"]+"', "", html).replace("http-equiv", "")
     imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
     assert len(imgs) == len(pngs) and all(base64.b64decode(i)[:4] == b"\x89PNG" for i in imgs)
     for cid in CLAIMS:  # the claims as written from the verdict table, the variants from theirs
