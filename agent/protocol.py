@@ -841,3 +841,35 @@ def bridge_status_sub(run: str) -> str:
 def bridge_alive_key(run: str, id: int) -> str:
     """Liveliness token a bridge holds while its vehicle's heartbeat is fresh."""
     return f"{_root(run)}/bridge/{_id(id)}/alive"
+
+
+class BodyPose(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """Mocap bridge -> vehicle bridges on ``agent/<id>/pose`` (with ``publish_pose``): the full
+    3-D pose of agent ``id``'s rigid body in the swarm frame, whatever the swarm's ``dim`` (a
+    Crazyflie needs its height for extpos when the agents fly in 2-D). A plain msgpack map."""
+
+    id: int
+    t_s: float
+    """Receive time of the mocap frame [Unix s]."""
+    pos_m: list[float]
+    """Position [m; swarm frame, 3 values, z up]."""
+    vel_mps: list[float]
+    """Velocity [m/s; swarm frame, 3 values] (the mocap bridge's filtered difference)."""
+
+
+BODY_POSE_DECODER = msgspec.msgpack.Decoder(BodyPose)
+
+
+def decode_body_pose(payload: bytes, drops: DropCounter | None = None, *,
+                     known_ids: Collection[int] | None = None, key_id: int | None = None) -> BodyPose | None:
+    """`BodyPose` checked like `decode_stats` (counted under ``pose``); 3 values each or None."""
+    msg = _decode_plain(BODY_POSE_DECODER, "pose", payload, drops, known_ids, key_id)
+    if msg is not None and (len(msg.pos_m) != 3 or len(msg.vel_mps) != 3):
+        if drops is not None:
+            drops.add("pose", "wrong_dim")
+        return None
+    return msg
+
+
+def pose_key(run: str, id: int) -> str:
+    return f"{_root(run)}/agent/{_id(id)}/pose"

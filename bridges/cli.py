@@ -19,6 +19,7 @@ __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
+    "crazyflie": ("bridges.crazyflie_cli", "a Crazyflie (cflib: radio, USB, udp:// simulated) as one agent"),
     "target": ("bridges.target", "a virtual target moving on a scenario's path, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""

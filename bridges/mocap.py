@@ -28,6 +28,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import msgspec
+
 from agent import protocol as proto
 from agent.runtime.transport import Transport, make_config
 from bridges.mocap_config import MOCAP_TYPES, ConfigError, MocapConfig, load_mocap_config, parse_map
@@ -37,6 +39,8 @@ from bridges.mocap_track import MocapCore
 __all__ = ["add_parser", "main_mocap", "MocapBridge", "BridgeError"]
 
 log = logging.getLogger("swarm.bridge.mocap")
+
+_POSE_ENC = msgspec.msgpack.Encoder()
 
 
 class BridgeError(RuntimeError):
@@ -109,6 +113,9 @@ class MocapBridge:
             obs = core.frame(t_s, bodies)
             for o in obs:
                 tr.put(proto.obs_key(self.run, o.id), proto.encode(o))
+            if obs and cfg.publish_pose:
+                for pose in core.poses(t_s):
+                    tr.put(proto.pose_key(self.run, pose.id), _POSE_ENC.encode(pose))
             if obs:
                 core.published(self.clock() - t_s)
             now = self.clock()

@@ -115,6 +115,9 @@ class MocapConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     """The agents' tick [s]: an obs of a frame received at wall time t has tick floor(t / dt_s);
     at most one obs per body per tick (the newest frame), for all bodies at once."""
     dim: Literal[2, 3] = 2
+    publish_pose: bool = False
+    """Also publish each mapped body's 3-D pose (``BodyPose`` on ``agent/<id>/pose``), for vehicle
+    bridges that forward it to the vehicle (``swarm-bridge crazyflie``'s extpos)."""
     connect_timeout_s: Pos = 5.0
     """The server must answer, and stream a mapped body, within this [s]; else an error."""
     stall_timeout_s: Pos = 2.0

@@ -257,6 +257,12 @@ class MocapCore:
             track.published += 1
         return out
 
+    def poses(self, t_s: float) -> list[proto.BodyPose]:
+        """The fresh mapped bodies' 3-D poses at wall time ``t_s`` (``publish_pose``)."""
+        max_age = self.cfg.limits.max_age_s
+        return [proto.BodyPose(agent, t_s, self.tracks[name].pos_m[:3].tolist(), self.tracks[name].vel_mps[:3].tolist())
+                for name, agent in self.cfg.map.items() if self.tracks[name].fresh(t_s, max_age)]
+
     def published(self, latency_s: float) -> None:
         """The bridge reports how long after its frame's receipt a tick's obs went out."""
         self.stats.latencies_s.append(latency_s)

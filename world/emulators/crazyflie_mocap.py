@@ -1,0 +1,74 @@
+"""A simulated Crazyflie fleet seen through a motion-capture system, on one machine.
+
+`CrazyflieMocap` reads the fleet's true positions (world/emulators/crazyflie.py, each in its own
+Crazyflie frame, mapped to the swarm frame by ``frames[i]``) as rigid bodies ``cf<i>`` at
+``rate_hz`` and turns them into what ``swarm-bridge mocap`` publishes: the agents' ``obs`` and,
+with ``publish_pose``, each body's 3-D ``BodyPose``, through the mocap bridge's own pure core
+(bridges/mocap_track.py `MocapCore`: the same ticks, velocity filter and jump checks). Nothing
+of the simulator reaches the agents or the Crazyflie bridges except through Zenoh and cflib.
+``paused = True`` stops the frames (a mocap outage) until it is set back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable, Sequence
+
+from agent import protocol as proto
+from agent.runtime.transport import Transport
+from bridges.crazyflie_core import CfFrame
+from bridges.mocap_config import MocapConfig
+from bridges.mocap_track import MocapCore
+from world.emulators.crazyflie import CrazyflieFleet
+
+import msgspec
+
+__all__ = ["CrazyflieMocap", "body_name"]
+
+_ENC = msgspec.msgpack.Encoder()
+
+
+def body_name(i: int) -> str:
+    return f"cf{i}"
+
+
+class CrazyflieMocap:
+    def __init__(self, tr: Transport, run: str, fleet: CrazyflieFleet, *, dt_s: float, dim: int,
+                 frames: Sequence[CfFrame] | None = None, rate_hz: float = 100.0,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.tr, self.run_id, self.fleet, self.clock = tr, run, fleet, clock
+        n = len(fleet.sims)
+        self.frames = list(frames) if frames is not None else [CfFrame() for _ in range(n)]
+        self.rate_hz = rate_hz
+        self.cfg = MocapConfig(type="mock", map={body_name(i): i for i in range(n)}, dt_s=dt_s, dim=dim,
+                               publish_pose=True)
+        self.core = MocapCore(self.cfg)
+        self.paused = False
+        self.frames_sent = 0
+
+    def publish_once(self) -> int:
+        """One mocap frame of every body now; the number of obs published."""
+        truth = self.fleet.truth()
+        t_s = self.clock()
+        bodies = []
+        for i, p in enumerate(truth):
+            w = self.frames[i].pos_to_world(p)
+            bodies.append((body_name(i), float(w[0]), float(w[1]), float(w[2]), 1.0, 0.0, 0.0, 0.0))
+        obs = self.core.frame(t_s, bodies)
+        for o in obs:
+            self.tr.put(proto.obs_key(self.run_id, o.id), proto.encode(o))
+        if obs:
+            for pose in self.core.poses(t_s):
+                self.tr.put(proto.pose_key(self.run_id, pose.id), _ENC.encode(pose))
+        self.frames_sent += 1
+        return len(obs)
+
+    async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None) -> None:
+        period = 1.0 / self.rate_hz
+        start = time.monotonic()
+        while (duration_s is None or time.monotonic() - start < duration_s) and not (stop and stop.is_set()):
+            t = time.monotonic()
+            if not self.paused:
+                self.publish_once()
+            await asyncio.sleep(max(0.0, period - (time.monotonic() - t)))
