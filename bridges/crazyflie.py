@@ -55,6 +55,12 @@ log = logging.getLogger("swarm.bridge.crazyflie")
 
 TARGET_FRESH_S = 1.0
 SUPERVISOR_ARMED = 1 << 1
+SUPERVISOR_FLYING = 1 << 4
+VBAT_PLAUSIBLE_V = (2.5, 4.6)
+"""pm.vbat outside this is a corrupt reading (counted, ignored) [V]."""
+VBAT_READINGS = 3
+"""The battery rule sees the highest of the last readings (100 ms apart): one low sample under a
+current spike does not land the vehicle."""
 _ENC = msgspec.msgpack.Encoder()
 
 
@@ -96,7 +102,9 @@ class CrazyflieBridge:
         self.est_w = np.zeros(3)
         """The Crazyflie's own estimate [m; swarm frame] (logged; the state in ``estimate`` mode)."""
         self.vbat: float | None = None
+        self._vbats: deque[float] = deque(maxlen=VBAT_READINGS)
         self.supervisor_info = 0
+        self._pm_at = -math.inf
         self.mode = "ground"
         """ground | hl (take-off / hold) | ll (streaming) | hover | land."""
         self.failsafe_s = -1.0
@@ -160,11 +168,15 @@ class CrazyflieBridge:
 
     def _on_pm(self, data: dict, at: float) -> None:
         vbat = data.get("pm.vbat")
-        if isinstance(vbat, float) and math.isfinite(vbat):
-            self.vbat = vbat
+        if isinstance(vbat, float) and VBAT_PLAUSIBLE_V[0] <= vbat <= VBAT_PLAUSIBLE_V[1]:
+            self._vbats.append(vbat)
+            self.vbat = max(self._vbats)  # low only when the last readings all are
+        else:
+            self.counts["vbat_implausible"] += 1
         info = data.get("supervisor.info")
         if isinstance(info, int):
             self.supervisor_info = info
+        self._pm_at = self.clock()
         self._fresh.set()
 
     def _on_link_lost(self, msg: str) -> None:
@@ -461,7 +473,13 @@ class CrazyflieBridge:
             return
         self._set_state("landing")
         self._land()
-        down = lambda: self.frame.pos_to_cf(self.pos_w)[2] <= 0.05  # noqa: E731
+        t_land = self.clock()
+
+        def down() -> bool:  # the pose while it is fresh; else the supervisor's is-flying bit (new pm data)
+            if self._pose_age(self.clock()) < self.cfg.safety.position_timeout_s:
+                return self.frame.pos_to_cf(self.pos_w)[2] <= 0.05
+            return self._pm_at > t_land + 0.3 and not self.supervisor_info & SUPERVISOR_FLYING
+
         if await self._wait(down, self.cfg.vehicle.takeoff_s + 5.0):
             await asyncio.sleep(0.2)
             self.mode = "ground"

@@ -309,6 +309,7 @@ class SimCrazyflie:
             return [(header(port, 0), struct.pack("<BHI", 3, len(items), crc) + tail)]
         if cmd == 2:
             ident = struct.unpack("<H", pl[1:3])[0]
+            self.counts[f"toc_item_port{port}"] += 1
             return [(header(port, 0), items[ident])]
         if cmd == 1:  # v1 info (<= 255 items)
             return [(header(port, 0), struct.pack("<BBI", 1, len(items), crc))]

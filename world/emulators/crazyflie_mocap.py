@@ -6,7 +6,8 @@ Crazyflie frame, mapped to the swarm frame by ``frames[i]``) as rigid bodies ``c
 with ``publish_pose``, each body's 3-D ``BodyPose``, through the mocap bridge's own pure core
 (bridges/mocap_track.py `MocapCore`: the same ticks, velocity filter and jump checks). Nothing
 of the simulator reaches the agents or the Crazyflie bridges except through Zenoh and cflib.
-``paused = True`` stops the frames (a mocap outage) until it is set back.
+``paused = True`` stops the frames (a mocap outage) until it is set back; ``hidden`` leaves
+single bodies out (lost markers).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ class CrazyflieMocap:
                                publish_pose=True)
         self.core = MocapCore(self.cfg)
         self.paused = False
+        self.hidden: set[int] = set()
+        """Bodies left out of the frames (occluded, markers lost)."""
         self.frames_sent = 0
 
     def publish_once(self) -> int:
@@ -53,6 +56,8 @@ class CrazyflieMocap:
         t_s = self.clock()
         bodies = []
         for i, p in enumerate(truth):
+            if i in self.hidden:
+                continue
             w = self.frames[i].pos_to_world(p)
             bodies.append((body_name(i), float(w[0]), float(w[1]), float(w[2]), 1.0, 0.0, 0.0, 0.0))
         obs = self.core.frame(t_s, bodies)
