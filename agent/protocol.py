@@ -753,6 +753,11 @@ def cmd_sub(run: str) -> str:
     return f"{_root(run)}/agent/*/cmd"
 
 
+def obs_sub(run: str) -> str:
+    """Every agent's obs (a ground station's separation check)."""
+    return f"{_root(run)}/agent/*/obs"
+
+
 def handshake_mismatch(want_hash: str, want_protocol: int, have_hash: str, have_protocol: int) -> str:
     """"" if a node running (``have_hash``, ``have_protocol``) may join a world expecting
     (``want_hash``, ``want_protocol``), else one sentence saying what differs. An empty hash or a

@@ -149,6 +149,10 @@ class CfLink:
     def hl_stop(self) -> None:
         self.cf.high_level_commander.stop()
 
+    def stop_motors(self) -> None:
+        """The generic commander's stop setpoint: motors off (after a landing)."""
+        self.cf.commander.send_stop_setpoint()
+
     def notify_setpoint_stop(self) -> None:
         self.cf.commander.send_notify_setpoint_stop()
 

@@ -49,7 +49,7 @@ from bridges.crazyflie_core import Failsafe, SeparationMonitor, SetpointCore, li
 from bridges.mavlink import percentiles
 from bridges.safety import check_cmd, limit_accel
 
-__all__ = ["CrazyflieBridge"]
+__all__ = ["CrazyflieBridge", "SeparationWatch"]
 
 log = logging.getLogger("swarm.bridge.crazyflie")
 
@@ -66,7 +66,11 @@ _ENC = msgspec.msgpack.Encoder()
 
 class CrazyflieBridge:
     def __init__(self, cfg: CrazyflieConfig, agent_id: int, run: str, link: CfLink, tr: Transport, *,
-                 wall: Callable[[], float] = time.time, clock: Callable[[], float] = time.perf_counter) -> None:
+                 wall: Callable[[], float] = time.time, clock: Callable[[], float] = time.perf_counter,
+                 connect_lock: asyncio.Lock | None = None) -> None:
+        """``connect_lock``: shared by the bridges of one process, so their Crazyflies connect one
+        after the other (one radio's bandwidth; the TOC cache written once, then read)."""
+        self.connect_lock = connect_lock
         self.cfg, self.id, self.run_id, self.link, self.tr = cfg, agent_id, run, link, tr
         self.wall, self.clock = wall, clock
         self.frame = cfg.cf_frame
@@ -76,7 +80,6 @@ class CrazyflieBridge:
         self.alt_w = float(self.frame.pos_to_world([0.0, 0.0, v.takeoff_alt_m])[2])
         self.core = SetpointCore(v.setpoint, self.dim, self.alt_w, cfg.safety.max_speed_mps, v.alt_gain_per_s)
         self.failsafe = Failsafe(cfg.rules)
-        self.separation = SeparationMonitor(cfg.safety.min_separation_m)
         self.state = "connecting"
         self.refused: Counter[str] = Counter()
         self.limited: Counter[str] = Counter()
@@ -95,7 +98,6 @@ class CrazyflieBridge:
         self._agent_alive = False
         self._agent_gone_at = -math.inf
         self._targets: dict[int, tuple[float, proto.TargetPose]] = {}
-        self._others: dict[int, np.ndarray] = {}
         self.pos_w = np.zeros(3)
         self.vel_w = np.zeros(3)
         self.pose_at = -math.inf
@@ -212,19 +214,6 @@ class CrazyflieBridge:
             self.counts["target_undecodable"] += 1
             return
         self._targets[msg.target] = (self.wall(), msg)
-
-    def _on_any_obs(self, key: str, payload: bytes) -> None:
-        """Every agent's obs: the ground-side separation check."""
-        msg = proto.decode("obs", payload, None, key_id=proto.agent_key_id(key))
-        if msg is None or len(msg.pos_m) != self.dim:
-            return
-        self._others[msg.id] = np.array(msg.pos_m, dtype=float)
-        if msg.id != self.id and self.id not in self._others:
-            return
-        for i, j, d in self.separation.check(self._others, only=self.id):
-            self.counts["separation"] += 1
-            log.warning("bridge %d: separation: agents %d and %d %.2f m apart (min %.2f m), %d so far",
-                        self.id, i, j, d, self.separation.min_m, self.separation.violations)
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         drops = proto.DropCounter()
@@ -404,7 +393,6 @@ class CrazyflieBridge:
         self.tr.subscribe(proto.cmd_key(r, self.id), self._on_cmd)
         self.tr.subscribe(proto.target_sub(r), self._on_target)
         self.tr.subscribe(proto.ctl_key(r), self._on_ctl)
-        self.tr.subscribe(f"{proto.cmd_sub(r).rsplit('/', 2)[0]}/*/obs", self._on_any_obs)
         if self.cfg.vehicle.position == "mocap":
             self.tr.subscribe(proto.pose_key(r, self.id), self._on_pose)
         self.tr.watch_alive(proto.alive_key(r, self.id), self._on_alive)
@@ -412,7 +400,11 @@ class CrazyflieBridge:
     async def connect(self) -> None:
         v = self.cfg.vehicle
         self._set_state("connecting")
-        await self.link.connect(v.connect_timeout_s)
+        if self.connect_lock is None:
+            await self.link.connect(v.connect_timeout_s)
+        else:
+            async with self.connect_lock:
+                await self.link.connect(v.connect_timeout_s)
         for name, value in (("stabilizer.estimator", v.estimator), ("stabilizer.controller", v.controller)):
             if value:
                 self.link.set_param(name, value)
@@ -420,7 +412,7 @@ class CrazyflieBridge:
             self.link.set_param("locSrv.extPosStdDev", v.extpos_std_m)
         if self.link.has_param("commander.enHighLevel"):
             self.link.set_param("commander.enHighLevel", 1)
-        self.link.start_logs()
+        self.link.start_logs(state_ms=v.state_log_ms)
         what = "pose from swarm-bridge mocap (publish_pose = true?)" if v.position == "mocap" else \
             "stateEstimate log packet"
         if not await self._wait(lambda: self._pose_age(self.clock()) < 0.5, v.connect_timeout_s):
@@ -482,6 +474,7 @@ class CrazyflieBridge:
 
         if await self._wait(down, self.cfg.vehicle.takeoff_s + 5.0):
             await asyncio.sleep(0.2)
+            self.link.stop_motors()
             self.mode = "ground"
             self._set_state("landed")
         else:
@@ -503,3 +496,30 @@ class CrazyflieBridge:
             for t in bg:
                 t.cancel()
             self.publish_status()
+
+
+class SeparationWatch:
+    """The ground-side separation check of one bridge process: every agent's obs (one
+    subscription however many Crazyflies the process flies) into a `SeparationMonitor`; a new
+    violation involving one of ``bridges`` is one log line, counted on each of them in it."""
+
+    def __init__(self, min_m: float, dim: int, bridges: dict[int, CrazyflieBridge]) -> None:
+        self.monitor = SeparationMonitor(min_m)
+        self.dim, self.bridges = dim, bridges
+        self.positions: dict[int, np.ndarray] = {}
+
+    def start(self, tr: Transport, run: str) -> None:
+        if self.monitor.min_m > 0.0:
+            tr.subscribe(proto.obs_sub(run), self._on_obs)
+
+    def _on_obs(self, key: str, payload: bytes) -> None:
+        msg = proto.decode("obs", payload, None, key_id=proto.agent_key_id(key))
+        if msg is None or len(msg.pos_m) != self.dim:
+            return
+        self.positions[msg.id] = np.array(msg.pos_m, dtype=float)
+        for i, j, d in self.monitor.check(self.positions, only=msg.id, mine=self.bridges):
+            for k in (i, j):
+                if k in self.bridges:
+                    self.bridges[k].counts["separation"] += 1
+            log.warning("separation: agents %d and %d %.2f m apart (min %.2f m), %d so far", i, j, d,
+                        self.monitor.min_m, self.monitor.violations)

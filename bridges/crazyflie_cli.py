@@ -1,37 +1,68 @@
-"""The ``swarm-bridge crazyflie`` subcommand: flags, the asyncio main, the exit summary."""
+"""The ``swarm-bridge crazyflie`` subcommand: flags, the asyncio main, the exit summary.
+
+One process flies one Crazyflie (``--id`` and ``--uri`` / ``vehicle.uri``) or several
+(``--vehicle ID=URI``, repeatable: Crazyflies on one Crazyradio, e.g. ``radio://0/80/2M/E7E7E7E701``
+.. ``E7E7E7E70A``, share it through cflib), each its own `CrazyflieBridge` on one Zenoh session,
+all with the same config. The separation check sees every pair with one of them.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import re
 import signal
 import sys
 
-__all__ = ["add_arguments", "main"]
+__all__ = ["add_arguments", "main", "parse_vehicles"]
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--id", type=int, required=True, help="the agent id this Crazyflie is")
+    p.add_argument("--id", type=int, default=None, help="the agent id this Crazyflie is")
     p.add_argument("--uri", default=None,
                    help="cflib URI (overrides vehicle.uri): radio://0/80/2M/E7E7E7E7E7, usb://0, udp://HOST:PORT")
+    p.add_argument("--vehicle", action="append", default=[], metavar="ID=URI",
+                   help="several Crazyflies in this process (repeatable; instead of --id/--uri)")
     p.add_argument("--config", default=None, metavar="FILE", help="crazyflie.toml (default: every default)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set vehicle.setpoint=velocity")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="fly for S seconds, then land")
 
 
-def main(args) -> int:
-    from bridges.crazyflie_config import load_crazyflie_config
+def parse_vehicles(items: list[str]) -> dict[int, str]:
+    out: dict[int, str] = {}
+    for item in items:
+        m = re.fullmatch(r"\s*(\d+)\s*=\s*(\S+)\s*", item)
+        if m is None:
+            raise ValueError(f"--vehicle {item!r}: expected ID=URI, e.g. 3=radio://0/80/2M/E7E7E7E703")
+        vid = int(m.group(1))
+        if vid in out:
+            raise ValueError(f"--vehicle {item!r}: agent {vid} given twice")
+        out[vid] = m.group(2)
+    return out
 
-    overrides = list(args.overrides)
-    if args.uri is not None:
-        overrides.append(f"vehicle.uri={json.dumps(args.uri)}")
-    cfg = load_crazyflie_config(args.config, overrides)
-    if args.id < 0:
-        raise ValueError(f"--id: must be >= 0, got {args.id}")
-    if not cfg.vehicle.uri:
-        raise ValueError("--uri: required (or vehicle.uri in the config)")
-    summary: dict = {}
+
+def main(args) -> int:
+    from bridges.crazyflie_config import URI_PREFIXES, load_crazyflie_config
+
+    cfg = load_crazyflie_config(args.config, args.overrides)
+    if args.vehicle:
+        if args.id is not None or args.uri is not None:
+            raise ValueError("--vehicle: give either --vehicle ID=URI (repeatable) or --id/--uri, not both")
+        vehicles = parse_vehicles(args.vehicle)
+    else:
+        if args.id is None:
+            raise ValueError("--id: required (or --vehicle ID=URI)")
+        if args.id < 0:
+            raise ValueError(f"--id: must be >= 0, got {args.id}")
+        uri = args.uri if args.uri is not None else cfg.vehicle.uri
+        if not uri:
+            raise ValueError("--uri: required (or vehicle.uri in the config)")
+        vehicles = {args.id: uri}
+    for vid, uri in vehicles.items():
+        if not uri.startswith(URI_PREFIXES):
+            raise ValueError(f"--uri {uri!r}: not a cflib URI ({', '.join(URI_PREFIXES)}...)")
+    summary: dict[int, dict] = {}
 
     async def go() -> None:
         import msgspec
@@ -39,9 +70,9 @@ def main(args) -> int:
 
         from agent.runtime.transport import Transport, make_config
         from bridges.cflink import CfLink
-        from bridges.crazyflie import CrazyflieBridge
+        from bridges.crazyflie import CrazyflieBridge, SeparationWatch
 
-        link = CfLink(cfg.vehicle.uri, cache_dir=cfg.vehicle.cache_dir)
+        links = {vid: CfLink(uri, cache_dir=cfg.vehicle.cache_dir) for vid, uri in vehicles.items()}
         try:
             try:
                 tr = Transport(make_config("client", args.connect))
@@ -50,31 +81,44 @@ def main(args) -> int:
                 raise RuntimeError(f"--connect {' '.join(args.connect)}: cannot reach the Zenoh router "
                                    f"({str(exc).split(' at ')[0]})") from None
             try:
-                bridge = CrazyflieBridge(cfg, args.id, args.run, link, tr)
+                lock = asyncio.Lock()
+                bridges = {vid: CrazyflieBridge(cfg, vid, args.run, link, tr, connect_lock=lock)
+                           for vid, link in links.items()}
+                SeparationWatch(cfg.safety.min_separation_m, cfg.swarm.dim, bridges).start(tr, args.run)
                 loop = asyncio.get_running_loop()
                 task = asyncio.current_task()
 
                 def on_signal() -> None:  # first: land; second: give up at once
-                    if bridge._stop.is_set():
+                    if all(b._stop.is_set() for b in bridges.values()):
                         task.cancel()
-                    bridge._stop.set()
+                    for b in bridges.values():
+                        b._stop.set()
 
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     loop.add_signal_handler(sig, on_signal)
                 try:
-                    await bridge.run(args.duration)
+                    results = await asyncio.gather(*(b.run(args.duration) for b in bridges.values()),
+                                                   return_exceptions=True)
                 finally:
-                    summary.update(msgspec.to_builtins(bridge.status()))
+                    for vid, b in bridges.items():
+                        summary[vid] = msgspec.to_builtins(b.status())
+                errors = [r for r in results if isinstance(r, BaseException)]
+                for r in errors:
+                    if not isinstance(r, (RuntimeError, ValueError)):
+                        raise r
+                if errors:
+                    raise errors[0]
             finally:
                 tr.close()
         finally:
-            link.close()
+            for link in links.values():
+                link.close()
 
     try:
         asyncio.run(go())
     except asyncio.CancelledError:
         pass
     finally:
-        if summary:
-            print(f"swarm-bridge crazyflie: summary {json.dumps(summary, sort_keys=True)}", file=sys.stderr)
+        for vid in sorted(summary):
+            print(f"swarm-bridge crazyflie: summary {json.dumps(summary[vid], sort_keys=True)}", file=sys.stderr)
     return 0

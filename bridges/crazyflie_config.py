@@ -65,6 +65,9 @@ class CfVehiclePart(_S):
     Mellinger/Brescianini controllers use it); velocity: velocity-world setpoints, v integrated from u."""
     setpoint_hz: Pos = 50.0
     """Setpoints are streamed at least this often (a fresh command goes out at once)."""
+    state_log_ms: Annotated[int, msgspec.Meta(ge=10, le=2550)] = 10
+    """Period of the ``stateEstimate.*`` log block [ms, multiple of 10] (the state in ``estimate`` mode,
+    diagnostics in ``mocap`` mode, where a slower rate saves radio bandwidth)."""
     controller: Annotated[int, msgspec.Meta(ge=0, le=4)] = 2
     """``stabilizer.controller`` set at connect (0: leave it; 1 PID, 2 Mellinger, 3 INDI, 4 Brescianini)."""
     estimator: Annotated[int, msgspec.Meta(ge=0, le=3)] = 2

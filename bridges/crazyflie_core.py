@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Collection, Literal
 
 import numpy as np
 
@@ -175,9 +175,11 @@ class SeparationMonitor:
     closest_m: float = math.inf
     _close: set[tuple[int, int]] = field(default_factory=set)
 
-    def check(self, positions: dict[int, np.ndarray], only: int | None = None) -> list[tuple[int, int, float]]:
+    def check(self, positions: dict[int, np.ndarray], only: int | None = None,
+              mine: Collection[int] | None = None) -> list[tuple[int, int, float]]:
         """New violations ``(i, j, distance)`` with i < j among ``positions`` (id -> position [m]);
-        ``only``: just the pairs with this id."""
+        ``only``: just the pairs with this id (the one whose position just changed); ``mine``: just
+        the pairs with at least one of these ids (the vehicles this ground station flies)."""
         if self.min_m <= 0.0:
             return []
         ids = sorted(positions)
@@ -185,6 +187,8 @@ class SeparationMonitor:
         for a_i, i in enumerate(ids):
             for j in ids[a_i + 1:]:
                 if only is not None and only not in (i, j):
+                    continue
+                if mine is not None and i not in mine and j not in mine:
                     continue
                 d = float(np.linalg.norm(np.asarray(positions[i]) - np.asarray(positions[j])))
                 self.closest_m = min(self.closest_m, d)

@@ -400,3 +400,36 @@ def test_crazyflie_bridge_survives_fuzzed_crtp_and_bad_zenoh_input(tmp_path):
         reap(procs, term_s=5.0)
         proxy.close()
         fleet.stop_thread()
+
+
+# --------------------------------------------------------------------------- the rehearsal
+
+CF_FLEET = ["sim.steps=400", "radio.delay_ticks=0", "swarm.init=grid", "vehicles.kind=crazyflie",
+            "vehicles.mocap_hz=50"]
+
+
+def test_crazyflie_fleet_of_ten_flocks_under_mocap_realtime(tmp_path):
+    """`swarm run robots_lab --engine vehicles --set vehicles.kind=crazyflie`: 10 simulated
+    Crazyflies under a mocap view (obs and poses through the mocap bridge's core), one bridge
+    process flying all ten over cflib's udp://, 10 realtime agents (Multi-CoM, robot gains)
+    tracking the circling target for 20 s: no collision, all land, none crashes."""
+    import csv
+
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "world.cli.swarm", "run", "robots_lab", "--engine", "vehicles",
+                        "--out", str(out), "--quiet", "--no-plots", *(w for o in CF_FLEET for w in ("--set", o))],
+                       capture_output=True, text=True, timeout=280, stdin=subprocess.DEVNULL, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads((out / "metrics.json").read_text())
+    rows = list(csv.DictReader((out / "timeseries.csv").open()))
+    first, last = float(rows[0]["com_error"]), float(rows[-1]["com_error"])
+    s, b, cf = doc["summary"], doc["bridges"], doc["crazyflies"]
+    print(f"crazyflies: CoM error {first:.2f} -> {last:.2f} m, min distance {s['min_inter_agent_distance']:.2f} m; "
+          f"bridges {b}; fleet {cf}")
+    assert doc["engine"] == "vehicles"
+    assert s["collisions"] == 0 and s["min_inter_agent_distance"] > 0.3
+    assert last < 0.5 * first  # the flock reached the target
+    assert set(b["states"].values()) == {"landed"} and len(b["states"]) == 10
+    assert cf["landed"] == 10 and cf["crashes"] == 0
+    assert cf["extpos"] > 10 * 20 * 20  # >= 20 Hz per Crazyflie over the flight
+    assert b["setpoints"] > 10 * 10 * 15 and not b["refused"].get("nonfinite")

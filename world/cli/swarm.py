@@ -135,8 +135,13 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: _Bar)
         raise
 
 
+def _is_vehicles_key(override: str) -> bool:
+    return override.split("=", 1)[0].strip().startswith("vehicles.")
+
+
 def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None,
+         vehicle_overrides: list[str] | None = None) -> dict:
     from world.runs.output import write_outputs
     from world.runs.partial import Capture, sigterm_as_sigint
 
@@ -157,9 +162,9 @@ def _run(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: a
 
                 res = run_batch(sc, progress=bar, observers=[dash, capture])
             elif engine == "vehicles":
-                from world.engines.vehicles import run_vehicles
+                from world.engines.vehicles import run_vehicles, vehicle_options
 
-                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, vehicle_options(vehicle_overrides or []), progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture])
             else:
                 from world.engines.launch import run_processes
@@ -403,8 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run a scenario and write metrics.json, timeseries.csv, plots/")
     run.add_argument("scenario", help="scenario name (see `swarm scenarios`) or path to a .toml file")
     run.add_argument("--engine", choices=("batch", "processes", "vehicles"), default="batch",
-                     help="vehicles: the world as simulated MAVLink vehicles, one swarm-bridge mavlink per "
-                          "vehicle, realtime agents (world/engines/vehicles.py)")
+                     help="vehicles: the world as simulated MAVLink vehicles (or Crazyflies under mocap: --set "
+                          "vehicles.kind=crazyflie), one bridge per vehicle, realtime agents (world/engines/vehicles.py)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<law>-<engine>-<time>)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -549,7 +554,11 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
-        overrides = list(args.overrides)
+        overrides = [o for o in args.overrides if not _is_vehicles_key(o)]
+        vehicles = [o for o in args.overrides if _is_vehicles_key(o)]
+        if vehicles and (args.engine != "vehicles" or args.repeat is not None):
+            raise ScenarioError(f"--set {vehicles[0].split('=', 1)[0]}: vehicles.* keys set the vehicles engine's "
+                                "fleet; use them with --engine vehicles (and without --repeat)")
         if args.agents_per_process is not None:
             if args.agents_per_process < 1:
                 raise ScenarioError("--agents-per-process: must be >= 1")
@@ -560,7 +569,8 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
+        doc = _run(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                   overrides=overrides + vehicles, vehicle_overrides=vehicles)
         _print_summary(doc, out)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError

@@ -82,6 +82,8 @@ PARAMS: list[tuple[str, str, int, float]] = [
 _PARAM_FMT = {0x08: "<B", 0x09: "<H", 0x0A: "<L", 0x00: "<b", 0x01: "<h", 0x02: "<i", 0x06: "<f", 0x07: "<d"}
 
 LOG_MAX_BLOCKS, LOG_MAX_OPS = 16, 128
+MAX_SUBSTEP_S, MAX_CATCH_UP_S = 0.005, 0.25
+"""Physics substep, and the longest gap of the fleet's loop that is caught up [s]."""
 STABILIZE_TIMEOUT_S, SHUTDOWN_TIMEOUT_S = 0.5, 2.0
 """The firmware commander's watchdog (COMMANDER_WDT_TIMEOUT_STABILIZE / _SHUTDOWN)."""
 
@@ -598,7 +600,7 @@ class _Proto(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr) -> None:
         self.fleet.peers[self.i] = addr
         with self.fleet.lock:
-            out = self.fleet.sims[self.i].handle(data, time.monotonic())
+            out = self.fleet.sims[self.i].handle(data, self.fleet.sim_t)
         for o in out:
             self.transport.sendto(o, addr)
 
@@ -613,6 +615,10 @@ class CrazyflieFleet:
         self.sims = [SimCrazyflie(p, **sim_kw) for p in np.asarray(starts_m, dtype=float)]
         self.base_port, self.host, self.physics_hz = base_port, host, physics_hz
         self.peers: dict[int, tuple] = {}
+        self.sim_t = 0.0
+        """The fleet's clock [s]: it keeps up with the wall clock through gaps of up to
+        ``MAX_CATCH_UP_S`` (in substeps), and falls behind in longer stalls, so a simulator starved
+        by its machine slows down instead of tripping its own watchdogs."""
         self.lock = threading.Lock()
         self._protos: list[_Proto] = []
         self._stop = None
@@ -637,10 +643,15 @@ class CrazyflieFleet:
             end = math.inf if duration_s is None else last + duration_s
             while not self._stop.is_set() and time.monotonic() < end:
                 now = time.monotonic()
-                h = min(now - last, 0.05)  # a starved loop must not take one huge step
+                h = min(now - last, MAX_CATCH_UP_S)
                 last = now
+                k = max(1, math.ceil(h / MAX_SUBSTEP_S))
+                outs = [[] for _ in self.sims]
                 with self.lock:
-                    outs = [sim.step(now, h) for sim in self.sims]
+                    for _ in range(k):
+                        self.sim_t += h / k
+                        for i, sim in enumerate(self.sims):
+                            outs[i] += sim.step(self.sim_t, h / k)
                 for i, out in enumerate(outs):
                     addr = self.peers.get(i)
                     if addr is not None:

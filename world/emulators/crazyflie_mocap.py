@@ -13,13 +13,14 @@ single bodies out (lost markers).
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Callable, Sequence
 
 from agent import protocol as proto
 from agent.runtime.transport import Transport
 from bridges.crazyflie_core import CfFrame
-from bridges.mocap_config import MocapConfig
+from bridges.mocap_config import MocapConfig, StaticObstacle, TargetBody
 from bridges.mocap_track import MocapCore
 from world.emulators.crazyflie import CrazyflieFleet
 
@@ -37,15 +38,25 @@ def body_name(i: int) -> str:
 class CrazyflieMocap:
     def __init__(self, tr: Transport, run: str, fleet: CrazyflieFleet, *, dt_s: float, dim: int,
                  frames: Sequence[CfFrame] | None = None, rate_hz: float = 100.0,
+                 targets: Sequence[Callable[[float], Sequence[float]]] = (), target_range_m: float = math.inf,
+                 obstacles: Sequence[tuple[Sequence[float], float]] = (), obstacle_range_m: float = math.inf,
                  clock: Callable[[], float] = time.time) -> None:
+        """``targets[m](t_s)``: target m's position [m; swarm frame, 2 or 3 values] at wall time
+        t_s, streamed as rigid body ``target<m>`` (a tracked object carried through the room)."""
         self.tr, self.run_id, self.fleet, self.clock = tr, run, fleet, clock
         n = len(fleet.sims)
         self.frames = list(frames) if frames is not None else [CfFrame() for _ in range(n)]
         self.rate_hz = rate_hz
+        self.targets = list(targets)
         self.cfg = MocapConfig(type="mock", map={body_name(i): i for i in range(n)}, dt_s=dt_s, dim=dim,
-                               publish_pose=True)
+                               publish_pose=True, obstacle_range_m=obstacle_range_m,
+                               targets=[TargetBody(body=f"target{m}", index=m, range_m=target_range_m)
+                                        for m in range(len(self.targets))],
+                               obstacles=[StaticObstacle(center_m=list(c), radius_m=r) for c, r in obstacles])
         self.core = MocapCore(self.cfg)
         self.paused = False
+        self.publish_obs = True
+        """False: only the poses go out (the bridges need them before take-off), no obs for the agents."""
         self.hidden: set[int] = set()
         """Bodies left out of the frames (occluded, markers lost)."""
         self.frames_sent = 0
@@ -60,8 +71,11 @@ class CrazyflieMocap:
                 continue
             w = self.frames[i].pos_to_world(p)
             bodies.append((body_name(i), float(w[0]), float(w[1]), float(w[2]), 1.0, 0.0, 0.0, 0.0))
+        for m, where in enumerate(self.targets):
+            q = [float(x) for x in where(t_s)] + [0.0]
+            bodies.append((f"target{m}", q[0], q[1], q[2] if len(q) > 3 else 0.0, 1.0, 0.0, 0.0, 0.0))
         obs = self.core.frame(t_s, bodies)
-        for o in obs:
+        for o in obs if self.publish_obs else ():
             self.tr.put(proto.obs_key(self.run_id, o.id), proto.encode(o))
         if obs:
             for pose in self.core.poses(t_s):

@@ -13,6 +13,13 @@ The engine (`run_vehicles`) starts a router, the world in this process, one ``sw
 mavlink`` process per vehicle and the agents (``swarm-agent``, realtime clock) as processes.
 Ticks are wall-clock ticks of ``1 / sim.realtime_hz`` s (agent.core.clock.wall_tick); the run
 lasts the scenario's ``sim.steps * sim.dt_s`` seconds of wall time.
+
+``--set vehicles.kind=crazyflie`` (`vehicle_options`): the fleet is simulated Crazyflies
+(world/emulators/crazyflie.py, one UDP port each, in a thread of this process) seen through a
+motion-capture view (world/emulators/crazyflie_mocap.py: the mocap bridge's own core publishes
+the agents' obs and the bodies' 3-D poses), one ``swarm-bridge crazyflie`` per vehicle (cflib
+over ``udp://``, extpos from the poses, full-state setpoints). The shared frame is the mocap
+frame: every Crazyflie's frame is the swarm frame, z up, each on the ground at its start.
 """
 
 from __future__ import annotations
@@ -30,22 +37,26 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Annotated, Callable, Literal
 
 import msgspec
 import numpy as np
 
 from agent import protocol as proto
+from agent.config import convert_strict, override_keys, toml_with_overrides
 from agent.runtime.transport import Transport, Wake, make_config
 from bridges.frames import Frame
 from bridges.target import TargetPublisher
 from world.engines.batch import RunResult, make_recorder, record, target_paths
+from world.emulators.crazyflie import CrazyflieFleet
+from world.emulators.crazyflie_mocap import CrazyflieMocap
 from world.emulators.mavsim import Fleet, VehicleLimits
 from world.sim.physics import initial_state
 from world.scenario import Scenario
 from world.words import seconds
 
-__all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles", "main"]
+__all__ = ["VehicleWorld", "CrazyflieWorld", "VehicleOptions", "VehiclesPart", "vehicle_options", "vehicle_scenario",
+           "bridge_config_for", "crazyflie_config_for", "run_vehicles", "main"]
 
 log = logging.getLogger("swarm.vehicles")
 
@@ -67,6 +78,45 @@ class VehicleOptions:
     land_timeout_s: float = 40.0
     bridge_overrides: tuple[str, ...] = ()
     """Extra ``--set`` for every bridge config."""
+    kind: str = "mavlink"
+    """mavlink (simulated PX4/ArduPilot vehicles) | crazyflie (simulated Crazyflies + mocap)."""
+    mocap_hz: float = 100.0
+    """crazyflie: the motion-capture frame rate."""
+    cmd_timeout_s: float = 1.0
+    """crazyflie: the bridges' command and pose timeouts (hover, then land) and stale age."""
+
+
+class VehiclesPart(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """``--set vehicles.KEY=VALUE`` of ``swarm run --engine vehicles`` (engine options, not part of
+    the scenario: they change the rehearsal, not the swarm)."""
+
+    kind: Literal["mavlink", "crazyflie"] = "mavlink"
+    takeoff_alt_m: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """Flight height [m] (default: 2.5 for MAVLink, 0.5 for Crazyflies)."""
+    max_speed_mps: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """The bridges' speed limit (default: 5 for MAVLink, 1 for Crazyflies)."""
+    max_accel_mps2: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """The bridges' acceleration limit (default: 5 for MAVLink, 2 for Crazyflies)."""
+    mocap_hz: Annotated[float, msgspec.Meta(gt=0)] = 100.0
+    cmd_timeout_s: Annotated[float, msgspec.Meta(gt=0)] = 1.0
+    """crazyflie: the bridges' command timeout and pose timeout (hover, then land); also the age
+    beyond which a command is stale. 1 s: on one shared machine the agents' processes stall for a
+    few hundred ms under load (a lab's ground station should keep the 0.3 s default)."""
+
+
+class _VehiclesDoc(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    vehicles: VehiclesPart = msgspec.field(default_factory=VehiclesPart)
+
+
+def vehicle_options(overrides: list[str]) -> VehicleOptions:
+    """The engine options from ``vehicles.*`` overrides; ConfigError (a ValueError) naming the key."""
+    part = convert_strict(toml_with_overrides("", list(overrides), "--set vehicles.*"), _VehiclesDoc,
+                          override_keys(overrides)).vehicles
+    cf = part.kind == "crazyflie"
+    return VehicleOptions(kind=part.kind, mocap_hz=part.mocap_hz, cmd_timeout_s=part.cmd_timeout_s,
+                          takeoff_alt_m=part.takeoff_alt_m or (0.5 if cf else 2.5),
+                          max_speed_mps=part.max_speed_mps or (1.0 if cf else 5.0),
+                          max_accel_mps2=part.max_accel_mps2 or (2.0 if cf else 5.0))
 
 
 def vehicle_scenario(sc: Scenario) -> Scenario:
@@ -233,6 +283,88 @@ class VehicleWorld:
         }}
 
 
+def crazyflie_config_for(sc: Scenario, opts: VehicleOptions, cache_dir: str) -> dict:
+    """The crazyflie.toml (as a dict) of the simulated fleet's bridge (frame = swarm frame; the URIs
+    are given per vehicle on the command line)."""
+    lo, hi = _fence(sc, margin_m=3.0)
+    return {
+        "swarm": {"dt_s": sc.sim.dt_s, "dim": sc.sim.dim, "target_range_m": sc.sensing.target_range_m,
+                  "obstacle_range_m": sc.sensing.obstacle_range_m},
+        "vehicle": {"position": "mocap", "setpoint": "full_state", "takeoff_alt_m": opts.takeoff_alt_m,
+                    "setpoint_hz": max(10.0, sc.sim.realtime_hz), "state_log_ms": 100,
+                    "cache_dir": cache_dir, "connect_timeout_s": opts.startup_timeout_s / 2},
+        "safety": {"max_speed_mps": opts.max_speed_mps, "max_accel_mps2": opts.max_accel_mps2,
+                   "cmd_timeout_s": opts.cmd_timeout_s, "position_timeout_s": opts.cmd_timeout_s,
+                   "max_cmd_age_ticks": max(5, math.ceil(opts.cmd_timeout_s / sc.sim.dt_s)), "fence_min_m": lo, "fence_max_m": hi,
+                   "alt_max_m": max(2.5, 2 * opts.takeoff_alt_m), "link_timeout_s": 2.0 * opts.cmd_timeout_s,
+                   "min_separation_m": sc.metrics.collision_distance_m},
+        "obstacles": [{"center_m": list(o.center_m), "radius_m": o.radius_m} for o in sc.obstacles],
+    }
+
+
+@dataclass
+class CrazyflieWorld(VehicleWorld):
+    """`VehicleWorld` with simulated Crazyflies and a mocap view of them instead of MAVLink vehicles."""
+
+    def __post_init__(self) -> None:
+        q0, _ = initial_state(self.sc)
+        w3 = np.zeros((len(q0), 3))
+        w3[:, :2] = q0[:, :2]  # on the ground; dim 3 flies relative to the take-off height
+        self.starts_w = w3
+        self.fleet = CrazyflieFleet(w3, self.opts.gcs_port, physics_hz=200.0)
+        self.t0: float | None = None
+        """Wall time of the run's start (the targets stand at their t = 0 position until then)."""
+        paths = target_paths(self.sc)
+        sn = self.sc.sensing
+        self.mocap = CrazyflieMocap(
+            self.tr, self.run, self.fleet, dt_s=self.sc.sim.dt_s, dim=self.sc.sim.dim, rate_hz=self.opts.mocap_hz,
+            targets=[self._target_at(p) for p in paths], target_range_m=sn.target_range_m,
+            obstacles=[(o.center_m, o.radius_m) for o in self.sc.obstacles], obstacle_range_m=sn.obstacle_range_m)
+        self.status = {}
+        self._wake = Wake()
+
+    def _target_at(self, path) -> Callable[[float], np.ndarray]:
+        return lambda t_s: path.position(0.0 if self.t0 is None else max(0.0, t_s - self.t0))
+
+    def world_state(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.sc.sim.dim
+        with self.fleet.lock:
+            q = np.array([s.p for s in self.fleet.sims])
+            p = np.array([s.v for s in self.fleet.sims])
+        return q[:, :d], p[:, :d]
+
+    async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:
+        self.tr.subscribe(proto.bridge_status_sub(self.run), self._on_status)
+        self.fleet.start_thread()
+        stop = asyncio.Event()
+        self.mocap.publish_obs = False  # the agents start together, once every Crazyflie is up
+        feed = asyncio.create_task(self.mocap.run(stop=stop))
+        n = self.sc.swarm.n
+        up = lambda: all(self.status.get(i) is not None and self.status[i].state in ("hold", "flying")  # noqa: E731
+                         for i in range(n))
+
+        async def release() -> None:
+            await self._wake.until(up, self.opts.startup_timeout_s)
+            self.t0 = time.time()
+            self.mocap.publish_obs = True
+
+        gate = asyncio.create_task(release())
+        try:
+            res = await self._flight(self.sc, self.sc.swarm.n, check)
+            with self.fleet.lock:
+                sims = self.fleet.sims
+                res.extra["crazyflies"] = {"crashes": int(sum(s.crashed for s in sims)),
+                                           "landed": int(sum(bool(not s.motors and s.p[2] < 0.05) for s in sims)),
+                                           "extpos": int(sum(s.extpos_count for s in sims)),
+                                           "malformed": int(sum(sum(s.bad.values()) for s in sims))}
+            return res
+        finally:
+            gate.cancel()
+            stop.set()
+            await feed
+            self.fleet.stop_thread()
+
+
 def _free_udp_block(n: int) -> int:
     """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
     import random
@@ -291,16 +423,28 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
 
         async def body() -> RunResult:
             async with Transport(make_config("client", [endpoint])) as tr:
-                world = VehicleWorld(tr, sc, run, opts, progress, list(observers or []))
-                say(f"swarm: router on {endpoint}; {n} simulated vehicles (UDP {opts.gcs_port}..), "
-                    f"{n} bridges, {n} agents, run {run!r}")
-                for i in range(n):
-                    cfg_path = Path(tmp) / f"bridge-{i}.toml"
-                    cfg_path.write_text(_toml(bridge_config_for(sc, i, world.starts_ned[i], opts)))
-                    start(f"bridge-{i}", [sys.executable, "-m", "bridges.cli", "mavlink", "--id", str(i),
-                                          "--vehicle", f"udpin:127.0.0.1:{opts.gcs_port + i}", "--connect", endpoint,
-                                          "--run", run, "--config", str(cfg_path), "--log-level", "INFO",
-                                          *(w for o in opts.bridge_overrides for w in ("--set", o))])
+                if opts.kind == "crazyflie":
+                    world = CrazyflieWorld(tr, sc, run, opts, progress, list(observers or []))
+                    say(f"swarm: router on {endpoint}; {n} simulated Crazyflies (udp://127.0.0.1:{opts.gcs_port}..) "
+                        f"under mocap at {opts.mocap_hz:g} Hz, {n} bridges, {n} agents, run {run!r}")
+                    cfg_path = Path(tmp) / "crazyflie.toml"  # one bridge process flies all, as on one radio
+                    cfg_path.write_text(_toml(crazyflie_config_for(sc, opts, str(Path(tmp) / "toc"))))
+                    start("bridge-crazyflies", [sys.executable, "-m", "bridges.cli", "crazyflie",
+                                                *(w for i in range(n) for w in ("--vehicle", f"{i}={world.fleet.uri(i)}")),
+                                                "--connect", endpoint, "--run", run, "--config", str(cfg_path),
+                                                "--log-level", "INFO",
+                                                *(w for o in opts.bridge_overrides for w in ("--set", o))])
+                else:
+                    world = VehicleWorld(tr, sc, run, opts, progress, list(observers or []))
+                    say(f"swarm: router on {endpoint}; {n} simulated vehicles (UDP {opts.gcs_port}..), "
+                        f"{n} bridges, {n} agents, run {run!r}")
+                    for i in range(n):
+                        cfg_path = Path(tmp) / f"bridge-{i}.toml"
+                        cfg_path.write_text(_toml(bridge_config_for(sc, i, world.starts_ned[i], opts)))
+                        start(f"bridge-{i}", [sys.executable, "-m", "bridges.cli", "mavlink", "--id", str(i),
+                                              "--vehicle", f"udpin:127.0.0.1:{opts.gcs_port + i}", "--connect", endpoint,
+                                              "--run", run, "--config", str(cfg_path), "--log-level", "INFO",
+                                              *(w for o in opts.bridge_overrides for w in ("--set", o))])
                 for a in range(0, n, agents_per_process):
                     ids = f"{a}-{min(a + agents_per_process, n) - 1}"
                     start(f"agent-{a}", [sys.executable, "-m", "agent.cli", "--ids", ids, "--connect", endpoint,
