@@ -31,7 +31,8 @@ import msgspec
 import numpy as np
 
 from agent.control.flocking import LAWS as FLOCKING_LAWS
-from agent.control.flocking import FlockingParams, LawInputs, local_com, row_sum, tracking_term
+from agent.control.flocking import FlockingParams, LawInputs, local_com, tracking_term
+from agent.core.graph import row_sum
 from agent.control.informed import INFORMED_LAWS, NavMemory, nav_memory
 from agent.control.law import LawBase, Needs
 from agent.control.primitives import bump, phi_alpha, sigma_grad, sigma_norm
@@ -42,6 +43,7 @@ from agent.mapping.fusion import fuse
 from agent.mapping.params import CellObs, covered
 from agent.mapping.weights import link_weights
 from agent.protocol import RoundMsg, encode, register_round
+from agent.control.flocking import alpha_term
 
 __all__ = ["CF", "CfMsg", "MapMemory", "MAPPING_LAWS", "built_map", "map_digest"]
 
@@ -335,7 +337,6 @@ class _ActivePotential(_Mapping):
         self.name, self.repulse, self.equation = name, repulse, equation
 
     def control(self, x: LawInputs, cfg) -> np.ndarray:
-        from agent.control.flocking import alpha_term
 
         prm = cfg.params.resolved
         mp = cfg.mapping

@@ -7,7 +7,7 @@ from agent.control.flocking import FlockingParams, LawInputs, LAWS
 from agent.control.noisy import NOISY_LAWS, shrunk_params
 from world.sim.noise import NoiseSpec, SensorNoise
 from world.sim.sensors import Sensors
-from world.engines.batch import target_paths
+from world.sim.physics import target_paths
 from world.sim.radio import RadioModel, link_edges
 from world.scenario import ScenarioError, load_scenario
 
@@ -201,7 +201,7 @@ def test_delays_are_pure_uniform_and_clamped_to_the_first_tick():
 
 
 def test_extrapolation_advances_only_old_rows():
-    from agent.control.flocking import Edges
+    from agent.core.graph import Edges
     from agent.control.target_info import TargetBeliefs
     from agent.exchange import Neighbourhood, extrapolated
 

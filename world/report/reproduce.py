@@ -22,7 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from world.report.claims import RunSpec, run_specs
+from world.report.claims import FULL_SEEDS, QUICK_SEEDS, RunSpec, spec_seeds
+from world.report.registry import run_specs
+from world.runs.single import run_task as single_task
+from world.runs.cluster import folder_files
+from world.scenario import Scenario
+from world.runs.provenance import provenance
+from world.runs.cluster import Where, failure_summary, run_tasks, write_files
+from world.runs.learn import run_episodes, summary, write_learning_outputs
 
 __all__ = ["reproduce", "run_task", "Task", "plan_tasks", "ReproduceFailed"]
 
@@ -56,7 +63,6 @@ def plan_tasks(out: Path, specs: list[RunSpec], quick: bool, n_seeds: int) -> li
     """The tasks of ``specs``, in the order the serial run makes them."""
     import msgspec
 
-    from world.report.build import spec_seeds
 
     tasks = []
     for spec in specs:
@@ -87,8 +93,6 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
     write. A learning task also returns its per-seed ``summary``."""
     import msgspec
 
-    from world.runs.cluster import folder_files
-    from world.scenario import Scenario
 
     sc = msgspec.msgpack.decode(payload["spec"], type=Scenario)
     if dest is None:
@@ -98,7 +102,6 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
             return out
     t0 = time.perf_counter()
     if payload["kind"] == "learn":
-        from world.runs.learn import run_episodes, summary, write_learning_outputs
 
         steps = sc.sim.steps
         res = run_episodes(sc, payload["episodes"],
@@ -109,29 +112,14 @@ def run_task(payload: dict[str, Any], dest: Path | None = None,
                   for key in ("agreement", "connectivity_final", "largest_group_final", "topology_T", "reward_final",
                              "dq_mean", "q_abs_max")})
         return {"summary": s, "wall_s": time.perf_counter() - t0}
-    from world.engines.batch import run_batch
-    from world.runs.output import write_outputs
-
-    if payload["record"]:  # the scenario's own seed: recording and plots, as `swarm run` makes them
-        from world.viz.dashboard import open_dashboard
-
-        dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None)
-        try:
-            res = run_batch(sc, progress=progress, observers=[dash])
-        finally:
-            dash.close()
-    else:
-        res = run_batch(sc, progress=progress)
-    res.extra["reproduce"] = {"quick": payload["quick"], "overrides": payload["overrides"][1:]}
-    res.extra["overrides"] = payload["overrides"]
-    write_outputs(res, dest, plots=payload["record"])
-    return {"wall_s": time.perf_counter() - t0}
+    return single_task({"spec": payload["spec"], "record": payload["record"], "overrides": payload["overrides"],
+                        "extra": {"reproduce": {"quick": payload["quick"], "overrides": payload["overrides"][1:]}}},
+                       dest, progress)
 
 
 def _write_learning_summaries(out: Path, specs: list[RunSpec], tasks: list[Task], results: dict[Path, dict],
                               quick: bool) -> None:
     """``<folder>/metrics.json`` of each learning spec, over the seeds that finished."""
-    from world.runs.provenance import provenance
 
     for spec in specs:
         if not spec.episodes:
@@ -187,8 +175,6 @@ def reproduce(out: Path, quick: bool = False, quiet: bool = False, specs: list[R
     docstring); ``where`` (world/runs/cluster.py ``Where``; None: in this process) says where the runs
     go. Returns the run folders made. On a cluster a run that fails is left out and the others
     are written; then ``ReproduceFailed`` names the failed ones and carries the folders made."""
-    from world.runs.cluster import Where, failure_summary, run_tasks, write_files
-    from world.report.build import FULL_SEEDS, QUICK_SEEDS
 
     n_seeds = seeds or (QUICK_SEEDS if quick else FULL_SEEDS)
     specs = specs if specs is not None else run_specs()

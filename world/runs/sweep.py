@@ -31,7 +31,10 @@ import msgspec
 import numpy as np
 
 from world.runs.cluster import Where, failure_summary, run_tasks
-from world.scenario import Scenario, ScenarioError, load_scenario
+from world.runs.single import run_task
+from world.sim.netstats import noisy_summary
+from world.scenario import ScenarioError, load_scenario
+from agent.laws import LAW_NAMES
 
 __all__ = ["SweepSpec", "parse_grid", "expand", "run_sweep", "heatmap_figure", "heatmap_scale", "ALIASES", "METRICS"]
 
@@ -114,10 +117,7 @@ def _label(run: dict) -> str:
 
 def _one(run: dict) -> dict:
     """Task (in this process or on a Dask worker): one batch run -> its Chapter 4 numbers."""
-    from world.engines.batch import run_batch
-    from world.sim.netstats import noisy_summary
-
-    res = run_batch(msgspec.msgpack.decode(run["spec"], type=Scenario))
+    res = run_task({"spec": run["spec"], "outputs": False})["result"]
     return {**{k: v for k, v in run.items() if k not in ("overrides", "spec")}, **noisy_summary(res),
             "wall_s": res.wall_s}
 
@@ -286,7 +286,6 @@ def main(args) -> int:
     """The CLI verb (world/cli/swarm.py)."""
     import time
 
-    from agent.laws import LAW_NAMES
 
     laws = tuple(x.strip() for x in args.laws.split(",") if x.strip())
     bad = [law for law in laws if law not in LAW_NAMES]
