@@ -20,7 +20,7 @@ __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
-    "crazyflie": ("bridges.crazyflie_cli", "Crazyflies (cflib: radio, USB, udp:// simulated), one agent each"),
+    "crazyflie": ("bridges.crazyflie.cli", "Crazyflies (cflib: radio, USB, udp:// simulated), one agent each"),
     "target": ("bridges.target", "a virtual target at fixed points or through timed waypoints, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""

@@ -1,5 +1,5 @@
 """Crazyflies: cflib against the simulated firmware, and `swarm-bridge crazyflie` with its
-failsafes and under fuzzed CRTP (world/emulators/crazyflie.py, bridges/crazyflie.py)."""
+failsafes and under fuzzed CRTP (world/emulators/crazyflie.py, bridges/crazyflie/bridge.py)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from agent.core.clock import wall_tick
 from agent.runtime.transport import Transport, make_config
 from world.emulators.crazyflie import CrazyflieFleet, header
 from world.emulators.crazyflie_mocap import CrazyflieMocap
-from world.engines.launch import free_port, reap
+from world.engines.spawn import free_port, reap
 from world.net.router import Router
 
 pytestmark = pytest.mark.integration

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from agent.config import ConfigError
-from bridges.crazyflie_config import parse_crazyflie_config
-from bridges.crazyflie_core import CfFrame, Failsafe, FailsafeRules, SeparationMonitor, SetpointCore
+from bridges.crazyflie.config import parse_crazyflie_config
+from bridges.crazyflie.core import CfFrame, Failsafe, FailsafeRules, SeparationMonitor, SetpointCore
 from world.emulators.crazyflie import LOG_VARS, PARAMS, SimCrazyflie, header
 
 

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 
 from agent import protocol as proto
 from agent.runtime.transport import Transport
-from bridges.crazyflie_core import CfFrame
+from bridges.crazyflie.core import CfFrame
 from bridges.mocap_config import MocapConfig, StaticObstacle, TargetBody
 from bridges.mocap_track import MocapCore
 from world.emulators.crazyflie import CrazyflieFleet

@@ -3,7 +3,7 @@
 Position: ``vehicle.position = "mocap"``: the agent's obs come from ``swarm-bridge mocap``; this
 bridge takes the same body's 3-D pose (``BodyPose`` on ``agent/<id>/pose``, mocap config
 ``publish_pose = true``) as the vehicle's state and sends it to the Crazyflie as extpos (its own
-frame, bridges/crazyflie_core.py ``CfFrame``) as each pose arrives, i.e. at the mocap rate.
+frame, bridges/crazyflie/core.py ``CfFrame``) as each pose arrives, i.e. at the mocap rate.
 ``"estimate"``: the Crazyflie's own ``stateEstimate.*`` (logged every 10 ms) is the state and the
 bridge publishes the obs itself (wall-clock ticks, like the MAVLink bridge).
 
@@ -12,7 +12,7 @@ limited (``limit_accel``: speed, acceleration, geofence; altitude in dim 3) and 
 then at least every 1 / ``vehicle.setpoint_hz``, as a full-state setpoint (reference integrated
 from u, u as feed-forward) or a velocity-world setpoint (`SetpointCore`).
 
-Safety (bridges/crazyflie_core.py `Failsafe`, consulted on every setpoint tick): no fresh
+Safety (bridges/crazyflie/core.py `Failsafe`, consulted on every setpoint tick): no fresh
 command for ``cmd_timeout_s`` or the agent's liveliness token gone -> notify-setpoint-stop, a
 high-level go-to where the vehicle is (hover); ``hover_land_s`` later -> land. No pose for
 ``position_timeout_s`` (mocap lost) -> hover, then land. ``pm.vbat`` below ``battery_land_v`` ->
@@ -43,9 +43,9 @@ from agent import protocol as proto
 from agent.core.clock import wall_tick
 from agent.runtime.transport import Transport
 
-from bridges.cflink import CfLink, CfLinkError
-from bridges.crazyflie_config import CrazyflieConfig
-from bridges.crazyflie_core import Failsafe, SeparationMonitor, SetpointCore, limit_altitude
+from bridges.crazyflie.link import CfLink, CfLinkError
+from bridges.crazyflie.config import CrazyflieConfig
+from bridges.crazyflie.core import Failsafe, SeparationMonitor, SetpointCore, limit_altitude
 from bridges.mavlink import percentiles
 from bridges.safety import check_cmd, limit_accel
 

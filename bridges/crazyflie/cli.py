@@ -14,6 +14,14 @@ import re
 import signal
 import sys
 
+import msgspec
+import zenoh
+
+from agent.runtime.transport import Transport, make_config
+from bridges.crazyflie.link import CfLink
+from bridges.crazyflie.bridge import CrazyflieBridge, SeparationWatch
+from bridges.crazyflie.config import URI_PREFIXES, load_crazyflie_config
+
 __all__ = ["add_arguments", "main", "parse_vehicles"]
 
 
@@ -43,8 +51,6 @@ def parse_vehicles(items: list[str]) -> dict[int, str]:
 
 
 def main(args) -> int:
-    from bridges.crazyflie_config import URI_PREFIXES, load_crazyflie_config
-
     cfg = load_crazyflie_config(args.config, args.overrides)
     if args.vehicle:
         if args.id is not None or args.uri is not None:
@@ -65,13 +71,6 @@ def main(args) -> int:
     summary: dict[int, dict] = {}
 
     async def go() -> None:
-        import msgspec
-        import zenoh
-
-        from agent.runtime.transport import Transport, make_config
-        from bridges.cflink import CfLink
-        from bridges.crazyflie import CrazyflieBridge, SeparationWatch
-
         links = {vid: CfLink(uri, cache_dir=cfg.vehicle.cache_dir) for vid, uri in vehicles.items()}
         try:
             try:

@@ -37,7 +37,7 @@ import msgspec
 from agent.config import ConfigError, convert_strict, override_keys, toml_with_overrides
 
 from bridges.config import Obstacle, SwarmPart
-from bridges.crazyflie_core import CfFrame, FailsafeRules
+from bridges.crazyflie.core import CfFrame, FailsafeRules
 from bridges.safety import Limits
 
 __all__ = ["CrazyflieConfig", "CfVehiclePart", "CfFramePart", "CfSafetyPart", "load_crazyflie_config",
