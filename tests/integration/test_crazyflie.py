@@ -280,6 +280,8 @@ def test_crazyflie_bridge_failsafes(tmp_path):
                 assert st[1].counts.get("hover_position_lost") == 1 and st[1].counts.get("land_position_lost") == 1
                 assert st[2].counts.get("land_low_battery") == 1 and st[2].counts.get("failsafes", 0) == 0
                 assert st[3].limited.get("geofence", 0) > 10 and st[3].counts.get("failsafes", 0) == 0
+                print(f"failsafes: hover {hover_after * 1000:.0f} ms after kill -9 (bridge {st[0].failsafe_s:.3f} s); "
+                      f"geofence: max x {max_x3:.3f} m (fence 3.5 m), {st[3].limited.get('geofence')} setpoints clipped")
                 assert max_x3 <= 3.5 + 0.15, max_x3  # clipped at the fence (x max 3.5 m) with the lag's overshoot
                 assert all(st[i].counts.get("extpos", 0) > 100 for i in range(4))
                 assert all(st[i].counts.get("separation", 0) == 0 for i in range(4))

@@ -599,6 +599,10 @@ class _Proto(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr) -> None:
         self.fleet.peers[self.i] = addr
+        trace = self.fleet.trace
+        if trace is not None and len(data) >= 16 and data[0] & 0xF3 == 0x70 and data[1] == 6:
+            # a full-state setpoint: (arrival [monotonic s], feed-forward x [mm/s^2]) for bench/crazyflie.py
+            trace[self.i].append((time.monotonic(), struct.unpack("<h", data[14:16])[0]))
         with self.fleet.lock:
             out = self.fleet.sims[self.i].handle(data, self.fleet.sim_t)
         for o in out:
@@ -615,6 +619,8 @@ class CrazyflieFleet:
         self.sims = [SimCrazyflie(p, **sim_kw) for p in np.asarray(starts_m, dtype=float)]
         self.base_port, self.host, self.physics_hz = base_port, host, physics_hz
         self.peers: dict[int, tuple] = {}
+        self.trace: dict[int, list[tuple[float, int]]] | None = None
+        """Set to {i: []} to record each full-state setpoint's arrival and x feed-forward (benchmarks)."""
         self.sim_t = 0.0
         """The fleet's clock [s]: it keeps up with the wall clock through gaps of up to
         ``MAX_CATCH_UP_S`` (in substeps), and falls behind in longer stalls, so a simulator starved

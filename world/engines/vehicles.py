@@ -58,7 +58,7 @@ from world.scenario import Scenario
 from world.words import seconds
 
 __all__ = ["VehicleWorld", "CrazyflieWorld", "VehicleOptions", "VehiclesPart", "vehicle_options", "vehicle_scenario",
-           "bridge_config_for", "crazyflie_config_for", "run_vehicles"]
+           "bridge_config_for", "crazyflie_config_for", "free_udp_block", "run_vehicles"]
 
 log = logging.getLogger("swarm.vehicles")
 
@@ -367,7 +367,7 @@ class CrazyflieWorld(VehicleWorld):
             self.fleet.stop_thread()
 
 
-def _free_udp_block(n: int) -> int:
+def free_udp_block(n: int) -> int:
     """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
     import random
     import socket
@@ -398,7 +398,7 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
     say = log_fn or (lambda _m: None)
     n = sc.swarm.n
     if not opts.gcs_port:
-        opts = dataclasses.replace(opts, gcs_port=_free_udp_block(n))
+        opts = dataclasses.replace(opts, gcs_port=free_udp_block(n))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run = f"{sc.name}-veh-{secrets.token_hex(3)}"
     with tempfile.TemporaryDirectory(prefix="swarm-veh-") as tmp, Router([endpoint]):
