@@ -209,9 +209,10 @@ class _World:
 
 
 def test_crazyflie_bridge_failsafes(tmp_path):
-    """Four simulated Crazyflies, one bridge each, mocap from the fleet: agent 0 is killed -9,
-    body 1's markers are lost, Crazyflie 2's battery runs down, agent 3 pushes into the geofence."""
-    w = _World(tmp_path, 4, "cf-safe")
+    """Five simulated Crazyflies, one bridge each, mocap from the fleet: agent 0 is killed -9,
+    body 1's markers are lost, Crazyflie 2's battery runs down, agent 3 pushes into the geofence,
+    Crazyflie 4's radio link is cut."""
+    w = _World(tmp_path, 5, "cf-safe")
     fleet = w.fleet.start_thread()
     sims = fleet.sims
     procs: list[subprocess.Popen] = []
@@ -223,27 +224,27 @@ def test_crazyflie_bridge_failsafes(tmp_path):
                 mocap = CrazyflieMocap(tr, w.run, fleet, dt_s=DT, dim=2)
                 stop = asyncio.Event()
                 feed = asyncio.create_task(mocap.run(stop=stop))
-                for i in range(4):
+                for i in range(5):
                     extra = {"fence_min_m": [2.0, -1.0], "fence_max_m": [3.5, 1.0]} if i == 3 else {}
                     procs.append(_start_bridge(tmp_path, i, fleet.uri(i), w.endpoint, w.run, **extra))
                 agent0 = subprocess.Popen([sys.executable, "-c", _AGENT, w.endpoint, w.run, "0"], cwd=ROOT,
                                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
                 procs.append(agent0)
                 assert agent0.stdout.readline().strip() == b"up"
-                assert await w.until(lambda: all(w.state(i) in ("hold", "flying") for i in range(4)), 120.0, procs[:4]), \
-                    f"{[w.state(i) for i in range(4)]}\n{w.tails()}"
-                tokens = [tr.declare_token(proto.alive_key(w.run, i)) for i in (1, 2, 3)]
+                assert await w.until(lambda: all(w.state(i) in ("hold", "flying") for i in range(5)), 120.0, procs[:5]), \
+                    f"{[w.state(i) for i in range(5)]}\n{w.tails()}"
+                tokens = [tr.declare_token(proto.alive_key(w.run, i)) for i in (1, 2, 3, 4)]
                 t0 = time.monotonic()
 
                 async def agents() -> None:  # 1 and 2 hover in place; 3 pushes +x into its fence
                     while not stop.is_set():
                         k = wall_tick(DT, time.time())
-                        for i, u in ((1, [0.0, 0.0]), (2, [0.0, 0.0]), (3, [1.5, 0.0])):
+                        for i, u in ((1, [0.0, 0.0]), (2, [0.0, 0.0]), (3, [1.5, 0.0]), (4, [0.0, 0.0])):
                             tr.put(proto.cmd_key(w.run, i), proto.encode(proto.Cmd(k, i, u)))
                         await asyncio.sleep(DT)
 
                 cmds = asyncio.create_task(agents())
-                assert await w.until(lambda: all(w.state(i) == "flying" for i in range(4)), 20.0, procs[:4])
+                assert await w.until(lambda: all(w.state(i) == "flying" for i in range(5)), 20.0, procs[:5])
                 await asyncio.sleep(1.0)
                 # agent 0: kill -9 -> its Crazyflie hovers (high-level commander) within 0.5 s, then lands
                 assert sims[0].mode == "ll"
@@ -257,6 +258,11 @@ def test_crazyflie_bridge_failsafes(tmp_path):
                 # Crazyflie 2: the battery runs down (pm.vbat under load < 3.4 V)
                 with fleet.lock:
                     sims[2].used_v = 0.6
+                # Crazyflie 4: the radio link is cut -> reported lost (state gone) after link_timeout_s
+                fleet.muted.add(4)
+                cut = time.monotonic()
+                assert await w.until(lambda: w.state(4) == "gone", 10.0), w.tails()
+                gone_after = time.monotonic() - cut
                 assert await w.until(lambda: not sims[0].motors and not sims[1].motors and not sims[2].motors, 30.0), \
                     f"{[s.mode for s in sims]}\n{w.tails()}"
                 max_x3 = 0.0
@@ -266,13 +272,13 @@ def test_crazyflie_bridge_failsafes(tmp_path):
                 max_x3 = max(max_x3, float(fleet.truth()[3][0]))
                 tr.put(proto.ctl_key(w.run), proto.encode(proto.Control("stop", -1)))
                 assert await w.until(lambda: all(w.state(i) == "landed" for i in range(4)), 30.0), \
-                    f"{[w.state(i) for i in range(4)]}\n{w.tails()}"
+                    f"{[w.state(i) for i in range(5)]}\n{w.tails()}"
                 stop.set()
                 await cmds
                 await feed
                 for t in tokens:
                     t.close()
-                for pr in procs[:4]:
+                for pr in procs[:5]:
                     assert pr.wait(30.0) == 0, w.tails()
                 st = w.status
                 assert st[0].counts.get("hover_agent_gone") == 1 and st[0].counts.get("land_agent_gone") == 1
@@ -281,11 +287,15 @@ def test_crazyflie_bridge_failsafes(tmp_path):
                 assert st[2].counts.get("land_low_battery") == 1 and st[2].counts.get("failsafes", 0) == 0
                 assert st[3].limited.get("geofence", 0) > 10 and st[3].counts.get("failsafes", 0) == 0
                 print(f"failsafes: hover {hover_after * 1000:.0f} ms after kill -9 (bridge {st[0].failsafe_s:.3f} s); "
+                      f"link loss reported {gone_after:.2f} s after the cut; "
                       f"geofence: max x {max_x3:.3f} m (fence 3.5 m), {st[3].limited.get('geofence')} setpoints clipped")
                 assert max_x3 <= 3.5 + 0.15, max_x3  # clipped at the fence (x max 3.5 m) with the lag's overshoot
-                assert all(st[i].counts.get("extpos", 0) > 100 for i in range(4))
-                assert all(st[i].counts.get("separation", 0) == 0 for i in range(4))
-                for s in sims:
+                assert all(st[i].counts.get("extpos", 0) > 100 for i in range(5))
+                assert all(st[i].counts.get("separation", 0) == 0 for i in range(5))
+                assert st[4].state == "gone" and st[4].counts.get("link_lost") == 1 and 1.0 <= gone_after < 3.0
+                # the cut-off Crazyflie's own watchdog stopped its motors 2 s after its last setpoint
+                assert not sims[4].motors and sims[4].counts["motors_off: setpoint watchdog"] == 1
+                for s in sims[:4]:
                     assert not s.motors and s.p[2] < 0.05 and not s.crashed
                     assert s.extpos_err_m < 0.05  # extpos in the Crazyflie's own frame
 

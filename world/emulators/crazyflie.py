@@ -598,6 +598,8 @@ class _Proto(asyncio.DatagramProtocol):
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr) -> None:
+        if self.i in self.fleet.muted:
+            return
         self.fleet.peers[self.i] = addr
         trace = self.fleet.trace
         if trace is not None and len(data) >= 16 and data[0] & 0xF3 == 0x70 and data[1] == 6:
@@ -619,6 +621,8 @@ class CrazyflieFleet:
         self.sims = [SimCrazyflie(p, **sim_kw) for p in np.asarray(starts_m, dtype=float)]
         self.base_port, self.host, self.physics_hz = base_port, host, physics_hz
         self.peers: dict[int, tuple] = {}
+        self.muted: set[int] = set()
+        """Crazyflies whose radio link is cut: nothing in, nothing out (they fly on, blind)."""
         self.trace: dict[int, list[tuple[float, int]]] | None = None
         """Set to {i: []} to record each full-state setpoint's arrival and x feed-forward (benchmarks)."""
         self.sim_t = 0.0
@@ -660,7 +664,7 @@ class CrazyflieFleet:
                             outs[i] += sim.step(self.sim_t, h / k)
                 for i, out in enumerate(outs):
                     addr = self.peers.get(i)
-                    if addr is not None:
+                    if addr is not None and i not in self.muted:
                         for o in out:
                             self._protos[i].transport.sendto(o, addr)
                 try:
