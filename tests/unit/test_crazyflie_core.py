@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 
 from agent.config import ConfigError
+from bridges.crazyflie.cli import parse_vehicles
 from bridges.crazyflie.config import parse_crazyflie_config
 from bridges.crazyflie.core import CfFrame, Failsafe, FailsafeRules, SeparationMonitor, SetpointCore
 from world.emulators.crazyflie import LOG_VARS, PARAMS, SimCrazyflie, header
+from world.engines.vehicles import vehicle_options
 
 
 def test_crazyflie_frame_round_trip_and_yaw():
@@ -106,3 +108,24 @@ def test_crazyflie_sim_answers_tocs_and_survives_fuzz():
     assert sum(sim.bad.values()) > 1000
     assert np.isfinite(sim.p).all() and np.isfinite(sim.v).all()
     assert before.shape == sim.p.shape
+
+
+def test_crazyflie_vehicles_engine_options_are_strict_with_per_kind_defaults():
+    cf = vehicle_options(["vehicles.kind='crazyflie'", "vehicles.mocap_hz=50"])
+    assert (cf.kind, cf.mocap_hz, cf.takeoff_alt_m, cf.max_speed_mps, cf.max_accel_mps2) == \
+        ("crazyflie", 50.0, 0.5, 1.0, 2.0)
+    mav = vehicle_options([])
+    assert (mav.kind, mav.takeoff_alt_m, mav.max_speed_mps) == ("mavlink", 2.5, 5.0)
+    with pytest.raises(ConfigError, match="vehicles.kind"):
+        vehicle_options(["vehicles.kind='drone'"])
+    with pytest.raises(ConfigError, match="vehicles.speling"):
+        vehicle_options(["vehicles.speling=1"])
+
+
+def test_crazyflie_cli_vehicle_list():
+    assert parse_vehicles(["0=radio://0/80/2M/E7E7E7E700", " 7 = udp://127.0.0.1:19850"]) == \
+        {0: "radio://0/80/2M/E7E7E7E700", 7: "udp://127.0.0.1:19850"}
+    with pytest.raises(ValueError, match="ID=URI"):
+        parse_vehicles(["radio://0/80/2M/E7E7E7E700"])
+    with pytest.raises(ValueError, match="twice"):
+        parse_vehicles(["1=usb://0", "1=usb://1"])

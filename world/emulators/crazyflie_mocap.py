@@ -17,14 +17,14 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
+import msgspec
+
 from agent import protocol as proto
 from agent.runtime.transport import Transport
 from bridges.crazyflie.core import CfFrame
 from bridges.mocap_config import MocapConfig, StaticObstacle, TargetBody
 from bridges.mocap_track import MocapCore
 from world.emulators.crazyflie import CrazyflieFleet
-
-import msgspec
 
 __all__ = ["CrazyflieMocap", "body_name"]
 

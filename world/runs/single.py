@@ -127,6 +127,7 @@ def is_vehicles_key(override: str) -> bool:
 def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
          serve_default: bool = False, overrides: list[str] | None = None,
          vehicle_overrides: list[str] | None = None) -> dict:
+    vehicles = vehicle_options(vehicle_overrides or [])  # a bad vehicles.* key fails before anything starts
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
         sc = vehicle_scenario(sc)
@@ -140,7 +141,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
             if engine == "batch":
                 res = run_batch(sc, progress=bar, observers=[dash, capture])
             elif engine == "vehicles":
-                res = run_vehicles(sc, vehicle_options(vehicle_overrides or []), progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, vehicles, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
