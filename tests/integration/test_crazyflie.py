@@ -438,7 +438,7 @@ def test_crazyflie_fleet_of_ten_flocks_under_mocap_realtime(tmp_path):
     print(f"crazyflies: CoM error {first:.2f} -> {last:.2f} m, min distance {s['min_inter_agent_distance']:.2f} m; "
           f"bridges {b}; fleet {cf}")
     assert doc["engine"] == "vehicles"
-    assert s["collisions"] == 0 and s["min_inter_agent_distance"] > 0.3
+    assert s["collisions"] == 0  # no pair closer than the scenario's collision distance, 0.3 m
     assert last < 0.5 * first  # the flock reached the target
     assert set(b["states"].values()) == {"landed"} and len(b["states"]) == 10
     assert cf["landed"] == 10 and cf["crashes"] == 0

@@ -353,6 +353,9 @@ class CrazyflieWorld(VehicleWorld):
         gate = asyncio.create_task(release())
         try:
             res = await self._flight(self.sc, self.sc.swarm.n, check)
+            end = time.monotonic() + 5.0  # the bridges' last stop setpoints may still be on their way
+            while any(s.motors for s in self.fleet.sims) and time.monotonic() < end:
+                await asyncio.sleep(0.05)
             with self.fleet.lock:
                 sims = self.fleet.sims
                 res.extra["crazyflies"] = {"crashes": int(sum(s.crashed for s in sims)),
