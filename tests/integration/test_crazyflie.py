@@ -415,7 +415,7 @@ def test_crazyflie_bridge_survives_fuzzed_crtp_and_bad_zenoh_input(tmp_path):
 
 # --------------------------------------------------------------------------- the rehearsal
 
-CF_FLEET = ["sim.steps=400", "radio.delay_ticks=0", "swarm.init=grid", "vehicles.kind=crazyflie",
+CF_FLEET = ["sim.steps=400", "sim.realtime_hz=20.0", "radio.delay_ticks=0", "swarm.init=grid", "vehicles.kind=crazyflie",
             "vehicles.mocap_hz=50"]
 
 

@@ -47,8 +47,8 @@ from bridges.frames import Frame
 from bridges.target import TargetPublisher
 from world.sim.record import RunResult, make_recorder, record
 from world.sim.physics import target_paths
-from world.emulators.crazyflie import CrazyflieFleet
-from world.emulators.crazyflie_mocap import CrazyflieMocap
+from world.emulators.crazyflie_mocap import FleetSpec, FleetTruth
+from world.emulators.crazyflie_mocap import truth_key as crazyflie_truth_key
 from world.emulators.mavsim import Fleet, VehicleLimits
 from world.engines.spawn import Children, free_port
 from world.net.router import Router
@@ -306,68 +306,55 @@ def crazyflie_config_for(sc: Scenario, opts: VehicleOptions, cache_dir: str) -> 
 
 @dataclass
 class CrazyflieWorld(VehicleWorld):
-    """`VehicleWorld` with simulated Crazyflies and a mocap view of them instead of MAVLink vehicles."""
+    """`VehicleWorld` for simulated Crazyflies under mocap. The fleet and its mocap view run in a
+    process of their own (world/emulators/crazyflie_mocap.py `main`, started by `run_vehicles`:
+    this process keeps the world's clock, recorder and target, the child the physics' and the
+    mocap's deadlines); the world records from the fleet's truth (``truth_key``)."""
 
     def __post_init__(self) -> None:
         q0, _ = initial_state(self.sc)
         w3 = np.zeros((len(q0), 3))
         w3[:, :2] = q0[:, :2]  # on the ground; dim 3 flies relative to the take-off height
         self.starts_w = w3
-        self.fleet = CrazyflieFleet(w3, self.opts.gcs_port, physics_hz=200.0)
-        self.t0: float | None = None
-        """Wall time of the run's start (the targets stand at their t = 0 position until then)."""
-        paths = target_paths(self.sc)
-        sn = self.sc.sensing
-        self.mocap = CrazyflieMocap(
-            self.tr, self.run, self.fleet, dt_s=self.sc.sim.dt_s, dim=self.sc.sim.dim, rate_hz=self.opts.mocap_hz,
-            targets=[self._target_at(p) for p in paths], target_range_m=sn.target_range_m,
-            obstacles=[(o.center_m, o.radius_m) for o in self.sc.obstacles], obstacle_range_m=sn.obstacle_range_m)
+        self.truth: FleetTruth | None = None
         self.status = {}
         self._wake = Wake()
 
-    def _target_at(self, path) -> Callable[[float], np.ndarray]:
-        return lambda t_s: path.position(0.0 if self.t0 is None else max(0.0, t_s - self.t0))
+    def spec(self) -> FleetSpec:
+        sc, sn = self.sc, self.sc.sensing
+        return FleetSpec(self.starts_w.tolist(), self.opts.gcs_port, sc.sim.dt_s, sc.sim.dim, self.opts.mocap_hz,
+                         len(target_paths(sc)), sn.target_range_m, [(list(o.center_m), o.radius_m) for o in sc.obstacles],
+                         sn.obstacle_range_m)
+
+    def uri(self, i: int) -> str:
+        return f"udp://127.0.0.1:{self.opts.gcs_port + i}"
+
+    def _on_truth(self, key: str, payload: bytes) -> None:
+        try:
+            self.truth = msgspec.msgpack.decode(payload, type=FleetTruth)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        self._wake.set()
 
     def world_state(self) -> tuple[np.ndarray, np.ndarray]:
-        d = self.sc.sim.dim
-        with self.fleet.lock:
-            q = np.array([s.p for s in self.fleet.sims])
-            p = np.array([s.v for s in self.fleet.sims])
-        return q[:, :d], p[:, :d]
+        d, t = self.sc.sim.dim, self.truth
+        return np.array(t.pos_m)[:, :d], np.array(t.vel_mps)[:, :d]
+
+    async def fleet_up(self, check: Callable[[], None] | None = None) -> None:
+        """Wait for the fleet process's first truth: its UDP ports are bound (start the bridges now)."""
+        self.tr.subscribe(crazyflie_truth_key(self.run), self._on_truth)
+        if not await self._wait(lambda: self.truth is not None, self.opts.startup_timeout_s, check):
+            raise RuntimeError("vehicles engine: the simulated Crazyflies did not start")
 
     async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:
         self.tr.subscribe(proto.bridge_status_sub(self.run), self._on_status)
-        self.fleet.start_thread()
-        stop = asyncio.Event()
-        self.mocap.publish_obs = False  # the agents start together, once every Crazyflie is up
-        feed = asyncio.create_task(self.mocap.run(stop=stop))
-        n = self.sc.swarm.n
-        up = lambda: all(self.status.get(i) is not None and self.status[i].state in ("hold", "flying")  # noqa: E731
-                         for i in range(n))
-
-        async def release() -> None:
-            await self._wake.until(up, self.opts.startup_timeout_s)
-            self.t0 = time.time()
-            self.mocap.publish_obs = True
-
-        gate = asyncio.create_task(release())
-        try:
-            res = await self._flight(self.sc, self.sc.swarm.n, check)
-            end = time.monotonic() + 5.0  # the bridges' last stop setpoints may still be on their way
-            while any(s.motors for s in self.fleet.sims) and time.monotonic() < end:
-                await asyncio.sleep(0.05)
-            with self.fleet.lock:
-                sims = self.fleet.sims
-                res.extra["crazyflies"] = {"crashes": int(sum(s.crashed for s in sims)),
-                                           "landed": int(sum(bool(not s.motors and s.p[2] < 0.05) for s in sims)),
-                                           "extpos": int(sum(s.extpos_count for s in sims)),
-                                           "malformed": int(sum(sum(s.bad.values()) for s in sims))}
-            return res
-        finally:
-            gate.cancel()
-            stop.set()
-            await feed
-            self.fleet.stop_thread()
+        res = await self._flight(self.sc, self.sc.swarm.n, check)
+        # the bridges' last stop setpoints may still be on their way
+        await self._wait(lambda: not any(self.truth.motors), 5.0, None)
+        t = self.truth
+        res.extra["crazyflies"] = {"crashes": sum(t.crashed), "extpos": t.extpos, "malformed": t.malformed,
+                                   "landed": sum(not m and p[2] < 0.05 for m, p in zip(t.motors, t.pos_m))}
+        return res
 
 
 def free_udp_block(n: int) -> int:
@@ -418,12 +405,17 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
             async with Transport(make_config("client", [endpoint])) as tr:
                 if opts.kind == "crazyflie":
                     world = CrazyflieWorld(tr, sc, run, opts, progress, list(observers or []))
+                    fleet_spec = Path(tmp) / "crazyflies.msgpack"
+                    fleet_spec.write_bytes(msgspec.msgpack.encode(world.spec()))
+                    start("crazyflies", [sys.executable, "-m", "world.emulators.crazyflie_mocap", "--spec",
+                                         str(fleet_spec), "--connect", endpoint, "--run", run])
+                    await world.fleet_up(check)
                     say(f"swarm: router on {endpoint}; {n} simulated Crazyflies (udp://127.0.0.1:{opts.gcs_port}..) "
                         f"under mocap at {opts.mocap_hz:g} Hz, {n} bridges, {n} agents, run {run!r}")
                     cfg_path = Path(tmp) / "crazyflie.toml"  # one bridge process flies all, as on one radio
                     cfg_path.write_text(_toml(crazyflie_config_for(sc, opts, str(Path(tmp) / "toc"))))
                     start("bridge-crazyflies", [sys.executable, "-m", "bridges.cli", "crazyflie",
-                                                *(w for i in range(n) for w in ("--vehicle", f"{i}={world.fleet.uri(i)}")),
+                                                *(w for i in range(n) for w in ("--vehicle", f"{i}={world.uri(i)}")),
                                                 "--connect", endpoint, "--run", run, "--config", str(cfg_path),
                                                 "--log-level", "INFO",
                                                 *(w for o in opts.bridge_overrides for w in ("--set", o))])
