@@ -305,6 +305,70 @@ def test_crazyflie_bridge_failsafes(tmp_path):
         fleet.stop_thread()
 
 
+def test_crazyflie_bridge_own_estimate_and_velocity_setpoints(tmp_path):
+    """No mocap: ``position = "estimate"`` (the logged stateEstimate is the state and the bridge
+    publishes the obs) and ``setpoint = "velocity"``; an agent in this test flies +x at 0.3 m/s^2
+    for 1 s, then holds; the high-level commander is never talked to while low-level setpoints
+    have priority (notify-setpoint-stop first)."""
+    w = _World(tmp_path, 1, "cf-est")
+    fleet = w.fleet.start_thread()
+    sim = fleet.sims[0]
+    procs: list[subprocess.Popen] = []
+    obs: list[proto.Obs] = []
+
+    async def body() -> None:
+        with Router([w.endpoint]):
+            async with Transport(make_config("client", [w.endpoint])) as tr:
+                tr.subscribe(proto.bridge_status_sub(w.run), w.on_status)
+                tr.subscribe(proto.obs_key(w.run, 0), lambda k, p: obs.append(proto.decode("obs", p)))
+                cfg = _bridge_cfg(tmp_path, 0, fleet.uri(0))
+                text = cfg.read_text().replace('[vehicle]', '[vehicle]\nposition = "estimate"\nsetpoint = "velocity"')
+                cfg.write_text(text)
+                out = open(tmp_path / "bridge-0.log", "wb")
+                procs.append(subprocess.Popen([sys.executable, "-m", "bridges.cli", "crazyflie", "--id", "0",
+                                               "--connect", w.endpoint, "--run", w.run, "--config", str(cfg)],
+                                              cwd=ROOT, stdin=subprocess.DEVNULL, stdout=out, stderr=out))
+                assert await w.until(lambda: w.state(0) == "hold", 120.0, procs), w.tails()
+                tok = tr.declare_token(proto.alive_key(w.run, 0))
+                x0 = float(fleet.truth()[0][0])
+                trace = []
+                t0 = time.monotonic()
+                while (t := time.monotonic() - t0) < 4.0:
+                    u = [0.3, 0.0] if t < 1.0 else [-0.3, 0.0] if t < 2.0 else [0.0, 0.0]
+                    tr.put(proto.cmd_key(w.run, 0), proto.encode(proto.Cmd(wall_tick(DT, time.time()), 0, u)))
+                    with fleet.lock:
+                        trace.append((t, float(sim.ll_ref[1][0])))
+                    await asyncio.sleep(DT)
+                moved = float(fleet.truth()[0][0]) - x0
+                tr.put(proto.ctl_key(w.run), proto.encode(proto.Control("stop", -1)))
+                assert await w.until(lambda: w.state(0) == "landed", 30.0), w.tails()
+                tok.close()
+                assert procs[0].wait(30.0) == 0, w.tails()
+                # v integrated from u: 0.3 m/s after 1 s, back to 0 after 2 s -> about 0.3 m. A bridge
+                # starved for over 0.5 s (seen here at load 40) leaves the firmware levelled, drifting
+                # at its last speed: the distance is bounded loosely, the commanded velocity tightly
+                peak = max(v for _t, v in trace)
+                late = [v for t, v in trace if t > 3.0]
+                print(f"estimate/velocity: moved {moved:.3f} m, peak velocity setpoint {peak:.3f} m/s, "
+                      f"last {late[-1]:.3f} m/s")
+                assert 0.2 <= peak <= 0.4, peak
+                assert 0.15 < moved < 1.0, moved
+                assert -0.1 <= late[-1] <= 0.2 and late[-1] < peak - 0.1
+                flying = [o for o in obs if o is not None]
+                assert len(flying) > 100 and all(len(o.pos_m) == 2 for o in flying)
+                st = w.status[0]
+                assert st.counts.get("obs", 0) == len(flying) and st.counts.get("failsafes", 0) == 0
+                assert sim.counts["setpoint_velocity"] > 100 and sim.counts["setpoint_position"] == 0
+                assert sim.counts["notify_setpoint_stop"] >= 1 and sim.counts["hl_ignored_ll_active"] == 0
+                assert not sim.motors and sim.p[2] < 0.05 and not sim.crashed and sim.extpos_count == 0
+
+    try:
+        asyncio.run(body())
+    finally:
+        reap(procs, term_s=5.0)
+        fleet.stop_thread()
+
+
 class _FuzzProxy:
     """UDP proxy client <-> simulated Crazyflie that corrupts copies of the TOC answers (sent
     ahead of the real ones) and, once ``junk`` is set, adds random CRTP packets to the client."""
