@@ -754,7 +754,8 @@ def cmd_sub(run: str) -> str:
 
 
 def obs_sub(run: str) -> str:
-    """Every agent's obs (a ground station's separation check)."""
+    """Every agent's obs (observers: a ground station's separation check, swarm-bridge ros2 on robots
+    where no world runs)."""
     return f"{_root(run)}/agent/*/obs"
 
 

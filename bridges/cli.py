@@ -21,6 +21,7 @@ __all__ = ["KINDS", "main"]
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
     "crazyflie": ("bridges.crazyflie.cli", "Crazyflies (cflib: radio, USB, udp:// simulated), one agent each"),
+    "ros2": ("bridges.ros2.cli", "the swarm as ROS 2 topics (rmw_zenoh, Jazzy+): RViz2, Foxglove, targets, ROS 2 robots"),
     "target": ("bridges.target", "a virtual target at fixed points or through timed waypoints, for hardware runs"),
 }
 """kind -> (module with add_arguments/main, one-line help)."""
@@ -34,6 +35,14 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the kinds' modules are still importing (a slow machine)
+        print("swarm-bridge: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(prog="swarm-bridge", description="swarmsense hardware bridges")
     sub = ap.add_subparsers(dest="kind", required=True)
     for kind, (module, text) in KINDS.items():
