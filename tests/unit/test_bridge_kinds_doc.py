@@ -14,7 +14,7 @@ def test_readme_lists_every_bridge_kind():
     text = (ROOT / "README.md").read_text()
     m = re.search(r"`swarm-bridge` \(([^)]*)\)", text)
     assert m is not None, "README: the `swarm-bridge` (...) list is gone"
-    listed = set(re.findall(r"`([a-z]+)`", m.group(1)))
+    listed = set(re.findall(r"`([a-z0-9]+)`", m.group(1)))
     assert listed == set(KINDS) | {"mocap"}
 
 
