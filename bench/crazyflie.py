@@ -43,7 +43,7 @@ DT = 0.02
 def _config(tmp: Path, hz: float) -> Path:
     cfg = {"swarm": {"dt_s": DT, "dim": 2},
            "vehicle": {"takeoff_alt_m": 0.5, "takeoff_s": 1.0, "setpoint_hz": hz, "state_log_ms": 100,
-                       "cache_dir": str(tmp / "toc"), "connect_timeout_s": 60.0},
+                       "cache_dir": str(tmp / "toc"), "connect_timeout_s": 60.0, "takeoff_timeout_s": 60.0},
            "safety": {"cmd_timeout_s": 2.0, "position_timeout_s": 2.0, "link_timeout_s": 3.0, "hover_land_s": 5.0,
                       "max_accel_mps2": 3.0, "min_separation_m": 0.0}}
     path = tmp / "crazyflie.toml"

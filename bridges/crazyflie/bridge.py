@@ -433,8 +433,8 @@ class CrazyflieBridge:
         self.link.takeoff(v.takeoff_alt_m, v.takeoff_s)
         self.mode = "hl"
         up = lambda: self.frame.pos_to_cf(self.pos_w)[2] >= 0.9 * v.takeoff_alt_m  # noqa: E731
-        if not await self._wait(up, v.takeoff_s + 5.0):
-            raise CfLinkError(f"bridge {self.id}: did not reach {v.takeoff_alt_m:g} m within {v.takeoff_s + 5:g} s")
+        if not await self._wait(up, v.takeoff_timeout_s):
+            raise CfLinkError(f"bridge {self.id}: did not reach {v.takeoff_alt_m:g} m within {v.takeoff_timeout_s:g} s")
         self._set_state("hold")
 
     async def fly(self, duration_s: float | None = None) -> None:

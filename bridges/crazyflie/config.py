@@ -80,6 +80,8 @@ class CfVehiclePart(_S):
     """Take-off height [m; Crazyflie frame]; in dim 2 the flight height."""
     takeoff_s: Pos = 2.0
     """Duration of the high-level take-off (and of the landing) [s]."""
+    takeoff_timeout_s: Pos = 10.0
+    """Not at 90 % of the take-off height this long after the take-off command -> an error (and a landing)."""
     connect_timeout_s: Pos = 15.0
     """Link, TOCs and parameters within this long, or an error."""
     cache_dir: str = "~/.cache/swarmsense/cflib-toc"

@@ -142,7 +142,7 @@ def _bridge_cfg(tmp: Path, i: int, uri: str, **safety) -> Path:
     kill -9 test goes through the agent's liveliness token, not through this timeout."""
     cfg = {"swarm": {"dt_s": DT, "dim": 2},
            "vehicle": {"uri": uri, "takeoff_alt_m": 0.5, "takeoff_s": 1.5, "cache_dir": str(tmp / "toc"),
-                       "connect_timeout_s": 60.0},
+                       "connect_timeout_s": 60.0, "takeoff_timeout_s": 60.0},
            "safety": {"cmd_timeout_s": 1.0, "hover_land_s": 1.5, "max_speed_mps": 1.0, "max_accel_mps2": 2.0,
                       "min_separation_m": 0.3, **safety}}
     path = tmp / f"cf-{i}.toml"
