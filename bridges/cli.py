@@ -20,6 +20,7 @@ __all__ = ["KINDS", "main"]
 
 KINDS: dict[str, tuple[str, str]] = {
     "mavlink": ("bridges.mavlink_cli", "a MAVLink vehicle (PX4 OFFBOARD, ArduPilot GUIDED) as one agent"),
+    "crazyflie": ("bridges.crazyflie.cli", "Crazyflies (cflib: radio, USB, udp:// simulated), one agent each"),
     "ros2": ("bridges.ros2.cli", "the swarm as ROS 2 topics (rmw_zenoh, Jazzy+): RViz2, Foxglove, targets, ROS 2 robots"),
     "target": ("bridges.target", "a virtual target at fixed points or through timed waypoints, for hardware runs"),
 }
