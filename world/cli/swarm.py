@@ -11,7 +11,7 @@ from pathlib import Path
 
 from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
-from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
+from world.runs.single import Interrupted, is_vehicles_key, linger, open_run_dashboard, results_line, run_single
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
@@ -291,8 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run a scenario and write metrics.json, timeseries.csv, plots/")
     run.add_argument("scenario", help="scenario name (see `swarm scenarios`) or path to a .toml file")
     run.add_argument("--engine", choices=("batch", "processes", "vehicles"), default="batch",
-                     help="vehicles: the world as simulated MAVLink vehicles, one swarm-bridge mavlink per "
-                          "vehicle, realtime agents (world/engines/vehicles.py)")
+                     help="vehicles: the world as simulated MAVLink vehicles (or Crazyflies under mocap: --set "
+                          "vehicles.kind=crazyflie), bridges, realtime agents (world/engines/vehicles.py)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<law>-<engine>-<time>)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -444,7 +444,11 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
-        overrides = list(args.overrides)
+        overrides = [o for o in args.overrides if not is_vehicles_key(o)]
+        vehicles = [o for o in args.overrides if is_vehicles_key(o)]
+        if vehicles and (args.engine != "vehicles" or args.repeat is not None):
+            raise ScenarioError(f"--set {vehicles[0].split('=', 1)[0]}: vehicles.* keys set the vehicles engine's "
+                                "fleet; use them with --engine vehicles (and without --repeat)")
         if args.agents_per_process is not None:
             if args.agents_per_process < 1:
                 raise ScenarioError("--agents-per-process: must be >= 1")
@@ -457,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides)
+        doc = run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                         overrides=overrides + vehicles, vehicle_overrides=vehicles)
         if args.mcap is not None:
             _export(out, args.mcap)
         _print_summary(doc, out)

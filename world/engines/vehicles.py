@@ -13,6 +13,13 @@ The engine (`run_vehicles`) starts a router, the world in this process, one ``sw
 mavlink`` process per vehicle and the agents (``swarm-agent``, realtime clock) as processes.
 Ticks are wall-clock ticks of ``1 / sim.realtime_hz`` s (agent.core.clock.wall_tick); the run
 lasts the scenario's ``sim.steps * sim.dt_s`` seconds of wall time.
+
+``--set vehicles.kind=crazyflie`` (`vehicle_options`): the fleet is simulated Crazyflies
+(world/emulators/crazyflie.py, one UDP port each, in a thread of this process) seen through a
+motion-capture view (world/emulators/crazyflie_mocap.py: the mocap bridge's own core publishes
+the agents' obs and the bodies' 3-D poses), one ``swarm-bridge crazyflie`` per vehicle (cflib
+over ``udp://``, extpos from the poses, full-state setpoints). The shared frame is the mocap
+frame: every Crazyflie's frame is the swarm frame, z up, each on the ground at its start.
 """
 
 from __future__ import annotations
@@ -28,17 +35,20 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Annotated, Callable, Literal
 
 import msgspec
 import numpy as np
 
 from agent import protocol as proto
+from agent.config import convert_strict, override_keys, toml_with_overrides
 from agent.runtime.transport import Transport, Wake, make_config
 from bridges.frames import Frame
 from bridges.target import TargetPublisher
 from world.sim.record import RunResult, make_recorder, record
 from world.sim.physics import target_paths
+from world.emulators.crazyflie_mocap import FleetSpec, FleetTruth
+from world.emulators.crazyflie_mocap import truth_key as crazyflie_truth_key
 from world.emulators.mavsim import Fleet, VehicleLimits
 from world.engines.spawn import Children, free_port
 from world.net.router import Router
@@ -47,7 +57,8 @@ from world.sim.physics import initial_state
 from world.scenario import Scenario
 from world.words import seconds
 
-__all__ = ["VehicleWorld", "VehicleOptions", "vehicle_scenario", "bridge_config_for", "run_vehicles"]
+__all__ = ["VehicleWorld", "CrazyflieWorld", "VehicleOptions", "VehiclesPart", "vehicle_options", "vehicle_scenario",
+           "bridge_config_for", "crazyflie_config_for", "free_udp_block", "run_vehicles"]
 
 log = logging.getLogger("swarm.vehicles")
 
@@ -69,6 +80,45 @@ class VehicleOptions:
     land_timeout_s: float = 40.0
     bridge_overrides: tuple[str, ...] = ()
     """Extra ``--set`` for every bridge config."""
+    kind: str = "mavlink"
+    """mavlink (simulated PX4/ArduPilot vehicles) | crazyflie (simulated Crazyflies + mocap)."""
+    mocap_hz: float = 100.0
+    """crazyflie: the motion-capture frame rate."""
+    cmd_timeout_s: float = 1.0
+    """crazyflie: the bridges' command and pose timeouts (hover, then land) and stale age."""
+
+
+class VehiclesPart(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """``--set vehicles.KEY=VALUE`` of ``swarm run --engine vehicles`` (engine options, not part of
+    the scenario: they change the rehearsal, not the swarm)."""
+
+    kind: Literal["mavlink", "crazyflie"] = "mavlink"
+    takeoff_alt_m: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """Flight height [m] (default: 2.5 for MAVLink, 0.5 for Crazyflies)."""
+    max_speed_mps: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """The bridges' speed limit (default: 5 for MAVLink, 1 for Crazyflies)."""
+    max_accel_mps2: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    """The bridges' acceleration limit (default: 5 for MAVLink, 2 for Crazyflies)."""
+    mocap_hz: Annotated[float, msgspec.Meta(gt=0)] = 100.0
+    cmd_timeout_s: Annotated[float, msgspec.Meta(gt=0)] = 1.0
+    """crazyflie: the bridges' command timeout and pose timeout (hover, then land); also the age
+    beyond which a command is stale. 1 s: on one shared machine the agents' processes stall for a
+    few hundred ms under load (a lab's ground station should keep the 0.3 s default)."""
+
+
+class _VehiclesDoc(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    vehicles: VehiclesPart = msgspec.field(default_factory=VehiclesPart)
+
+
+def vehicle_options(overrides: list[str]) -> VehicleOptions:
+    """The engine options from ``vehicles.*`` overrides; ConfigError (a ValueError) naming the key."""
+    part = convert_strict(toml_with_overrides("", list(overrides), "--set vehicles.*"), _VehiclesDoc,
+                          override_keys(overrides)).vehicles
+    cf = part.kind == "crazyflie"
+    return VehicleOptions(kind=part.kind, mocap_hz=part.mocap_hz, cmd_timeout_s=part.cmd_timeout_s,
+                          takeoff_alt_m=part.takeoff_alt_m or (0.5 if cf else 2.5),
+                          max_speed_mps=part.max_speed_mps or (1.0 if cf else 5.0),
+                          max_accel_mps2=part.max_accel_mps2 or (2.0 if cf else 5.0))
 
 
 def vehicle_scenario(sc: Scenario) -> Scenario:
@@ -235,7 +285,80 @@ class VehicleWorld:
         }}
 
 
-def _free_udp_block(n: int) -> int:
+def crazyflie_config_for(sc: Scenario, opts: VehicleOptions, cache_dir: str) -> dict:
+    """The crazyflie.toml (as a dict) of the simulated fleet's bridge (frame = swarm frame; the URIs
+    are given per vehicle on the command line)."""
+    lo, hi = _fence(sc, margin_m=3.0)
+    return {
+        "swarm": {"dt_s": sc.sim.dt_s, "dim": sc.sim.dim, "target_range_m": sc.sensing.target_range_m,
+                  "obstacle_range_m": sc.sensing.obstacle_range_m},
+        "vehicle": {"position": "mocap", "setpoint": "full_state", "takeoff_alt_m": opts.takeoff_alt_m,
+                    "setpoint_hz": max(10.0, sc.sim.realtime_hz), "state_log_ms": 100,
+                    "cache_dir": cache_dir, "connect_timeout_s": opts.startup_timeout_s / 2,
+                    "takeoff_timeout_s": opts.startup_timeout_s / 2},
+        "safety": {"max_speed_mps": opts.max_speed_mps, "max_accel_mps2": opts.max_accel_mps2,
+                   "cmd_timeout_s": opts.cmd_timeout_s, "position_timeout_s": opts.cmd_timeout_s,
+                   "max_cmd_age_ticks": max(5, math.ceil(opts.cmd_timeout_s / sc.sim.dt_s)), "fence_min_m": lo, "fence_max_m": hi,
+                   "alt_max_m": max(2.5, 2 * opts.takeoff_alt_m), "link_timeout_s": 2.0 * opts.cmd_timeout_s,
+                   "min_separation_m": sc.metrics.collision_distance_m},
+        "obstacles": [{"center_m": list(o.center_m), "radius_m": o.radius_m} for o in sc.obstacles],
+    }
+
+
+@dataclass
+class CrazyflieWorld(VehicleWorld):
+    """`VehicleWorld` for simulated Crazyflies under mocap. The fleet and its mocap view run in a
+    process of their own (world/emulators/crazyflie_mocap.py `main`, started by `run_vehicles`:
+    this process keeps the world's clock, recorder and target, the child the physics' and the
+    mocap's deadlines); the world records from the fleet's truth (``truth_key``)."""
+
+    def __post_init__(self) -> None:
+        q0, _ = initial_state(self.sc)
+        w3 = np.zeros((len(q0), 3))
+        w3[:, :2] = q0[:, :2]  # on the ground; dim 3 flies relative to the take-off height
+        self.starts_w = w3
+        self.truth: FleetTruth | None = None
+        self.status = {}
+        self._wake = Wake()
+
+    def spec(self) -> FleetSpec:
+        sc, sn = self.sc, self.sc.sensing
+        return FleetSpec(self.starts_w.tolist(), self.opts.gcs_port, sc.sim.dt_s, sc.sim.dim, self.opts.mocap_hz,
+                         len(target_paths(sc)), sn.target_range_m, [(list(o.center_m), o.radius_m) for o in sc.obstacles],
+                         sn.obstacle_range_m)
+
+    def uri(self, i: int) -> str:
+        return f"udp://127.0.0.1:{self.opts.gcs_port + i}"
+
+    def _on_truth(self, key: str, payload: bytes) -> None:
+        try:
+            self.truth = msgspec.msgpack.decode(payload, type=FleetTruth)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        self._wake.set()
+
+    def world_state(self) -> tuple[np.ndarray, np.ndarray]:
+        d, t = self.sc.sim.dim, self.truth
+        return np.array(t.pos_m)[:, :d], np.array(t.vel_mps)[:, :d]
+
+    async def fleet_up(self, check: Callable[[], None] | None = None) -> None:
+        """Wait for the fleet process's first truth: its UDP ports are bound (start the bridges now)."""
+        self.tr.subscribe(crazyflie_truth_key(self.run), self._on_truth)
+        if not await self._wait(lambda: self.truth is not None, self.opts.startup_timeout_s, check):
+            raise RuntimeError("vehicles engine: the simulated Crazyflies did not start")
+
+    async def run_flight(self, check: Callable[[], None] | None = None) -> RunResult:
+        self.tr.subscribe(proto.bridge_status_sub(self.run), self._on_status)
+        res = await self._flight(self.sc, self.sc.swarm.n, check)
+        # the bridges' last stop setpoints may still be on their way
+        await self._wait(lambda: not any(self.truth.motors), 5.0, None)
+        t = self.truth
+        res.extra["crazyflies"] = {"crashes": sum(t.crashed), "extpos": t.extpos, "malformed": t.malformed,
+                                   "landed": sum(not m and p[2] < 0.05 for m, p in zip(t.motors, t.pos_m))}
+        return res
+
+
+def free_udp_block(n: int) -> int:
     """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
     import random
     import socket
@@ -266,7 +389,7 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
     say = log_fn or (lambda _m: None)
     n = sc.swarm.n
     if not opts.gcs_port:
-        opts = dataclasses.replace(opts, gcs_port=_free_udp_block(n))
+        opts = dataclasses.replace(opts, gcs_port=free_udp_block(n))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run = f"{sc.name}-veh-{secrets.token_hex(3)}"
     with tempfile.TemporaryDirectory(prefix="swarm-veh-") as tmp, Router([endpoint]):
@@ -281,16 +404,33 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
 
         async def body() -> RunResult:
             async with Transport(make_config("client", [endpoint])) as tr:
-                world = VehicleWorld(tr, sc, run, opts, progress, list(observers or []))
-                say(f"swarm: router on {endpoint}; {n} simulated vehicles (UDP {opts.gcs_port}..), "
-                    f"{n} bridges, {n} agents, run {run!r}")
-                for i in range(n):
-                    cfg_path = Path(tmp) / f"bridge-{i}.toml"
-                    cfg_path.write_text(_toml(bridge_config_for(sc, i, world.starts_ned[i], opts)))
-                    start(f"bridge-{i}", [sys.executable, "-m", "bridges.cli", "mavlink", "--id", str(i),
-                                          "--vehicle", f"udpin:127.0.0.1:{opts.gcs_port + i}", "--connect", endpoint,
-                                          "--run", run, "--config", str(cfg_path), "--log-level", "INFO",
-                                          *(w for o in opts.bridge_overrides for w in ("--set", o))])
+                if opts.kind == "crazyflie":
+                    world = CrazyflieWorld(tr, sc, run, opts, progress, list(observers or []))
+                    fleet_spec = Path(tmp) / "crazyflies.msgpack"
+                    fleet_spec.write_bytes(msgspec.msgpack.encode(world.spec()))
+                    start("crazyflies", [sys.executable, "-m", "world.emulators.crazyflie_mocap", "--spec",
+                                         str(fleet_spec), "--connect", endpoint, "--run", run])
+                    await world.fleet_up(check)
+                    say(f"swarm: router on {endpoint}; {n} simulated Crazyflies (udp://127.0.0.1:{opts.gcs_port}..) "
+                        f"under mocap at {opts.mocap_hz:g} Hz, {n} bridges, {n} agents, run {run!r}")
+                    cfg_path = Path(tmp) / "crazyflie.toml"  # one bridge process flies all, as on one radio
+                    cfg_path.write_text(_toml(crazyflie_config_for(sc, opts, str(Path(tmp) / "toc"))))
+                    start("bridge-crazyflies", [sys.executable, "-m", "bridges.cli", "crazyflie",
+                                                *(w for i in range(n) for w in ("--vehicle", f"{i}={world.uri(i)}")),
+                                                "--connect", endpoint, "--run", run, "--config", str(cfg_path),
+                                                "--log-level", "INFO",
+                                                *(w for o in opts.bridge_overrides for w in ("--set", o))])
+                else:
+                    world = VehicleWorld(tr, sc, run, opts, progress, list(observers or []))
+                    say(f"swarm: router on {endpoint}; {n} simulated vehicles (UDP {opts.gcs_port}..), "
+                        f"{n} bridges, {n} agents, run {run!r}")
+                    for i in range(n):
+                        cfg_path = Path(tmp) / f"bridge-{i}.toml"
+                        cfg_path.write_text(_toml(bridge_config_for(sc, i, world.starts_ned[i], opts)))
+                        start(f"bridge-{i}", [sys.executable, "-m", "bridges.cli", "mavlink", "--id", str(i),
+                                              "--vehicle", f"udpin:127.0.0.1:{opts.gcs_port + i}", "--connect", endpoint,
+                                              "--run", run, "--config", str(cfg_path), "--log-level", "INFO",
+                                              *(w for o in opts.bridge_overrides for w in ("--set", o))])
                 for a in range(0, n, agents_per_process):
                     ids = f"{a}-{min(a + agents_per_process, n) - 1}"
                     start(f"agent-{a}", [sys.executable, "-m", "agent.cli", "--ids", ids, "--connect", endpoint,

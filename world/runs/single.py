@@ -20,7 +20,7 @@ import msgspec
 
 from world.engines.batch import run_batch
 from world.engines.launch import run_processes
-from world.engines.vehicles import run_vehicles, vehicle_scenario
+from world.engines.vehicles import run_vehicles, vehicle_options, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, sigterm_as_sigint
@@ -120,8 +120,15 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: Bar):
         raise
 
 
+def is_vehicles_key(override: str) -> bool:
+    """``vehicles.*`` overrides are the vehicles engine's options (`vehicle_options`), not scenario keys."""
+    return override.split("=", 1)[0].strip().startswith("vehicles.")
+
+
 def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False, overrides: list[str] | None = None) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None,
+         vehicle_overrides: list[str] | None = None) -> dict:
+    vehicles = vehicle_options(vehicle_overrides or [])  # a bad vehicles.* key fails before anything starts
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
         sc = vehicle_scenario(sc)
@@ -136,7 +143,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
             if engine == "batch":
                 res = run_batch(sc, progress=bar, observers=[dash, capture, traj])
             elif engine == "vehicles":
-                res = run_vehicles(sc, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, vehicles, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture, traj])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
@@ -170,8 +177,8 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     """One scenario run as a task (in this process or on a Dask worker), with its outputs.
 
     ``task``: {"spec": the resolved Scenario as msgpack, "engine": "batch" (default) | "processes" |
-    "vehicles", "overrides": the --set words as typed (provenance), "record": write recording.rrd and
-    plots as ``swarm run`` does (default False), "extra": entries for metrics.json's extra,
+    "vehicles", "overrides": the --set words as typed (provenance), "recording": write recording.rrd
+    (default True, as ``swarm run`` does), "plots": write plots/ (default False), "extra": entries for metrics.json's extra,
     "outputs": write the run folder (default True; False: return the RunResult itself)}.
     With ``dest`` the folder is written there; without, into a temporary one returned as
     {"files": {relative path: bytes}} for the caller to write (a worker's disk is not the caller's).
@@ -187,9 +194,9 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     t0 = time.perf_counter()
     engine = task.get("engine", "batch")
     if engine != "batch":
-        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("record")), overrides=task.get("overrides"))
+        doc = run_single(sc, engine, dest, quiet=True, plots=bool(task.get("plots")), overrides=task.get("overrides"))
         return {"doc": doc, "wall_s": time.perf_counter() - t0}
-    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("record") else None
+    dash = open_dashboard(sc, dest / "recording.rrd", say=lambda _m: None) if task.get("recording", True) else None
     try:
         res: RunResult = run_batch(sc, progress=progress, observers=[dash] if dash is not None else [])
     finally:
@@ -198,5 +205,5 @@ def run_task(task: dict[str, Any], dest: Path | None = None, progress=None) -> d
     res.extra.update(task.get("extra") or {})
     if task.get("overrides") is not None:
         res.extra["overrides"] = list(task["overrides"])
-    doc = write_outputs(res, dest, plots=bool(task.get("record")))
+    doc = write_outputs(res, dest, plots=bool(task.get("plots")))
     return {"doc": doc, "wall_s": time.perf_counter() - t0}
