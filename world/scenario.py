@@ -179,7 +179,7 @@ class Radio(LinkLoss, frozen=True, kw_only=True, forbid_unknown_fields=True):
 
 class Sensing(MappingParams, forbid_unknown_fields=True, kw_only=True):
     """The ``[sensing]`` table. The Chapter 6 keys (cell_range_m, c_v, filter, fusion, cf_rounds,
-    measure_every, c1_w, c2_w, confidence_low/high, c_att, c_rep, c_dist, h_active) are declared
+    measure_every, c1_w, c2_w, confidence_low/high, confidence_scale, c_att, c_rep, c_dist, h_active) are declared
     with the agent (agent/mapping/params.py ``MappingParams``)."""
 
     target_range_m: float = math.inf
@@ -395,7 +395,7 @@ def _validate(sc: Scenario) -> None:
         raise ScenarioError("sensing.obstacle_range_m: must be >= r' = r_prime_ratio * k * d_m (the beta "
                             "term looks that far; the batch engine assumes it)")
     _validate_noisy(sc)
-    if sc.partition.method == "sggp" and sc.sim.clock == "realtime":
+    if sc.partition.method.startswith("sggp") and sc.sim.clock == "realtime":
         raise ScenarioError("partition.method: sggp runs its rounds in lockstep only (sim.clock = 'lockstep')")
     if sc.radio.gate == "estimated" and sc.radio.range_m is not None:
         raise ScenarioError("radio.gate = 'estimated' sets the radio's reach itself: leave radio.range_m unset")
