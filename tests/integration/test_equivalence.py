@@ -133,7 +133,7 @@ def test_adaptive_agreement_round_shrinks_the_lattice():
     assert min(r["d_alpha_min"] for r in rows) < 0.8 * max(r["d_alpha_mean"] for r in rows)  # some shrank
 
 
-@pytest.mark.parametrize("method", ["sggp", "rs"])
+@pytest.mark.parametrize("method", ["sggp", "sggp_wait", "sggp_connected", "rs"])
 def test_partition_selects_the_same_agents_on_both_engines(method):
     """SGGP by message passing between Zenoh nodes selects exactly what the batch engine's
     reference run of the same protocol selects, and the trajectories stay identical."""
@@ -146,11 +146,35 @@ def test_partition_selects_the_same_agents_on_both_engines(method):
     b, p = batch.extra["partition"], proc.extra["partition"]
     assert len(b["selected"]) == 12
     assert p["selected"] == b["selected"]
-    if method == "sggp":
+    if method.startswith("sggp"):
         assert p["seed"] == b["seed"] and p["rounds"] == b["rounds"] and p["messages"] == b["messages"]
         assert p["seeds"] == b["seeds"] == [b["seed"]]  # one seed: the protocol graph was connected
     assert np.abs(batch.final_q - proc.final_q).max() < TOL_M
     assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+
+
+@pytest.mark.parametrize("method", ["sggp", "sggp_wait", "sggp_connected"])
+def test_stragglers_of_each_sggp_variant_are_identical_on_both_engines(method):
+    """Target 2 appears at t = 0.05 s, before the random deployment has gathered: the protocol graph
+    is in pieces. As written 3 components elect a seed each and 14 of 24 join (Theta_S = 12);
+    sggp_wait selects 12 with one seed; sggp_connected 4 (the sparse main piece has few agents
+    whose leaving keeps the rest whole). Both engines agree on the selection, the groups at every
+    recorded step (waiting agents joining a neighbour's group included) and the trajectories, to
+    the bit."""
+    sc = load_scenario("ch3_sggp", [
+        "swarm.n=24", "swarm.box_max_m=[30.0, 30.0]", "sim.steps=1300", "sim.record_every=50",
+        "targets.0.offset_m=[15.0, 15.0]", "targets.0.velocity_mps=[5.0, 0.0]", "targets.0.amplitude_m=[0.0, 0.0]",
+        "targets.1.offset_m=[15.0, -60.0]", "targets.1.appear_s=0.05", f"partition.method={method!r}"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=12)
+    b, p = batch.extra["partition"], proc.extra["partition"]
+    assert p["selected"] == b["selected"] and p["seeds"] == b["seeds"]
+    assert np.array_equal(batch.final_q, proc.final_q)
+    assert [g.tolist() for g in proc.groups] == [g.tolist() for g in batch.groups]
+    if method == "sggp":
+        assert len(b["seeds"]) > 1 and len(b["selected"]) > 12
+    else:
+        assert len(b["seeds"]) == 1 and len(b["selected"]) <= 12
 
 
 @pytest.mark.parametrize("law", ["no_com", "single_com", "adaptive", "consensus_rendezvous", "predator_avoidance"])
@@ -193,6 +217,43 @@ def test_every_agents_map_is_bit_identical_across_engines(law, filt):
     cfg = decide_config(sc)
     steps = sum(1 for k in range(0, sc.sim.steps, sc.sensing.measure_every) if cfg.law_at(k) == law)
     assert proc.extra["messages"]["sent"]["cf"] == sc.swarm.n * steps * rounds
+
+
+@pytest.mark.parametrize("method", ["cooperative_sum", "cooperative_literal"])
+def test_decaying_learning_rate_is_identical_on_both_engines(method):
+    """learning.alpha_schedule = 'visits' (C5.2's corrected variant): each node counts its own
+    visits; the Q tables, the divergence flag and the trajectories equal the batch engine's, and
+    differ from the constant rate's run."""
+    name, overrides = registry.get_law("predator_avoidance").example
+    base = [*overrides, f"learning.method={method!r}", "sim.steps=800"]  # long enough to revisit an entry
+    sc = load_scenario(name, [*base, "learning.alpha_schedule='visits'"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=5)
+    assert np.array_equal(batch.final_q, proc.final_q) and proc.extra["deadline_drops"] == 0
+    mem = batch.rows.memory["predator_avoidance"]
+    got = proc.extra["law_final"]
+    assert all(got[i]["q_abs_max"] == float(np.abs(mem.q[i]).max()) for i in range(sc.swarm.n))
+    assert mem.visits.sum() == mem.updates.sum() > 0 and mem.visits.max() >= 2   # one visit per (5.3) update
+    const = run_batch(load_scenario(name, base)).rows.memory["predator_avoidance"]
+    assert not np.array_equal(const.q, mem.q)
+
+
+@pytest.mark.parametrize("law", ["active_distance", "active_attract_repulse"])
+def test_active_sensing_in_the_runs_own_confidence_scale_is_identical_on_both_engines(law):
+    """sensing.confidence_scale = 'mean' (C6.4's corrected variant): W_d^L / W_d^H follow each
+    agent's own mean confidence. Both engines: the same trajectories and every agent's map and
+    confidence map bit for bit; and not the absolute bounds' run (the bounds act)."""
+    from agent.mapping.law import map_digest
+
+    name, overrides = registry.get_law(law).example
+    base = [*overrides, f"control.law={law!r}"]
+    sc = load_scenario(name, [*base, "sensing.confidence_scale='mean'"])
+    batch = run_batch(sc)
+    proc = run_processes(sc, agents_per_process=max(1, sc.swarm.n // 2))
+    assert np.array_equal(batch.final_q, proc.final_q)
+    mem = batch.rows.memory[law]
+    assert all(proc.extra["law_final"][i] == map_digest(mem, i) for i in range(sc.swarm.n))
+    assert np.abs(batch.final_q - run_batch(load_scenario(name, base)).final_q).max() > 1e-6
 
 
 def test_estimated_radio_gate_is_identical_on_both_engines():

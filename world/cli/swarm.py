@@ -11,13 +11,14 @@ from pathlib import Path
 
 from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
-from world.runs.single import Interrupted, linger, open_run_dashboard, results_line, run_single
+from world.runs.single import Interrupted, is_vehicles_key, linger, open_run_dashboard, results_line, run_single
 from world.runs.partial import exit_now
 from world.runs.output import headline_line
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
 from world.report.build import build_report
+from world.report.registry import CLAIMS
 from world.report.reproduce import ReproduceFailed, reproduce
 from agent.config import dump_agent_config
 from world.to_agent import agent_config
@@ -124,11 +125,23 @@ def _report(args: argparse.Namespace) -> int:
     for d in dirs:  # before any run: a typo fails at once
         if not d.exists():
             raise ScenarioError(f"swarm report: {d}: no such folder")
+    specs = None
+    if args.claims is not None:
+        if not args.reproduce:
+            raise ScenarioError("swarm report: --claims goes with --reproduce")
+        ids = [c.strip() for c in args.claims.split(",") if c.strip()]
+        unknown = [c for c in ids if c not in CLAIMS]
+        if unknown or not ids:
+            raise ScenarioError(f"swarm report: --claims: unknown claim {', '.join(unknown) or '(none given)'} "
+                                f"(known: {', '.join(CLAIMS)})")
+        specs = list({(s.scenario, s.law, s.overrides, s.tag): s for c in ids for s in CLAIMS[c].runs}.values())
+    if args.readme_table is not None and not args.readme_table.is_file():
+        raise ScenarioError(f"swarm report: --readme-table {args.readme_table}: no such file")
     out = args.out
     if args.reproduce:
         out = out or Path("runs") / f"reproduce{'-quick' if args.quick else ''}-{time.strftime('%Y%m%d-%H%M%S')}"
         try:
-            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, seeds=args.seeds, where=where)
+            dirs += reproduce(out, quick=args.quick, quiet=args.quiet, specs=specs, seeds=args.seeds, where=where)
         except ReproduceFailed as exc:
             failed = str(exc)
             dirs += exc.dirs
@@ -215,7 +228,7 @@ def _learn(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots, overrides=overrides)
-    print(summary_line(meta["summary"], sc.learning.method))
+    print(summary_line(meta["summary"], sc.learning.method, sc.learning.divergence_bound))
     print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0
 
@@ -272,8 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run a scenario and write metrics.json, timeseries.csv, plots/")
     run.add_argument("scenario", help="scenario name (see `swarm scenarios`) or path to a .toml file")
     run.add_argument("--engine", choices=("batch", "processes", "vehicles"), default="batch",
-                     help="vehicles: the world as simulated MAVLink vehicles, one swarm-bridge mavlink per "
-                          "vehicle, realtime agents (world/engines/vehicles.py)")
+                     help="vehicles: the world as simulated MAVLink vehicles (or Crazyflies under mocap: --set "
+                          "vehicles.kind=crazyflie), bridges, realtime agents (world/engines/vehicles.py)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-<law>-<engine>-<time>)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -318,7 +331,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--reproduce", action="store_true", help="first run every scenario the claims need (batch engine)")
     rep.add_argument("--quick", action="store_true", help="with --reproduce: shrunk runs for CI (about a minute)")
     rep.add_argument("--seeds", type=int, default=None, metavar="K",
-                     help="with --reproduce: run each scenario at K seeds, its own first (default 5; --quick: 1)")
+                     help="with --reproduce: run each scenario at K seeds, its own first (default 10; --quick: 1)")
+    rep.add_argument("--claims", default=None, metavar="ID,ID,...",
+                     help="with --reproduce: only the runs these claims need (e.g. C5.2,C5.2-visits)")
     rep.add_argument("--readme-table", type=Path, default=None, metavar="README",
                      help="also write the claims table into README (between its claims-table markers)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -422,7 +437,11 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
-        overrides = list(args.overrides)
+        overrides = [o for o in args.overrides if not is_vehicles_key(o)]
+        vehicles = [o for o in args.overrides if is_vehicles_key(o)]
+        if vehicles and (args.engine != "vehicles" or args.repeat is not None):
+            raise ScenarioError(f"--set {vehicles[0].split('=', 1)[0]}: vehicles.* keys set the vehicles engine's "
+                                "fleet; use them with --engine vehicles (and without --repeat)")
         if args.agents_per_process is not None:
             if args.agents_per_process < 1:
                 raise ScenarioError("--agents-per-process: must be >= 1")
@@ -435,7 +454,8 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args, overrides=overrides,
+        run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                   overrides=overrides + vehicles, vehicle_overrides=vehicles,
                    announce=lambda doc: _print_summary(doc, out))
         if args.mcap is not None:
             _export(out, args.mcap)

@@ -85,6 +85,7 @@ class EpisodeRow:
     """Mean |Delta Q| over this episode's Q updates (all agents)."""
     q_abs_max: float
     diverged: bool
+    """Some agent's |Q| passed ``learning.divergence_bound`` (or went non-finite) in this episode."""
     maf_rounds: int
     episode_s: float
 
@@ -243,17 +244,21 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
         "dq_mean_last10": float(np.mean([r.dq_mean for r in last])),
         "episodes_to_agreement": reached,
         "q_diverged": any(r.diverged for r in rows),
+        "q_diverged_episode": next((r.episode for r in rows if r.diverged), None),
         "q_abs_max": max(r.q_abs_max for r in rows),
     }
 
 
-def summary_line(s: dict[str, object], method: str) -> str:
+def summary_line(s: dict[str, object], method: str, divergence_bound: float | None = None) -> str:
     """The line ``swarm learn`` prints: the averages say over how many episodes they are."""
     k = s["last_episodes"]
     over = "1 episode" if k == 1 else f"last {k}"
     return (f"swarm learn: {plural(s['episodes'], 'episode')}, method {method}: agreement ({over}) "
             f"{s['agreement_last10']:.2f}, final connectivity ({over}) {s['connectivity_final_last10']:.2f}, "
-            f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: {s['q_diverged']}")
+            f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: "
+            + (f"yes, in episode {s.get('q_diverged_episode')}"
+               + (f" (|Q| > {divergence_bound:.3g})" if divergence_bound is not None else "")
+               if s["q_diverged"] else "no"))
 
 
 def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True,

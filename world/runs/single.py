@@ -20,7 +20,7 @@ import msgspec
 
 from world.engines.batch import run_batch
 from world.engines.launch import run_processes
-from world.engines.vehicles import run_vehicles, vehicle_scenario
+from world.engines.vehicles import run_vehicles, vehicle_options, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
 from world.runs.partial import Capture, save_partial, stop_on_signals
@@ -120,10 +120,17 @@ def partial_on_failure(capture, out: Path, sc: Scenario, engine: str, bar: Bar):
         raise
 
 
+def is_vehicles_key(override: str) -> bool:
+    """``vehicles.*`` overrides are the vehicles engine's options (`vehicle_options`), not scenario keys."""
+    return override.split("=", 1)[0].strip().startswith("vehicles.")
+
+
 def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
-         serve_default: bool = False, overrides: list[str] | None = None, announce=None) -> dict:
+         serve_default: bool = False, overrides: list[str] | None = None,
+         vehicle_overrides: list[str] | None = None, announce=None) -> dict:
     """Run ``sc`` on ``engine`` into ``out``; ``announce(doc)`` is called as soon as the results
     are written, before a dashboard lingers (the summary line must not wait for the viewer)."""
+    vehicles = vehicle_options(vehicle_overrides or [])  # a bad vehicles.* key fails before anything starts
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
         sc = vehicle_scenario(sc)
@@ -139,7 +146,7 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
             if engine == "batch":
                 res = run_batch(sc, progress=progress, observers=[dash, capture, traj])
             elif engine == "vehicles":
-                res = run_vehicles(sc, progress=progress, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, vehicles, progress=progress, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture, traj])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
