@@ -86,6 +86,37 @@ def test_readme_usage_names_every_verb_and_the_table_every_bundled_scenario(caps
     assert [s for s in scenario_names() if f"`{s}`" not in rows] == []
 
 
+def test_readme_error_examples_are_what_swarm_prints(capsys, tmp_path):
+    """The README's error examples (the known-laws list among them) are the CLI's own output:
+    a law added to the registry and not to the README fails here."""
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("Errors: a scenario that cannot be used", 1)[1].split("```", 2)[1]
+    examples = re.findall(r"^\$ swarm (.+)\n(swarm: error: .+)$", block, re.M)
+    assert len(examples) >= 2
+    for command, line in examples:
+        assert main([*command.split(), "--out", str(tmp_path / "x"), "--quiet"]) == 2
+        assert capsys.readouterr().err.strip() == line
+
+
+def test_docs_scenarios_law_row_names_every_registered_law():
+    from agent.laws import LAW_NAMES
+
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `law` |"))
+    assert [n for n in LAW_NAMES if f"`{n}`" not in row] == []
+
+
+def test_readme_and_deployment_docs_name_every_bridge_and_never_say_there_is_none():
+    from bridges.cli import KINDS
+
+    kinds = [*KINDS, "mocap"]
+    for doc in ("README.md", "docs/deployment.md", "docs/robots.md"):
+        text = (ROOT / doc).read_text()
+        assert [k for k in kinds if f"swarm-bridge {k}" not in text and f"`{k}`" not in text] == [], doc
+        for stale in ("not written yet", "`bridges/` is empty", "until hardware bridges exist"):
+            assert stale not in text, (doc, stale)
+
+
 def test_gitignore_keeps_generated_folders_out():
     ignored = (ROOT / ".gitignore").read_text().split()
     # anchored at the root: world/runs/ and world/report/ are source folders
@@ -111,3 +142,50 @@ def test_sweep_heatmap_colours_a_tiny_spread_from_zero_and_says_so():
     assert texts == ["175.53", "175.71"]  # enough digits to tell the cells apart
     assert ax.images[0].norm.vmin == 0.0
     plt.close(fig)
+
+
+def test_the_run_line_names_each_scenarios_headline_numbers_with_units_as_docs_metrics_md_gives_them():
+    from world.runs.output import HEADLINE_UNITS, headline_line
+
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    for key, unit in HEADLINE_UNITS.items():
+        row = next(ln for ln in text.splitlines() if re.match(rf"^\| (`[a-z_<>]+`, )*`{key}`", ln))
+        assert row.split("|")[2].strip() == (unit or "–"), (key, row)
+    demo = {"scenario": "demo", "engine": "processes", "law": "multi_com",
+            "summary": {"com_error_final": 5.1, "past_gap_final": 30, "com_error_obstacle_mean": 22.5,
+                        "past_gap_obstacle_mean": 15.3, "connectivity_min": 0.69, "collisions": 0, "com_error_mean": 20.0}}
+    assert headline_line(demo) == ("demo [processes, multi_com]: com_error_final 5.1 m, past_gap_final 30 agents, "
+                                   "com_error_obstacle_mean 22.5 m, past_gap_obstacle_mean 15.3 agents, "
+                                   "connectivity_min 0.69, collisions 0 pairs")
+    mapping = {"scenario": "ch6_mapping", "engine": "batch", "law": "mapping_multi_com",
+               "summary": {"map_rmse": 0.0607, "map_rmse_centralized": 0.0421, "cells_unobserved": 3,
+                           "confidence_min": 40.9, "connectivity_min": 1.0, "collisions": 0,
+                           "com_error_obstacle_mean": None}}
+    assert headline_line(mapping) == ("ch6_mapping [batch, mapping_multi_com]: map_rmse 0.0607 (units of F), "
+                                      "map_rmse_centralized 0.0421 (units of F), cells_unobserved 3 cells, "
+                                      "confidence_min 40.9, connectivity_min 1, collisions 0 pairs")
+
+
+def test_the_run_line_comes_before_the_viewer_lingers(tmp_path, capsys, monkeypatch):
+    import world.runs.single as single
+
+    seen = []
+    monkeypatch.setattr(single, "linger", lambda dash, s: seen.append(capsys.readouterr().out))
+    assert main(["run", "demo", "--set", "swarm.n=4", "--set", "sim.steps=20", "--out", str(tmp_path / "r"),
+                 "--quiet", "--no-plots"]) == 0
+    assert len(seen) == 1 and seen[0].startswith("demo [batch, multi_com]: com_error_final ")
+    assert "results in" in seen[0]
+
+
+def test_swarm_world_progress_is_20_lines_whatever_the_length(capsys):
+    from world.cli.swarm_world import TickLines
+
+    lines = TickLines()
+    for k in range(1, 4001):
+        lines(k, 4000)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 20 and err[0] == "swarm-world: tick 200/4000 (5 %)" and err[-1] == "swarm-world: tick 4000/4000 (100 %)"
+    short = TickLines()
+    for k in range(1, 8):
+        short(k, 7)
+    assert len(capsys.readouterr().err.splitlines()) == 7  # every tick of a 7-tick run, no more

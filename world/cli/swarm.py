@@ -12,6 +12,8 @@ from pathlib import Path
 from world.cli.target import add_arguments as add_target_arguments
 from world.cli.target import main as target_main
 from world.runs.single import Interrupted, is_vehicles_key, linger, open_run_dashboard, results_line, run_single
+from world.runs.partial import exit_now
+from world.runs.output import headline_line
 from world.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from world.runs.cluster import Where, failure_summary
 from world.runs.repeat import run_repeat
@@ -20,7 +22,7 @@ from world.report.registry import CLAIMS
 from world.report.reproduce import ReproduceFailed, reproduce
 from agent.config import dump_agent_config
 from world.to_agent import agent_config
-from world.runs.learn import run_episodes, run_episodes_processes, write_learning_outputs
+from world.runs.learn import run_episodes, run_episodes_processes, summary_line, write_learning_outputs
 from world.viz.dashboard import watch_live
 from world.scenario import Scenario as _Sc
 from agent.runtime.transport import tls_files
@@ -101,12 +103,9 @@ def _default_out(sc: Scenario, engine: str) -> Path:
 
 
 def _print_summary(doc: dict, out: Path) -> None:
-    s = doc["summary"]
-    keys = ("com_error_mean", "com_error_obstacle_mean", "connectivity_min", "connected_fraction",
-            "collisions", "min_inter_agent_distance", "past_gap_obstacle_mean")
-    line = ", ".join(f"{k}={s[k]:.3g}" if isinstance(s.get(k), float) else f"{k}={s.get(k)}" for k in keys if k in s)
-    print(f"{doc['scenario']} [{doc['engine']}, {doc['law']}]: {line}")
-    print(results_line(out))
+    """The run's headline numbers with their units (world/runs/output.py), then where its files are."""
+    print(headline_line(doc), flush=True)
+    print(results_line(out), flush=True)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -228,13 +227,8 @@ def _learn(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots)
-    s = meta["summary"]
-    print(f"swarm learn: {episodes} episodes, method {sc.learning.method}: agreement (last 10) "
-          f"{s['agreement_last10']:.2f}, final connectivity (last 10) {s['connectivity_final_last10']:.2f}, "
-          f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: "
-          + (f"yes, in episode {s['q_diverged_episode']} (|Q| > {sc.learning.divergence_bound:.3g})"
-             if s["q_diverged"] else "no"))
+    meta = write_learning_outputs(res, out, sc.learning.method, plots=not args.no_plots, overrides=overrides)
+    print(summary_line(meta["summary"], sc.learning.method, sc.learning.divergence_bound))
     print(f"results in {out}/ (episodes.csv, metrics.json, q/{'' if args.no_plots else ', plots/'})")
     return 0
 
@@ -438,9 +432,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.verb == "demo":
             sc = load_scenario("demo", args.overrides)
             print(f"swarm demo: {sc.swarm.n} agents, law {sc.control.law}, {sc.sim.steps} steps, engine {args.engine}")
-            doc = run_single(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
-                       overrides=args.overrides)
-            _print_summary(doc, args.out)
+            run_single(sc, args.engine, args.out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                       overrides=args.overrides, announce=lambda doc: _print_summary(doc, args.out))
             if not args.no_plots:
                 print(f"look at {args.out / 'plots' / 'snapshots.png'} and {args.out / 'plots' / 'com_error.png'}")
             return 0
@@ -461,11 +454,11 @@ def main(argv: list[str] | None = None) -> int:
             return _repeat(args, sc, overrides, out)
         if args.cluster is not None or args.workers is not None or args.serial:
             raise ScenarioError("--cluster, --workers and --serial go with --repeat (one run runs here)")
-        doc = run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args,
-                         overrides=overrides + vehicles, vehicle_overrides=vehicles)
+        run_single(sc, args.engine, out, quiet=args.quiet, plots=not args.no_plots, args=args,
+                   overrides=overrides + vehicles, vehicle_overrides=vehicles,
+                   announce=lambda doc: _print_summary(doc, out))
         if args.mcap is not None:
             _export(out, args.mcap)
-        _print_summary(doc, out)
         return 0
     except ValueError as exc:  # ScenarioError, CertError, TlsError
         print(f"swarm: error: {exc}", file=sys.stderr)
@@ -474,6 +467,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 1
     except Interrupted as exc:  # the partial results are written and said so
+        if argv is None:  # this is the process (console script, python -m): end it now (partial.exit_now)
+            exit_now(exc.code)
         return exc.code
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)

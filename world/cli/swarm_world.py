@@ -19,15 +19,31 @@ from bridges.frames import Frame
 from world.emulators.mavsim import Fleet
 from world.engines.server import StartupError, serve_world
 from world.engines.vehicles import VehicleOptions, VehicleWorld, vehicle_scenario
-from world.runs.output import write_outputs
-from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.output import headline_line, metrics_document, write_outputs
+from world.runs.partial import Capture, exit_now, save_partial, stop_on_signals
 from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError, load_any_scenario
 from world.sim.physics import initial_state
 from world.sim.record import RunResult
 from world.viz.dashboard import open_dashboard
+from world.words import plural
+from world.words import seconds as fmt_s
 
 __all__ = ["main", "mavlink_main"]
+
+
+class TickLines:
+    """``swarm-world --progress``: 'swarm-world: tick K/STEPS (P %)' at each 5 % of the run,
+    so 20 lines whatever the length (the old rule printed every few ticks of a long run)."""
+
+    def __init__(self, parts: int = 20) -> None:
+        self.parts, self.shown = parts, 0
+
+    def __call__(self, done: int, total: int) -> None:
+        part = done * self.parts // max(total, 1)
+        if part > self.shown:
+            self.shown = part
+            print(f"swarm-world: tick {done}/{total} ({100 * done // max(total, 1)} %)", file=sys.stderr, flush=True)
 
 
 def _recording(sc: Scenario, out: str | None):
@@ -38,6 +54,7 @@ def _recording(sc: Scenario, out: str | None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    entry = argv is None  # this is the process (console script, python -m)
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--mavlink" in argv:  # the scenario's agents as simulated MAVLink vehicles (world/engines/vehicles.py)
         return mavlink_main([a for a in argv if a != "--mavlink"])
@@ -50,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms] (default 10000)")
     ap.add_argument("--tls", metavar="DIR", default=None,
                     help="mutual TLS with DIR/ca.crt and DIR/world.crt/.key (`swarm certs`); tls/ endpoints")
-    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS' every 5%% of the run")
+    ap.add_argument("--progress", action="store_true", help="print 'swarm-world: tick K/STEPS (P %%)' at each 5%% of the run (20 lines)")
     ap.add_argument("--identity", default="world", help="with --tls: the certificate to use (world or bridge)")
     ap.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                     help="keep retrying (with back-off) to reach the router for up to S seconds (default 30; 0: once)")
@@ -76,15 +93,14 @@ def main(argv: list[str] | None = None) -> int:
         if dash is not None:  # flush what the recording has
             dash.close()
         if args.out and capture.res is not None:
+            capture.res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
             save_partial(capture, Path(args.out), exc, sc, "processes", "swarm-world")
 
     try:
-        every = max(1, sc.sim.steps // 20)
-        progress = (lambda k, total: k % every == 0 and print(f"swarm-world: tick {k}/{total}", file=sys.stderr,
-                                                               flush=True)) if args.progress else None
+        progress = TickLines() if args.progress else None
         dash = _recording(sc, args.out)  # recording.rrd, as every swarm run writes one
-        with sigterm_as_sigint(capture):
-            res = asyncio.run(serve_world(connect, sc, args.run, progress, config=zconfig,
+        with stop_on_signals(capture):
+            res = asyncio.run(serve_world(connect, sc, args.run, capture.checked(progress), config=zconfig,
                                           observers=[capture, traj] + ([dash] if dash is not None else []),
                                           connect_timeout_s=max(0.0, args.connect_timeout)))
     except (StartupError, ConnectTimeout) as exc:  # HandshakeError included
@@ -95,7 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt as exc:
         partial(exc)
-        return 143 if capture.signal == "SIGTERM" else 130
+        code = 143 if capture.signal == "SIGTERM" else 130
+        if entry:  # no interpreter teardown after an interruption (world/runs/partial.py exit_now)
+            exit_now(code)
+        return code
     except RuntimeError as exc:  # a world error (e.g. every agent gone, a restart fault that failed)
         partial(exc)
         print(f"swarm-world: error: {exc}", file=sys.stderr)
@@ -103,11 +122,15 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a bug: keep what was done, then fail loudly
         partial(exc)
         raise
+    res.extra["overrides"] = list(args.overrides)  # provenance, as swarm run records them
     if args.out:
         dash.close()
-        write_outputs(res, Path(args.out))
+        doc = write_outputs(res, Path(args.out))
         traj.write(Path(args.out))
-        print(f"swarm-world: results in {args.out}", file=sys.stderr)
+    else:
+        doc = metrics_document(res)
+    print(f"swarm-world: {headline_line(doc)}; {plural(sc.sim.steps, 'tick')} in {fmt_s(res.wall_s)}"
+          + (f"; results in {args.out}" if args.out else ""), file=sys.stderr)
     return 0
 
 

@@ -34,8 +34,9 @@ from world.engines.launch import launch
 from world.runs.provenance import provenance
 from agent.tick import Rows
 from world.viz.learn_plots import plot_learning
+from world.words import plural
 
-__all__ = ["EpisodeRow", "LearnResult", "episode_scenario", "episode_tick0", "episode_row", "run_episodes",
+__all__ = ["EpisodeRow", "LearnResult", "LAST_EPISODES", "summary_line", "episode_scenario", "episode_tick0", "episode_row", "run_episodes",
            "run_episodes_processes", "write_learning_outputs"]
 
 EPISODE_TAG = 0xE915
@@ -225,11 +226,16 @@ def run_episodes_processes(sc: Scenario, episodes: int, progress: Callable[[int,
     return out
 
 
+LAST_EPISODES = 10
+"""The ``*_last10`` summary keys average over this many last episodes (all of them when fewer)."""
+
+
 def summary(rows: list[EpisodeRow]) -> dict[str, object]:
-    last = rows[-10:]
+    last = rows[-LAST_EPISODES:]
     reached = next((r.episode for r in rows if r.agreement >= 1.0), None)
     return {
         "episodes": len(rows),
+        "last_episodes": len(last),
         "agreement_last10": float(np.mean([r.agreement for r in last])),
         "connectivity_final_last10": float(np.mean([r.connectivity_final for r in last])),
         "largest_group_final_last10": float(np.mean([r.largest_group_final for r in last])),
@@ -243,7 +249,22 @@ def summary(rows: list[EpisodeRow]) -> dict[str, object]:
     }
 
 
-def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True) -> dict[str, object]:
+def summary_line(s: dict[str, object], method: str, divergence_bound: float | None = None) -> str:
+    """The line ``swarm learn`` prints: the averages say over how many episodes they are."""
+    k = s["last_episodes"]
+    over = "1 episode" if k == 1 else f"last {k}"
+    return (f"swarm learn: {plural(s['episodes'], 'episode')}, method {method}: agreement ({over}) "
+            f"{s['agreement_last10']:.2f}, final connectivity ({over}) {s['connectivity_final_last10']:.2f}, "
+            f"first full agreement at episode {s['episodes_to_agreement']}, Q diverged: "
+            + (f"yes, in episode {s.get('q_diverged_episode')}"
+               + (f" (|Q| > {divergence_bound:.3g})" if divergence_bound is not None else "")
+               if s["q_diverged"] else "no"))
+
+
+def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool = True,
+                           overrides: list[str] | None = None) -> dict[str, object]:
+    """episodes.csv, metrics.json (``overrides``: the --set words as typed, for the provenance),
+    q/agent-<i>.npy and plots/."""
 
     out.mkdir(parents=True, exist_ok=True)
     fields = list(EpisodeRow.__dataclass_fields__)
@@ -255,7 +276,7 @@ def write_learning_outputs(res: LearnResult, out: Path, method: str, plots: bool
     sc = res.scenario
     meta = {"scenario": sc.name, "engine": res.engine, "method": method, "agents": sc.swarm.n,
             "steps_per_episode": sc.sim.steps, "dt": sc.sim.dt_s, "seed": sc.seed, "summary": summary(res.rows),
-            "provenance": provenance(sc, res.engine, None), **res.extra}
+            "provenance": provenance(sc, res.engine, overrides), **res.extra}
     (out / "metrics.json").write_text(json.dumps(meta, indent=2) + "\n")
     if res.q is not None:
         qdir = out / "q"

@@ -23,7 +23,7 @@ from world.engines.launch import run_processes
 from world.engines.vehicles import run_vehicles, vehicle_options, vehicle_scenario
 from world.runs.cluster import folder_files
 from world.runs.output import write_outputs
-from world.runs.partial import Capture, save_partial, sigterm_as_sigint
+from world.runs.partial import Capture, save_partial, stop_on_signals
 from world.runs.trajectory import TrajectoryRecorder
 from world.scenario import Scenario, ScenarioError
 from world.sim.record import RunResult
@@ -127,7 +127,9 @@ def is_vehicles_key(override: str) -> bool:
 
 def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, args: argparse.Namespace | None = None,
          serve_default: bool = False, overrides: list[str] | None = None,
-         vehicle_overrides: list[str] | None = None) -> dict:
+         vehicle_overrides: list[str] | None = None, announce=None) -> dict:
+    """Run ``sc`` on ``engine`` into ``out``; ``announce(doc)`` is called as soon as the results
+    are written, before a dashboard lingers (the summary line must not wait for the viewer)."""
     vehicles = vehicle_options(vehicle_overrides or [])  # a bad vehicles.* key fails before anything starts
     out.mkdir(parents=True, exist_ok=True)
     if engine == "vehicles":  # on the wall clock: ticks of 1 / realtime_hz over the same duration
@@ -139,17 +141,18 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
     capture = Capture()
     traj = TrajectoryRecorder()  # trajectory.npz: the recorded truth, for swarm export --mcap
     try:
-        with sigterm_as_sigint(capture), partial_on_failure(capture, out, sc, engine, bar):
+        with stop_on_signals(capture), partial_on_failure(capture, out, sc, engine, bar):
+            progress = capture.checked(bar)  # a signal stops the run between two steps (partial.py)
             if engine == "batch":
-                res = run_batch(sc, progress=bar, observers=[dash, capture, traj])
+                res = run_batch(sc, progress=progress, observers=[dash, capture, traj])
             elif engine == "vehicles":
-                res = run_vehicles(sc, vehicles, progress=bar, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
+                res = run_vehicles(sc, vehicles, progress=progress, log_fn=None if quiet else lambda m: print(m, file=sys.stderr),
                                    observers=[dash, capture, traj])
             else:
                 up = Bar(sc.swarm.n, "agents up", quiet, unit="agent", from_zero=True)
                 try:
-                    res = run_processes(sc, progress=bar, log=None if quiet else lambda m: print(m, file=sys.stderr),
-                                        observers=[dash, capture, traj], startup=up)
+                    res = run_processes(sc, progress=progress, log=None if quiet else lambda m: print(m, file=sys.stderr),
+                                        observers=[dash, capture, traj], startup=capture.checked(up))
                 finally:
                     up.close()
         bar.close()
@@ -158,6 +161,8 @@ def run_single(sc: Scenario, engine: str, out: Path, quiet: bool, plots: bool, a
             res.extra["overrides"] = list(overrides)
         doc = write_outputs(res, out, plots=plots)
         traj.write(out)
+        if announce is not None:
+            announce(doc)
         linger(dash, getattr(args, "dashboard_linger", 0.0) if args is not None else 0.0)
     finally:
         bar.close()
