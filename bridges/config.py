@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
@@ -38,6 +38,8 @@ from agent.config import ConfigError, convert_strict, override_keys, toml_with_o
 
 from bridges.frames import Frame
 from bridges.safety import Limits
+
+T = TypeVar("T")
 
 __all__ = ["BridgeConfig", "SwarmPart", "VehiclePart", "FramePart", "SafetyPart", "load_bridge_config",
            "parse_bridge_config"]
@@ -162,17 +164,27 @@ class BridgeConfig(_S):
                       max_cmd_age_ticks=s.max_cmd_age_ticks)
 
 
-def parse_bridge_config(text: str, overrides: list[str] = (), source: str = "bridge config") -> BridgeConfig:
-    return convert_strict(toml_with_overrides(text, list(overrides), source), BridgeConfig,
-                          override_keys(overrides))
+def parse_config(text: str, overrides: list[str], source: str, kind: type[T]) -> T:
+    """TOML text after ``--set`` overrides, decoded strictly into ``kind``; ConfigError on bad input.
+    The one loader of every bridge's config (bridge, crazyflie, ros2)."""
+    return convert_strict(toml_with_overrides(text, list(overrides), source), kind, override_keys(overrides))
 
 
-def load_bridge_config(path: str | Path | None, overrides: list[str] = ()) -> BridgeConfig:
-    """``bridge.toml`` (None: every default), after ``--set`` overrides; ConfigError on bad input."""
+def load_config(path: str | Path | None, overrides: list[str], kind: type[T], name: str) -> T:
+    """The ``--config`` file (None: every default) after ``--set`` overrides; ConfigError on bad input."""
     if path is None:
-        return parse_bridge_config("", overrides)
+        return parse_config("", overrides, f"{name} config", kind)
     try:
         text = Path(path).read_text()
     except OSError as exc:
         raise ConfigError(f"--config {str(path)!r}: {exc.strerror or exc}") from None
-    return parse_bridge_config(text, overrides, str(path))
+    return parse_config(text, overrides, str(path), kind)
+
+
+def parse_bridge_config(text: str, overrides: list[str] = (), source: str = "bridge config") -> BridgeConfig:
+    return parse_config(text, overrides, source, BridgeConfig)
+
+
+def load_bridge_config(path: str | Path | None, overrides: list[str] = ()) -> BridgeConfig:
+    """``bridge.toml`` (None: every default), after ``--set`` overrides; ConfigError on bad input."""
+    return load_config(path, overrides, BridgeConfig, "bridge")

@@ -37,8 +37,9 @@ from agent.core.clock import wall_tick
 from agent.runtime.transport import Transport
 
 from bridges.config import BridgeConfig
+from bridges.intake import CommandIntake
 from bridges.link import MASK_ACCEL, MASK_POSITION, MASK_VELOCITY, VehicleError, VehicleLink
-from bridges.safety import check_cmd, limit_accel
+from bridges.safety import limit_accel
 
 __all__ = ["MavlinkBridge", "percentiles", "local_position"]
 
@@ -69,7 +70,7 @@ def percentiles(values, qs=(50, 99)) -> dict[str, float]:
     return out
 
 
-class MavlinkBridge:
+class MavlinkBridge(CommandIntake):
     def __init__(self, cfg: BridgeConfig, agent_id: int, run: str, link: VehicleLink, tr: Transport, *,
                  wall: Callable[[], float] = time.time, clock: Callable[[], float] = time.perf_counter) -> None:
         self.cfg, self.id, self.run_id, self.link, self.tr = cfg, agent_id, run, link, tr
@@ -156,51 +157,6 @@ class MavlinkBridge:
         rng = self.cfg.swarm.obstacle_range_m
         return [proto.ObstacleSeen(o.center_m, o.radius_m) for o in self.cfg.obstacles
                 if math.dist(o.center_m, self._pos_w[:self.dim]) - o.radius_m <= rng]
-
-    def _on_target(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("target", payload, None, dim=self.dim)
-        if msg is None:
-            self.counts["target_undecodable"] += 1
-            return
-        self._targets[msg.target] = (self.wall(), msg)
-
-    def _on_cmd(self, key: str, payload: bytes) -> None:
-        drops = proto.DropCounter()
-        msg = proto.decode("cmd", payload, drops)
-        if msg is None:
-            reason = next(iter(drops.by_reason.get("cmd", {"undecodable": 1})))
-            self._refuse(reason)
-            return
-        why = check_cmd(msg.accel_mps2, msg.id, msg.tick, own_id=self.id, dim=self.dim,
-                        now_tick=wall_tick(self.cfg.swarm.dt_s, self.wall()), last_tick=self._cmd_tick,
-                        limits=self.limits)
-        if why is not None:
-            self._refuse(why)
-            return
-        if msg.tick < 0:  # a handshake ack: the agent is up, nothing to fly
-            return
-        self.counts["cmd"] += 1
-        self._cmd, self._cmd_tick, self._cmd_at = msg, msg.tick, self.clock()
-        self._fresh.set()
-
-    def _refuse(self, reason: str) -> None:
-        self.refused[reason] += 1
-        if self.refused[reason] in (1, 10, 100, 1000):
-            log.warning("bridge %d: command refused (%s), %d so far", self.id, reason, self.refused[reason])
-
-    def _on_alive(self, key: str, alive: bool) -> None:
-        if proto.alive_id(key) != self.id:
-            return
-        self._agent_alive = alive
-        if not alive:
-            self._agent_gone_at = self.clock()
-            self._fresh.set()  # brake now, not at the next stream tick
-            log.warning("bridge %d: agent %d is gone", self.id, self.id)
-
-    def _on_ctl(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("ctl", payload)
-        if msg is not None and msg.kind == "stop":
-            self._stop.set()
 
     # ------------------------------------------------------------------ setpoints
     def _vertical_accel(self) -> float:

@@ -45,9 +45,10 @@ from agent.runtime.transport import Transport
 
 from bridges.crazyflie.link import CfLink, CfLinkError
 from bridges.crazyflie.config import CrazyflieConfig
+from bridges.intake import CommandIntake
 from bridges.crazyflie.core import Failsafe, SeparationMonitor, SetpointCore, limit_altitude
 from bridges.mavlink import percentiles
-from bridges.safety import check_cmd, limit_accel
+from bridges.safety import limit_accel
 
 __all__ = ["CrazyflieBridge", "SeparationWatch"]
 
@@ -64,7 +65,7 @@ current spike does not land the vehicle."""
 _ENC = msgspec.msgpack.Encoder()
 
 
-class CrazyflieBridge:
+class CrazyflieBridge(CommandIntake):
     def __init__(self, cfg: CrazyflieConfig, agent_id: int, run: str, link: CfLink, tr: Transport, *,
                  wall: Callable[[], float] = time.time, clock: Callable[[], float] = time.perf_counter,
                  connect_lock: asyncio.Lock | None = None) -> None:
@@ -207,50 +208,6 @@ class CrazyflieBridge:
         rng = self.cfg.swarm.obstacle_range_m
         return [proto.ObstacleSeen(o.center_m, o.radius_m) for o in self.cfg.obstacles
                 if math.dist(o.center_m, self.pos_w[:self.dim]) - o.radius_m <= rng]
-
-    def _on_target(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("target", payload, None, dim=self.dim)
-        if msg is None:
-            self.counts["target_undecodable"] += 1
-            return
-        self._targets[msg.target] = (self.wall(), msg)
-
-    def _on_cmd(self, key: str, payload: bytes) -> None:
-        drops = proto.DropCounter()
-        msg = proto.decode("cmd", payload, drops)
-        if msg is None:
-            self._refuse(next(iter(drops.by_reason.get("cmd", {"undecodable": 1}))))
-            return
-        why = check_cmd(msg.accel_mps2, msg.id, msg.tick, own_id=self.id, dim=self.dim,
-                        now_tick=wall_tick(self.cfg.swarm.dt_s, self.wall()), last_tick=self._cmd_tick,
-                        limits=self.limits)
-        if why is not None:
-            self._refuse(why)
-            return
-        if msg.tick < 0:
-            return
-        self.counts["cmd"] += 1
-        self._cmd, self._cmd_tick, self._cmd_at = msg, msg.tick, self.clock()
-        self._fresh.set()
-
-    def _refuse(self, reason: str) -> None:
-        self.refused[reason] += 1
-        if self.refused[reason] in (1, 10, 100, 1000):
-            log.warning("bridge %d: command refused (%s), %d so far", self.id, reason, self.refused[reason])
-
-    def _on_alive(self, key: str, alive: bool) -> None:
-        if proto.alive_id(key) != self.id:
-            return
-        self._agent_alive = alive
-        if not alive:
-            self._agent_gone_at = self.clock()
-            self._fresh.set()  # hover now, not at the next stream tick
-            log.warning("bridge %d: agent %d is gone", self.id, self.id)
-
-    def _on_ctl(self, key: str, payload: bytes) -> None:
-        msg = proto.decode("ctl", payload)
-        if msg is not None and msg.kind == "stop":
-            self._stop.set()
 
     # ------------------------------------------------------------------ setpoints
     def _send_cmd(self, u: np.ndarray, now: float) -> None:

@@ -34,9 +34,9 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from agent.config import ConfigError, convert_strict, override_keys, toml_with_overrides
+from agent.config import ConfigError
 
-from bridges.config import Obstacle, SwarmPart
+from bridges.config import Obstacle, SwarmPart, load_config, parse_config
 from bridges.crazyflie.core import CfFrame, FailsafeRules
 from bridges.safety import Limits
 
@@ -169,15 +169,9 @@ class CrazyflieConfig(_S):
 
 
 def parse_crazyflie_config(text: str, overrides: list[str] = (), source: str = "crazyflie config") -> CrazyflieConfig:
-    return convert_strict(toml_with_overrides(text, list(overrides), source), CrazyflieConfig, override_keys(overrides))
+    return parse_config(text, overrides, source, CrazyflieConfig)
 
 
 def load_crazyflie_config(path: str | Path | None, overrides: list[str] = ()) -> CrazyflieConfig:
     """``crazyflie.toml`` (None: every default) after ``--set`` overrides; ConfigError on bad input."""
-    if path is None:
-        return parse_crazyflie_config("", overrides)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(f"--config {str(path)!r}: {exc.strerror or exc}") from None
-    return parse_crazyflie_config(text, overrides, str(path))
+    return load_config(path, overrides, CrazyflieConfig, "crazyflie")

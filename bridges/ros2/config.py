@@ -39,8 +39,8 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from agent.config import ConfigError, convert_strict, override_keys, toml_with_overrides
-from bridges.config import Obstacle, SafetyPart
+from agent.config import ConfigError
+from bridges.config import Obstacle, SafetyPart, load_config, parse_config
 from bridges.ros2 import wire
 from bridges.safety import Limits
 
@@ -184,15 +184,9 @@ class Ros2Config(_S):
 
 
 def parse_ros2_config(text: str, overrides: list[str] = (), source: str = "ros2 config") -> Ros2Config:
-    return convert_strict(toml_with_overrides(text, list(overrides), source), Ros2Config, override_keys(overrides))
+    return parse_config(text, overrides, source, Ros2Config)
 
 
 def load_ros2_config(path: str | Path | None, overrides: list[str] = ()) -> Ros2Config:
     """``ros2.toml`` (None: every default) after ``--set`` overrides; ConfigError on bad input."""
-    if path is None:
-        return parse_ros2_config("", overrides)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(f"--config {str(path)!r}: {exc.strerror or exc}") from None
-    return parse_ros2_config(text, overrides, str(path))
+    return load_config(path, overrides, Ros2Config, "ros2")
