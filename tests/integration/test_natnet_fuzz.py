@@ -13,7 +13,7 @@ import struct
 import pytest
 
 from bench.fuzz import Mutator
-from bridges.mocap_source import MocapSource
+from bridges.mocap_source import MocapSource, SourceError
 from world.emulators.natnet import BodyPose, NatNetServer, frame_of_data
 
 pytestmark = pytest.mark.integration
@@ -80,6 +80,13 @@ async def _huge_count() -> tuple[MocapSource, list]:
         try:
             await src.next_frame(20.0)
             srv.pause()
+            # Drain what the reader has queued first: on a loaded machine the reader lags, the socket
+            # buffer fills, and one datagram sent into a full buffer is dropped (seen under two busy loops).
+            while True:
+                try:
+                    await src.next_frame(2.0)
+                except SourceError:
+                    break
             srv.send_raw(_frame_claiming(20_000_000))  # 800 MB of rigid bodies, value-initialised
             srv.resume()
             after = []
