@@ -31,7 +31,7 @@ from bench.suite import Log, Row
 from world.emulators.crazyflie import CrazyflieFleet
 from world.emulators.crazyflie_mocap import CrazyflieMocap
 from world.engines.spawn import child_env, free_port, reap
-from world.engines.vehicles import free_udp_block
+from world.engines.spawn import free_udp_block
 from world.net.router import Router
 
 __all__ = ["measure", "rows"]

@@ -24,30 +24,12 @@ from agent.core.clock import wall_tick
 from agent.runtime.transport import Transport, make_config
 from world.emulators.crazyflie import CrazyflieFleet, header
 from world.emulators.crazyflie_mocap import CrazyflieMocap
-from world.engines.spawn import free_port, reap
+from world.engines.spawn import free_port, free_udp_block, reap
 from world.net.router import Router
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.02
-
-
-def _free_udp_base(n: int) -> int:
-    for _ in range(100):
-        base = random.randint(21000, 59000)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP block")
 
 
 def _wait(pred, timeout_s: float, poll_s: float = 0.01) -> bool:
@@ -68,7 +50,7 @@ def test_crazyflie_cflib_connects_logs_and_flies_the_simulator(tmp_path):
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
     cflib.crtp.init_drivers()
-    fleet = CrazyflieFleet([[0.0, 0.0, 0.0]], _free_udp_base(1)).start_thread()
+    fleet = CrazyflieFleet([[0.0, 0.0, 0.0]], free_udp_block(1)).start_thread()
     sim = fleet.sims[0]
     cache = tmp_path / "toc"
     try:
@@ -180,7 +162,7 @@ class _World:
     def __init__(self, tmp: Path, n: int, run: str, **sim_kw) -> None:
         self.tmp, self.n, self.run = tmp, n, run
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.fleet = CrazyflieFleet([[1.0 * i, 0.0, 0.0] for i in range(n)], _free_udp_base(n), **sim_kw)
+        self.fleet = CrazyflieFleet([[1.0 * i, 0.0, 0.0] for i in range(n)], free_udp_block(n), **sim_kw)
         self.status: dict[int, proto.BridgeStatus] = {}
         self.log: list[str] = []
 

@@ -5,13 +5,14 @@ engine (vehicles.py) share. Every child logs to its own file, dies with its laun
 from __future__ import annotations
 
 import os
+import random
 import socket
 import subprocess
 import time
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["STAGGER_S", "free_port", "reap", "child_env", "Children"]
+__all__ = ["STAGGER_S", "free_port", "free_udp_block", "reap", "child_env", "Children"]
 
 STAGGER_S = 0.02
 """Pause between starting two agent processes."""
@@ -32,6 +33,25 @@ def _wait_all(procs: list[subprocess.Popen], timeout_s: float) -> list[subproces
         time.sleep(0.02)
         left = [pr for pr in left if pr.poll() is None]
     return left
+
+
+def free_udp_block(n: int) -> int:
+    """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
+    for _ in range(200):
+        base = random.randint(20000, 60000 - n)
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no block of free UDP ports on 127.0.0.1")
 
 
 def reap(procs: list[subprocess.Popen], grace_s: float = 10.0, term_s: float = 3.0) -> None:

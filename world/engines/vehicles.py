@@ -50,7 +50,7 @@ from world.sim.physics import target_paths
 from world.emulators.crazyflie_mocap import FleetSpec, FleetTruth
 from world.emulators.crazyflie_mocap import truth_key as crazyflie_truth_key
 from world.emulators.mavsim import Fleet, VehicleLimits
-from world.engines.spawn import Children, free_port
+from world.engines.spawn import Children, free_port, free_udp_block
 from world.net.router import Router
 from world.to_agent import agent_config
 from world.sim.physics import initial_state
@@ -58,7 +58,7 @@ from world.scenario import Scenario
 from world.words import seconds
 
 __all__ = ["VehicleWorld", "CrazyflieWorld", "VehicleOptions", "VehiclesPart", "vehicle_options", "vehicle_scenario",
-           "bridge_config_for", "crazyflie_config_for", "free_udp_block", "run_vehicles"]
+           "bridge_config_for", "crazyflie_config_for", "run_vehicles"]
 
 log = logging.getLogger("swarm.vehicles")
 
@@ -356,28 +356,6 @@ class CrazyflieWorld(VehicleWorld):
         res.extra["crazyflies"] = {"crashes": sum(t.crashed), "extpos": t.extpos, "malformed": t.malformed,
                                    "landed": sum(not m and p[2] < 0.05 for m, p in zip(t.motors, t.pos_m))}
         return res
-
-
-def free_udp_block(n: int) -> int:
-    """A base port with n free consecutive UDP ports on 127.0.0.1 (checked a moment ago)."""
-    import random
-    import socket
-
-    for _ in range(200):
-        base = random.randint(20000, 60000 - n)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports on 127.0.0.1")
 
 
 def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Callable[[int, int], None] | None = None,
