@@ -134,19 +134,11 @@ class BridgeConfig(_S):
     """Known obstacles (``[[obstacles]]``), put in the obs like the world's."""
 
     def __post_init__(self) -> None:
-        for i, o in enumerate(self.obstacles):
-            if len(o.center_m) != self.swarm.dim:
-                raise ConfigError(f"obstacles[{i}].center_m: needs swarm.dim = {self.swarm.dim} values")
+        check_obstacles(self.obstacles, self.swarm.dim)
         if len(self.frame.origin_ned_m) != 3:
             raise ConfigError("frame.origin_ned_m: needs 3 values (north, east, down)")
         s, dim = self.safety, self.swarm.dim
-        if bool(s.fence_min_m) != bool(s.fence_max_m):
-            raise ConfigError("safety.fence_min_m: give both fence corners or neither")
-        if s.fence_min_m:
-            if len(s.fence_min_m) != dim or len(s.fence_max_m) != dim:
-                raise ConfigError(f"safety.fence_min_m: needs swarm.dim = {dim} values per corner")
-            if any(lo >= hi for lo, hi in zip(s.fence_min_m, s.fence_max_m)):
-                raise ConfigError("safety.fence_max_m: must be larger than fence_min_m on every axis")
+        check_fence(s.fence_min_m, s.fence_max_m, dim)
         if s.alt_min_m >= s.alt_max_m:
             raise ConfigError("safety.alt_max_m: must be larger than alt_min_m")
         if self.vehicle.setpoint_hz < 2.0 and self.vehicle.autopilot == "px4":
@@ -162,6 +154,24 @@ class BridgeConfig(_S):
         return Limits(max_speed_mps=s.max_speed_mps, max_accel_mps2=s.max_accel_mps2,
                       fence_min_m=tuple(s.fence_min_m), fence_max_m=tuple(s.fence_max_m),
                       max_cmd_age_ticks=s.max_cmd_age_ticks)
+
+
+def check_obstacles(obstacles: list[Obstacle], dim: int) -> None:
+    """Every ``[[obstacles]]`` centre has ``swarm.dim`` values (each bridge's config checks this)."""
+    for i, o in enumerate(obstacles):
+        if len(o.center_m) != dim:
+            raise ConfigError(f"obstacles[{i}].center_m: needs swarm.dim = {dim} values")
+
+
+def check_fence(fence_min_m: list[float], fence_max_m: list[float], dim: int) -> None:
+    """``safety.fence_min_m`` / ``fence_max_m``: both or neither, ``dim`` values each, min < max."""
+    if bool(fence_min_m) != bool(fence_max_m):
+        raise ConfigError("safety.fence_min_m: give both fence corners or neither")
+    if fence_min_m:
+        if len(fence_min_m) != dim or len(fence_max_m) != dim:
+            raise ConfigError(f"safety.fence_min_m: needs swarm.dim = {dim} values per corner")
+        if any(lo >= hi for lo, hi in zip(fence_min_m, fence_max_m)):
+            raise ConfigError("safety.fence_max_m: must be larger than fence_min_m on every axis")
 
 
 def parse_config(text: str, overrides: list[str], source: str, kind: type[T]) -> T:

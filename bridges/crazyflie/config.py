@@ -36,7 +36,7 @@ import msgspec
 
 from agent.config import ConfigError
 
-from bridges.config import Obstacle, SwarmPart, load_config, parse_config
+from bridges.config import Obstacle, SwarmPart, check_fence, check_obstacles, load_config, parse_config
 from bridges.crazyflie.core import CfFrame, FailsafeRules
 from bridges.safety import Limits
 
@@ -135,16 +135,8 @@ class CrazyflieConfig(_S):
             raise ConfigError(f"vehicle.uri: {v.uri!r} is not a cflib URI ({', '.join(URI_PREFIXES)}...)")
         if len(self.frame.origin_m) != 3 or not all(math.isfinite(x) for x in self.frame.origin_m):
             raise ConfigError("frame.origin_m: needs 3 finite values")
-        for i, o in enumerate(self.obstacles):
-            if len(o.center_m) != dim:
-                raise ConfigError(f"obstacles[{i}].center_m: needs swarm.dim = {dim} values")
-        if bool(s.fence_min_m) != bool(s.fence_max_m):
-            raise ConfigError("safety.fence_min_m: give both fence corners or neither")
-        if s.fence_min_m:
-            if len(s.fence_min_m) != dim or len(s.fence_max_m) != dim:
-                raise ConfigError(f"safety.fence_min_m: needs swarm.dim = {dim} values per corner")
-            if any(lo >= hi for lo, hi in zip(s.fence_min_m, s.fence_max_m)):
-                raise ConfigError("safety.fence_max_m: must be larger than fence_min_m on every axis")
+        check_obstacles(self.obstacles, self.swarm.dim)
+        check_fence(s.fence_min_m, s.fence_max_m, dim)
         if s.alt_min_m >= s.alt_max_m:
             raise ConfigError("safety.alt_max_m: must be larger than alt_min_m")
         if not s.alt_min_m <= v.takeoff_alt_m <= s.alt_max_m:

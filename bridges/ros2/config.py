@@ -40,7 +40,7 @@ from typing import Annotated, Literal
 import msgspec
 
 from agent.config import ConfigError
-from bridges.config import Obstacle, SafetyPart, load_config, parse_config
+from bridges.config import Obstacle, SafetyPart, check_fence, check_obstacles, load_config, parse_config
 from bridges.ros2 import wire
 from bridges.safety import Limits
 
@@ -160,16 +160,9 @@ class Ros2Config(_S):
         ids = [rb.id for rb in self.robots]
         if len(set(ids)) != len(ids):
             raise ConfigError("robots: two entries drive the same agent id")
-        for i, o in enumerate(self.obstacles):
-            if len(o.center_m) != self.swarm.dim:
-                raise ConfigError(f"obstacles[{i}].center_m: needs swarm.dim = {self.swarm.dim} values")
+        check_obstacles(self.obstacles, self.swarm.dim)
         s, dim = self.safety, self.swarm.dim
-        if bool(s.fence_min_m) != bool(s.fence_max_m):
-            raise ConfigError("safety.fence_min_m: give both fence corners or neither")
-        if s.fence_min_m and (len(s.fence_min_m) != dim or len(s.fence_max_m) != dim):
-            raise ConfigError(f"safety.fence_min_m: needs swarm.dim = {dim} values per corner")
-        if s.fence_min_m and any(lo >= hi for lo, hi in zip(s.fence_min_m, s.fence_max_m)):
-            raise ConfigError("safety.fence_max_m: must be larger than fence_min_m on every axis")
+        check_fence(s.fence_min_m, s.fence_max_m, dim)
 
     def topic(self, name: str) -> str:
         """The fully qualified topic of a configured name (relative ones under ros.namespace)."""
