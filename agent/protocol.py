@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 import msgspec
+import msgspec.inspect
 
 __all__ = [
     "Msg", "TargetSeen", "ObstacleSeen", "TargetEstimate", "CellMeasurement",
@@ -356,8 +357,106 @@ def _dims_ok(value: Any, dim: int) -> bool:
     return True
 
 
-_CHECKED_FIELDS: dict[type, tuple[str, ...]] = {}
-"""Struct type -> its fields that may hold a float (an int, str or bool field cannot be NaN)."""
+_NUMERIC = (msgspec.inspect.IntType, msgspec.inspect.FloatType, msgspec.inspect.BoolType)
+_SEQUENCES = (msgspec.inspect.ListType, msgspec.inspect.VarTupleType)
+_CHECKS: dict[type, Callable[[Any], str | None]] = {}
+"""Struct type -> its compiled `_scan` (`_check`)."""
+_DIMS: dict[type, Callable[[Any, int], bool]] = {}
+"""Struct type -> its compiled `_dims_ok` (`_dims_check`)."""
+_IDS: dict[type, Callable[[Any, Collection[int]], bool]] = {}
+"""Struct type -> its compiled known-ids test (`_ids_known`)."""
+
+
+def _is_struct(t: Any) -> bool:
+    """A field type that is a Struct, or a union of Structs (and None)."""
+    if isinstance(t, msgspec.inspect.StructType):
+        return True
+    return isinstance(t, msgspec.inspect.UnionType) and any(isinstance(u, msgspec.inspect.StructType) for u in t.types) \
+        and all(isinstance(u, (msgspec.inspect.StructType, msgspec.inspect.NoneType)) for u in t.types)
+
+
+def _compile(tp: type, name: str, args: str, lines: list[str], env: dict[str, Any]) -> Callable:
+    src = f"def {name}({args}):\n" + "\n".join(f"    {ln}" for ln in lines)
+    exec(compile(src, f"<protocol {name} {tp.__name__}>", "exec"), env)  # noqa: S102 - source built here from type info
+    return env[name]
+
+
+def _check(msg: Any) -> str | None:
+    """``_scan(msg)`` for a decoded Struct, compiled once per type from its field types: the
+    same first problem in the same order, without the generic walk (every inbound message of every
+    agent passes here). A field the fast test does not clear goes through `_scan` itself, so the
+    reason is always `_scan`'s."""
+    fn = _CHECKS.get(type(msg))
+    if fn is None:
+        fn = _CHECKS[type(msg)] = _compile_check(type(msg))
+    return fn(msg)
+
+
+def _compile_check(tp: type) -> Callable[[Any], str | None]:
+    env: dict[str, Any] = {"_scan": _scan, "isfinite": math.isfinite, "_check": _check,
+                           "MAXP": MAX_ABS_PHYS, "MAXI": MAX_ABS_INT}
+    lines: list[str] = []
+    for f in msgspec.inspect.type_info(tp).fields:
+        phys = f.name.endswith(_PHYS_SUFFIXES) or f.name in _PHYS_LISTS
+        t, v = f.type, f"m.{f.name}"
+        if isinstance(t, (msgspec.inspect.IntType, msgspec.inspect.BoolType)):
+            lines.append(f"if not -MAXI <= {v} <= MAXI: return 'out_of_bounds'")
+        elif isinstance(t, msgspec.inspect.FloatType):
+            lines += [f"v = {v}", f"if not -MAXP <= v <= MAXP and (r := _scan(v, {phys})) is not None: return r"]
+        elif isinstance(t, (msgspec.inspect.StrType, msgspec.inspect.NoneType)):
+            continue
+        elif isinstance(t, _SEQUENCES) and isinstance(t.item_type, _NUMERIC):
+            lines += [f"v = {v}", "if not (all(map(isfinite, v)) and max(map(abs, v), default=0) <= MAXP) "
+                                  f"and (r := _scan(v, {phys})) is not None: return r"]
+        elif isinstance(t, _SEQUENCES) and _is_struct(t.item_type):
+            lines += [f"for x in {v}:", "    if x is not None and (r := _check(x)) is not None: return r"]
+        elif _is_struct(t):
+            lines += [f"v = {v}", "if v is not None and (r := _check(v)) is not None: return r"]
+        elif isinstance(t, msgspec.inspect.DictType) and isinstance(t.value_type, msgspec.inspect.StrType):
+            continue
+        else:  # anything else (nested lists, dicts of floats, unions): the generic walk
+            lines.append(f"if (r := _scan({v}, {phys})) is not None: return r")
+    lines.append("return None")
+    return _compile(tp, "check", "m", lines, env)
+
+
+def _dims_check(msg: Any, dim: int) -> bool:
+    """``_dims_ok(msg, dim)`` for a decoded Struct, compiled once per type (as `_check`)."""
+    fn = _DIMS.get(type(msg))
+    if fn is None:
+        fn = _DIMS[type(msg)] = (lambda m, d: _dims_ok(m, d)) if type(msg) is Truth else _compile_dims(type(msg))
+    return fn(msg, dim)
+
+
+def _compile_dims(tp: type) -> Callable[[Any, int], bool]:
+    lines: list[str] = []
+    for f in msgspec.inspect.type_info(tp).fields:
+        t, v = f.type, f"m.{f.name}"
+        if f.name in _VECTOR_FIELDS:
+            lines.append(f"if len({v}) != dim: return False")
+        elif isinstance(t, _SEQUENCES) and _is_struct(t.item_type):
+            lines += [f"for x in {v}:", "    if x is not None and not _dims_check(x, dim): return False"]
+        elif _is_struct(t):
+            lines += [f"v = {v}", "if v is not None and not _dims_check(v, dim): return False"]
+        elif not isinstance(t, (*_NUMERIC, msgspec.inspect.StrType, msgspec.inspect.NoneType, msgspec.inspect.DictType)) \
+                and not (isinstance(t, _SEQUENCES) and isinstance(t.item_type, _NUMERIC)):
+            lines.append(f"if not _dims_ok({v}, dim): return False")  # anything else: the generic walk
+    lines.append("return True")
+    return _compile(tp, "dims", "m, dim", lines, {"_dims_ok": _dims_ok, "_dims_check": _dims_check})
+
+
+def _ids_known(msg: Any, known: Collection[int]) -> bool:
+    """``all(i in known for i in _ids_in(msg))``, compiled once per type."""
+    fn = _IDS.get(type(msg))
+    if fn is None:
+        names = {f.name for f in msgspec.inspect.type_info(type(msg)).fields}
+        lines = ["if m.id not in known: return False"] if "id" in names else []
+        lines += [f"for i in m.{f}:\n        if i not in known: return False" for f in ("links", "ids") if f in names]
+        if "target" in names:
+            lines.append("if isinstance(m.target, TargetEstimate) and m.target.source not in known: return False")
+        lines.append("return True")
+        fn = _IDS[type(msg)] = _compile(type(msg), "ids", "m, known", lines, {"TargetEstimate": TargetEstimate})
+    return fn(msg, known)
 
 
 def _ids_in(msg: Msg) -> Iterable[int]:
@@ -415,16 +514,16 @@ class Channel(Generic[M]):
         except Exception:  # msgspec.DecodeError, ValidationError, TypeError on non-bytes
             reason = "undecodable"
         else:
-            reason = _scan(msg)
+            reason = _check(msg)
             if reason is not None:
                 pass
-            elif dim is not None and not _dims_ok(msg, dim):
+            elif dim is not None and not _dims_check(msg, dim):
                 reason = "wrong_dim"
             elif expect_tick is not None and not _safe_pred(expect_tick, msg.tick):
                 reason = "wrong_tick"
             elif max_tick is not None and msg.tick > max_tick:
                 reason = "future_tick"
-            elif known_ids is not None and any(i not in known_ids for i in _ids_in(msg)):
+            elif known_ids is not None and not _ids_known(msg, known_ids):
                 reason = "unknown_id"
             elif key_id is not None and getattr(msg, "id", key_id) != key_id:
                 reason = "spoofed_id"
