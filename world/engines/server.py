@@ -37,19 +37,24 @@ log = logging.getLogger("swarm.world")
 Progress = Callable[[int, int], None]
 
 
-def _seen(sensed, i: int) -> list[proto.TargetSeen]:
-    """Agent i's row of a sensed table (targets or predators) as obs entries."""
-    return [proto.TargetSeen(int(m), sensed.pos_m[i, m].tolist(), sensed.vel_mps[i, m].tolist())
-            for m in np.flatnonzero(sensed.mask[i])]
+def _seen_rows(sensed, n: int) -> list[list[proto.TargetSeen]]:
+    """Every agent's row of a sensed table (targets or predators) as obs entries, in one pass."""
+    rows: list[list[proto.TargetSeen]] = [[] for _ in range(n)]
+    hit_i, hit_m = np.nonzero(sensed.mask)  # row-major: each agent's targets in increasing index
+    if len(hit_i):
+        pos, vel = sensed.pos_m[hit_i, hit_m].tolist(), sensed.vel_mps[hit_i, hit_m].tolist()
+        for i, m, x, v in zip(hit_i.tolist(), hit_m.tolist(), pos, vel):
+            rows[i].append(proto.TargetSeen(m, x, v))
+    return rows
 
 
-def _cells(cells, i: int) -> list[proto.CellMeasurement]:
-    """Agent i's cell measurements (Chapter 6) as obs entries ([] when none this tick)."""
-    if cells is None:
-        return []
-    a, b = np.searchsorted(cells.row, [i, i + 1])
-    return [proto.CellMeasurement(int(k), float(v), float(w))
-            for k, v, w in zip(cells.cell[a:b].tolist(), cells.value[a:b].tolist(), cells.var[a:b].tolist())]
+def _cell_rows(cells, n: int) -> list[list[proto.CellMeasurement]]:
+    """Every agent's cell measurements (Chapter 6) as obs entries ([] when none this tick)."""
+    rows: list[list[proto.CellMeasurement]] = [[] for _ in range(n)]
+    if cells is not None:
+        for i, k, v, w in zip(cells.row.tolist(), cells.cell.tolist(), cells.value.tolist(), cells.var.tolist()):
+            rows[i].append(proto.CellMeasurement(k, v, w))
+    return rows
 
 
 class StartupError(RuntimeError):
@@ -256,25 +261,32 @@ class WorldServer:
 
     def _publish_obs(self, tick: int, t_s: float, obs, centers: np.ndarray, radii: np.ndarray,
                      live: list[int], episode: int = 0, handshake: bool = False) -> None:
+        """Every live agent's ``Obs`` of this tick. The per-agent parts (links, targets, obstacles,
+        predators, cells) are cut from whole-swarm arrays in one pass each, not agent by agent."""
         n, edges = self.n, obs.edges
-        bounds = np.searchsorted(edges.i, np.arange(n + 1))
-        live_set = set(live)
-        sensing_obstacles = self.sc.sensing.obstacle_range_m
-        sensed = obs.sensed
+        bounds = np.searchsorted(edges.i, np.arange(n + 1)).tolist()
+        nbrs = edges.j.tolist()
+        live_set = None if len(live) == n else set(live)
+        q, p = obs.q.tolist(), obs.p.tolist()
+        targets = _seen_rows(obs.sensed, n)
+        predators = _seen_rows(obs.predators, n) if obs.predators is not None else None
+        cells = _cell_rows(obs.cells, n) if obs.cells is not None else None
+        seen: list[list[proto.ObstacleSeen]] = [[] for _ in range(n)]
+        if len(radii):  # obstacles whose boundary is within sensing range of each agent
+            clear = np.linalg.norm(obs.q[:, None, :] - centers[None, :, :], axis=2) - radii
+            rings = [proto.ObstacleSeen(c, r) for c, r in zip(centers.tolist(), radii.tolist())]
+            for i, k in zip(*(a.tolist() for a in np.nonzero(clear <= self.sc.sensing.obstacle_range_m))):
+                seen[i].append(rings[k])
+        extra = {'config_hash': self.config_hash, 'protocol': proto.PROTOCOL_VERSION,
+                 'config': self.config_fields} if handshake else {}
+        put, key, encode, Obs = self.tr.put, proto.obs_key, proto.encode, proto.Obs
         for i in live:
-            links = [j for j in edges.j[bounds[i]:bounds[i + 1]].tolist() if j in live_set]
-            targets = _seen(sensed, i)
-            seen = []
-            if len(radii):
-                clear = np.linalg.norm(centers - obs.q[i], axis=1) - radii
-                seen = [proto.ObstacleSeen(centers[k].tolist(), float(radii[k]))
-                        for k in np.flatnonzero(clear <= sensing_obstacles)]
-            predators = _seen(obs.predators, i) if obs.predators is not None else []
-            msg = proto.Obs(tick, i, t_s, obs.q[i].tolist(), obs.p[i].tolist(), links, targets, seen, predators,
-                            episode, handshake, cells=_cells(obs.cells, i),
-                            **({'config_hash': self.config_hash, 'protocol': proto.PROTOCOL_VERSION,
-                                'config': self.config_fields} if handshake else {}))
-            self.tr.put(proto.obs_key(self.run_id, i), proto.encode(msg))
+            links = nbrs[bounds[i]:bounds[i + 1]]
+            if live_set is not None:
+                links = [j for j in links if j in live_set]
+            msg = Obs(tick, i, t_s, q[i], p[i], links, targets[i], seen[i], predators[i] if predators is not None else [],
+                      episode, handshake, cells=cells[i] if cells is not None else [], **extra)
+            put(key(self.run_id, i), encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
         """``predators``: ``Sensors.predator_truth()`` (None: the scenario has none)."""
