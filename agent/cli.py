@@ -117,8 +117,13 @@ def die_with_launcher() -> None:
     import ctypes
 
     ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
-    if os.getppid() != int(launcher):
+    # The parent is the launcher, or its fork server (world/engines/spawn.py), which exits with it.
+    try:
+        os.kill(int(launcher), 0)
+    except ProcessLookupError:
         sys.exit(f"swarm-agent: the launcher (pid {launcher}) is gone; exiting")
+    except PermissionError:  # alive, another user's
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -43,7 +43,7 @@ import numpy as np
 from agent import protocol as proto
 from agent.config import CELL_MARGIN
 from agent.runtime.transport import make_config
-from world.engines.spawn import STAGGER_S, child_env, free_port, reap
+from world.engines.spawn import STAGGER_S, child_env, descendants, free_port, reap
 from world.net.router import Router
 from bench.suite import Row
 
@@ -103,20 +103,16 @@ def layout_range(n: int, seed: int = 1, degree: float = DEGREE) -> tuple[np.ndar
 
 
 def children_cpu_s(parent: int | None = None) -> dict[int, float]:
-    """User + system CPU seconds so far of every live child process of ``parent`` (default: this one)."""
-    from pathlib import Path
-
-    parent = os.getpid() if parent is None else parent
+    """User + system CPU seconds so far of every live process below ``parent`` (default: this one):
+    its children and theirs (the processes engine's agents are children of its fork server)."""
     tick = os.sysconf("SC_CLK_TCK")
     out = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                f = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(f[1]) == parent:
-                out[int(d.name)] = (int(f[11]) + int(f[12])) / tick
+    for pid in descendants(parent):
+        try:
+            f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[pid] = (int(f[11]) + int(f[12])) / tick
     return out
 
 

@@ -35,6 +35,7 @@ from world.scenario import load_scenario
 from agent import protocol as proto
 from agent.config import node_settings
 from world.engines.launch import spatial_groups
+from world.engines.spawn import AGENT_NAME, descendants
 from world.sim.physics import initial_state
 from world.to_agent import agent_config
 from bench.suite import Row
@@ -51,15 +52,12 @@ def _box(n: int) -> str:
 
 
 def agent_memory(parent: int | None = None) -> dict[str, float]:
-    """Peak RSS (VmHWM) and PSS of every live child process of ``parent`` (default: this one) [MB]."""
-    parent = os.getpid() if parent is None else parent
+    """Peak RSS (VmHWM) and PSS of every live agent process below ``parent`` (default: this one) [MB]."""
     hwm, pss = [], []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
+    for pid in descendants(parent):
+        d = Path(f"/proc/{pid}")
         try:
-            stat = (d / "stat").read_text()
-            if int(stat.rsplit(")", 1)[1].split()[1]) != parent:
+            if (d / "comm").read_bytes().strip() != AGENT_NAME and b"agent.cli" not in (d / "cmdline").read_bytes():
                 continue
             status = (d / "status").read_text()
             hwm.append(int(next(ln for ln in status.splitlines() if ln.startswith("VmHWM:")).split()[1]) / 1024)
@@ -231,7 +229,7 @@ def rows(quick: bool, log) -> list:
     log(f"  start-up, {n_up} one-per-process nodes: {up['startup_s']} s; peak RSS per agent process "
         f"{up.get('rss_peak_mb_max')} MB (PSS {up.get('pss_mb_median')} MB)")
     out.append(Row(f"procperf/startup/n={n_up}/per=1", f"start-up, launch to all {n_up} one-per-process nodes up",
-                   up["startup_s"], "s", goal="<= 20" if n_up == 120 else None, extra=up))
+                   up["startup_s"], "s", goal="<= 10" if n_up == 120 else None, extra=up))
     out.append(Row(f"procperf/rss/n={n_up}/per=1", f"peak RSS per agent process, N = {n_up}, one per agent",
                    up.get("rss_peak_mb_max") or 0.0, "MB", goal="<= 80", extra=up))
     mid, big = engine_row(50, 10, 50, "multi_com"), engine_row(120, 30, 50, "multi_com")

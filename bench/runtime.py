@@ -14,6 +14,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 
 from bench.batch import scenario as batch_scenario
@@ -24,6 +26,7 @@ from world.runs.learn import run_episodes
 from world.scenario import load_scenario
 from bench.mocap import measure
 from world.engines.vehicles import run_vehicles
+from world.engines.spawn import AGENT_START_ENV
 
 ORDER = 20
 
@@ -157,6 +160,45 @@ def _bridge_rows(n: int, seconds: float, log: Log) -> list[Row]:
                 b["latency_p99_ms_max"], "ms")]
 
 
+@contextlib.contextmanager
+def _agent_start(how: str):
+    """Within: the launcher starts agent processes ``how`` (``fork`` or ``exec``, spawn.AGENT_START_ENV)."""
+    old = os.environ.get(AGENT_START_ENV)
+    os.environ[AGENT_START_ENV] = how
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(AGENT_START_ENV, None)
+        else:
+            os.environ[AGENT_START_ENV] = old
+
+
+STARTUP_GOALS = {(120, 1): "<= 10", (1000, 50): "<= 5"}
+"""Issue 22's start-up goals on an idle 2-core machine [s]: launch -> every agent up."""
+
+
+def _startup_rows(quick: bool, log: Log) -> list[Row]:
+    """Start-up (launch -> every agent up) with agents forked from the fork server, and the same
+    launch with a new interpreter per agent process (``exec``) just before it as the reference."""
+    out: list[Row] = []
+    for (n, per), goal in ([((20, 1), None)] if quick else STARTUP_GOALS.items()):
+        got = {}
+        for how in ("exec", "fork"):
+            with _agent_start(how):
+                got[how] = _processes(n, 10, "idle", per)
+        log(f"  start-up, N={n}, {_packing(per)}: forked {got['fork']['startup_s']} s, "
+            f"new interpreters {got['exec']['startup_s']} s")
+        out.append(Row(f"startup/fork/n={n}/per={per}", f"start-up, N = {n}, {_packing(per)}, forked agents",
+                       got["fork"]["startup_s"], "s", reference=got["exec"]["startup_s"],
+                       reference_name="a new interpreter per agent process (SWARM_AGENT_START=exec), same run",
+                       extra={"goal_s": goal, "fork": got["fork"], "exec": got["exec"]}))
+        if goal is not None:
+            out.append(Row(f"startup/fork/n={n}/per={per}/goal", f"start-up, N = {n}, {_packing(per)} [s]",
+                           got["fork"]["startup_s"], "s", goal=goal))
+    return out
+
+
 def _apps_rows(quick: bool, log: Log) -> list[Row]:
     out = [_learn_row(1 if quick else 3, log)]
     for n in ([20] if quick else [20, 50]):
@@ -168,6 +210,7 @@ def _apps_rows(quick: bool, log: Log) -> list[Row]:
 PARTS = {
     "processes": _processes_rows,
     "apps": _apps_rows,
+    "startup": _startup_rows,
     "mocap": lambda quick, log: _mocap_rows(2.0 if quick else 5.0, log),
     "mavlink": lambda quick, log: _bridge_rows(3 if quick else 10, 8.0 if quick else 20.0, log),
 }

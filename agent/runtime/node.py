@@ -204,6 +204,8 @@ class Node:
         """(channel, tick, round) a ``gather`` waits on -> the ids still missing (``_file`` wakes it
         when the last comes; a liveliness loss wakes it too, to drop a dead sender at once)."""
         self._cells_held: set[tuple[int, ...]] = set()
+        self._span: tuple[int, ...] | None = None
+        """The corner cells of the two boxes ``_update_cells`` last computed (None: never)."""
         self._known = range(s.n_agents)
         self.obs_queue: asyncio.Queue[proto.Obs | None] = asyncio.Queue(maxsize=64)
         self.refused = ""
@@ -311,6 +313,13 @@ class Node:
 
     def _update_cells(self, pos: list[float]) -> None:
         """Subscribe to every cell within listen radius, before neighbours need it."""
+        # Both boxes below depend on pos only through their corner cells: unchanged corners, nothing to do.
+        r, side = self.s.listen_radius_m, self.s.cell_side_m
+        span = (*(int((x - r) // side) for x in pos), *(int((x + r) // side) for x in pos),
+                *(int((x - (r + side)) // side) for x in pos), *(int((x + (r + side)) // side) for x in pos))
+        if span == self._span:
+            return
+        self._span = span
         want = proto.cells_covering(pos, self.s.listen_radius_m, self.s.cell_side_m)
         for cell in want - self._cells_held:
             self.host.hold_cell(cell, self)

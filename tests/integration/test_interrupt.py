@@ -14,6 +14,7 @@ import time
 import pytest
 
 from tests.conftest import ChildProc
+from world.engines.spawn import AGENT_NAME, descendants
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -116,16 +117,19 @@ def test_a_run_interrupted_while_its_agents_start_writes_0_steps_and_ends_prompt
     assert _startup_doc(out)["reason"] == reason
 
 
-def test_an_agent_killed_during_start_up_fails_the_run_with_0_steps_recorded(tmp_path):
+def test_an_agent_killed_during_start_up_fails_the_run_with_0_steps_recorded(tmp_path, monkeypatch):
     import os
 
+    # The kill must land before the agent is up: an agent forked from the fork server (the default)
+    # is up in a fraction of a second, one started as its own interpreter takes seconds.
+    monkeypatch.setenv("SWARM_AGENT_START", "exec")
     out = tmp_path / "run"
     sw = _Swarm("ch2_sine", "--engine", "processes", "--set", "swarm.n=6", "--set", "swarm.box_max_m=[16.0, 16.0]",
                 "--set", "process.startup_timeout_s=300", "--out", str(out), "--no-plots")
     deadline, agents = time.monotonic() + 150, []
     while not agents:  # the first agent process, killed before it can have come up (imports take seconds)
         assert time.monotonic() < deadline and sw.pr.poll() is None, sw.text[-2000:]
-        agents = [p for p in _children(sw.pr.pid) if b"agent.cli" in _cmdline(p)]
+        agents = _agents(sw.pr.pid)
         time.sleep(0.05)
     os.kill(agents[0], signal.SIGKILL)
     code = sw.finish(120)
@@ -136,11 +140,18 @@ def test_an_agent_killed_during_start_up_fails_the_run_with_0_steps_recorded(tmp
         doc["reason"]
 
 
-def _cmdline(pid: int) -> bytes:
-    try:
-        return open(f"/proc/{pid}/cmdline", "rb").read()
-    except OSError:
-        return b""
+def _agents(pid: int) -> list[int]:
+    """The agent processes below ``pid``: forked by its fork server (named swarm-agent) or, with
+    SWARM_AGENT_START=exec, its own ``python -m agent.cli`` children."""
+    out = []
+    for p in descendants(pid):
+        try:
+            if (open(f"/proc/{p}/comm", "rb").read().strip() == AGENT_NAME
+                    or b"agent.cli" in open(f"/proc/{p}/cmdline", "rb").read()):
+                out.append(p)
+        except OSError:
+            continue
+    return out
 
 
 def test_complete_run_says_complete(tmp_path):
@@ -167,20 +178,6 @@ def test_a_run_whose_agents_all_die_fails_with_partial_results_and_the_deaths(tm
     assert doc["faults"]["survivors"] == 0
 
 
-def _children(pid: int) -> list[int]:
-    from pathlib import Path
-
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_agents_die_with_a_launcher_killed_by_sigkill(tmp_path):
     """kill -9 of `swarm run` (nothing of it can clean up) still leaves no agent process behind."""
@@ -190,7 +187,7 @@ def test_agents_die_with_a_launcher_killed_by_sigkill(tmp_path):
                 "--set", "swarm.box_max_m=[16.0, 16.0]", "--agents-per-process", "2", "--out",
                 str(tmp_path / "run"), "--no-plots")
     sw.wait_for_step(20)
-    agents = [p for p in _children(sw.pr.pid) if b"agent.cli" in open(f"/proc/{p}/cmdline", "rb").read()]
+    agents = _agents(sw.pr.pid)
     assert len(agents) == 2, sw.text[-2000:]
     sw.pr.kill()
     sw.finish(30)

@@ -17,7 +17,7 @@ from bench.suite import Row
 def test_every_bench_module_with_rows_is_a_part_in_order():
     names = [name for name, _ in suite.parts()]
     assert names[0] == "batch"  # ORDER 10
-    assert {"runtime.processes", "runtime.apps", "runtime.mocap", "runtime.mavlink", "routers"} <= set(names)
+    assert {"runtime.processes", "runtime.apps", "runtime.startup", "runtime.mocap", "runtime.mavlink", "routers"} <= set(names)
     assert "reference" not in names and "mocap" not in names  # helpers without rows()
 
 
@@ -84,3 +84,12 @@ def test_main_writes_json_table_and_a_log_log_plot(monkeypatch, tmp_path, capsys
     png = out.with_suffix(".png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert asdict(rows[0])["series"] == "batch"
+
+
+def test_the_benchmarks_page_names_every_part():
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md").read_text()
+    table = [ln.split("|")[1] for ln in page.splitlines() if ln.startswith("| `")]
+    missing = [name for name, _ in suite.parts() if not any(f"`{name}`" in cell for cell in table)]
+    assert not missing, f"docs/benchmarks.md's parts table does not name {missing}"

@@ -130,9 +130,9 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
             for g, ids in enumerate(groups):
                 # chained: contiguous spatial groups share a site (its router), as nearby robots would
                 agent_ep = sites[g * len(sites) // len(groups)] if sites else endpoint
-                cmd = [sys.executable, "-m", "agent.cli", "--ids", ids_arg(ids), "--connect", agent_ep,
-                       "--run", run, "--config", str(spec), *_lease_args(sc), *(extra_agent_args or [])]
-                procs.append((ids, children.start(f"agent-{ids[0]}", cmd)))
+                argv = ["--ids", ids_arg(ids), "--connect", agent_ep, "--run", run, "--config", str(spec),
+                        *_lease_args(sc), *(extra_agent_args or [])]
+                procs.append((ids, children.start_agent(f"agent-{ids[0]}", argv)))
                 time.sleep(STAGGER_S)
 
             def exited(name: str, code: int, tail: str) -> LaunchError:

@@ -411,8 +411,8 @@ def run_vehicles(sc: Scenario, opts: VehicleOptions | None = None, progress: Cal
                                               *(w for o in opts.bridge_overrides for w in ("--set", o))])
                 for a in range(0, n, agents_per_process):
                     ids = f"{a}-{min(a + agents_per_process, n) - 1}"
-                    start(f"agent-{a}", [sys.executable, "-m", "agent.cli", "--ids", ids, "--connect", endpoint,
-                                         "--run", run, "--config", str(spec)])
+                    children.start_agent(f"agent-{a}", ["--ids", ids, "--connect", endpoint, "--run", run,
+                                                        "--config", str(spec)])
                 return await world.run_flight(check)
 
         try:
