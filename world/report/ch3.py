@@ -278,9 +278,11 @@ CLAIMS.append(Claim("C3.3", "SGGP splits off exactly n/2 agents by message passi
                theirs="Table 3.1, G1 / G2: SGGP D_tt 1185.6 / 13126, t_T 1.20 / 9.01 s, t_F 0 / 0; RS (mean of 50) "
                       "D_tt 1184.7 / 14194, t_T 1.00 / 11.77 s, t_F 8.35 / 11.13 s; sum of max(t_T, t_F) 10.2 vs 20.1 s"))
 for _m, _why in (("sggp_wait", "At t = 1.26 s stragglers are separate components of the protocol graph: as written each "
-                              "elects itself seed and joins whole, so 61-64 are selected instead of 60 (4 of 5 seeds)."),
+                              "elects itself seed and joins whole, so 61-64 are selected instead of 60 (the as-written row counts the "
+                              "seeds)."),
                  ("sggp_connected", "SGGP keeps the selected group connected, not the rest: at iteration 840 the agents "
-                                    "left behind fall into 3-5 pieces in 3 of 5 seeds and group 1's t_F never comes.")):
+                                    "left behind fall into 3-5 pieces and group 1's t_F never comes (the as-written row: t_F = 0 "
+                                    "for both groups at iteration 840).")):
     CLAIMS.append(Claim(f"C3.3-{_m}", f"C3.3 with partition.method = '{_m}': exactly n/2 by message passing, both "
                         "groups keep their lattice (t_F = 0), faster than random selection (Table 3.1).",
                         _c33_runs(_m), {"sggp_wait": _c33_wait, "sggp_connected": _c33_connected}[_m],

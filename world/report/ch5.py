@@ -235,5 +235,6 @@ CLAIMS.append(Claim("C5.2-visits", "C5.2 with the decaying learning rate alpha /
                _c5_runs(methods=_C52_VISITS_METHODS, extra=(_VISITS,), suffix="-visits"), _c52_visits,
                theirs="mean Delta Q -> 0 and a stable maximum of R (cooperative only)", per_seed=False,
                variant_of="C5.2", variant=_VISITS, baseline="independent Q-learning (5.3), same rate schedule",
-               why="With a constant alpha |Delta Q| plateaus for every method (last / first 0.35-0.67): no contrast "
+               why="With a constant alpha |Delta Q| plateaus for every method (last / first far above 0.1: the as-written "
+                   "row): no contrast "
                    "can show; a rate meeting the Robbins-Monro conditions lets |Delta Q| -> 0."))

@@ -272,4 +272,4 @@ CLAIMS.append(Claim("C6.4-mean", "C6.4 with W_d^L / W_d^H in the run's own confi
                       "measurements", per_seed=False, variant_of="C6.4", variant=_MEAN_SCALE,
                baseline="normal cooperative sensing (6.40) and attraction alone (6.46), the same bounds",
                why="With the printed bounds (in our unit) no cell ever exceeds W_d^H, so (6.48) equals (6.46) and "
-                   "'most uniform, fewer wasted' holds in 0 of 5."))
+                   "'most uniform, fewer wasted' never holds (the as-written row)."))
