@@ -14,7 +14,7 @@ from world.report.registry import CLAIMS
 from world.report.claims import Claim, RunSpec, Verdict
 from world.cli.swarm import main
 from world.report.build import Outcome, update_readme
-from world.report.claims import spec_seeds
+from world.report.claims import FULL_SEEDS, spec_seeds
 from world.scenario import ScenarioError, load_scenario
 
 
@@ -110,7 +110,8 @@ def test_the_readme_table_is_the_reports():
     text = (Path(__file__).parents[2] / "README.md").read_text()
     table = text.split("<!-- claims-table:start -->")[1].split("<!-- claims-table:end -->")[0]
     head, rest = table.strip().split("\n", 1)
-    assert head.startswith("_Generated ") and "from the full report (`--reproduce`, up to 5 seeds" in head  # which report
+    # which report: the full one, at the seed policy's full count (not the quick report, not an older one)
+    assert head.startswith("_Generated ") and f"from the full report (`--reproduce`, up to {FULL_SEEDS} seeds" in head
     assert rest.strip().startswith("| claim | dissertation | ours | verdict | reason |")
     ids = re.findall(r"^\| (C\d\.\d) \|", table.split("| claim | as written |")[0], re.M)
     assert ids == [c for c in CLAIMS if not CLAIMS[c].variant_of]  # every claim as written, in the registry's order
