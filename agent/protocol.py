@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -424,7 +424,7 @@ def _dims_check(msg: Any, dim: int) -> bool:
     """``_dims_ok(msg, dim)`` for a decoded Struct, compiled once per type (as `_check`)."""
     fn = _DIMS.get(type(msg))
     if fn is None:
-        fn = _DIMS[type(msg)] = (lambda m, d: _dims_ok(m, d)) if type(msg) is Truth else _compile_dims(type(msg))
+        fn = _DIMS[type(msg)] = _dims_ok if type(msg) is Truth else _compile_dims(type(msg))
     return fn(msg, dim)
 
 
@@ -446,7 +446,8 @@ def _compile_dims(tp: type) -> Callable[[Any, int], bool]:
 
 
 def _ids_known(msg: Any, known: Collection[int]) -> bool:
-    """``all(i in known for i in _ids_in(msg))``, compiled once per type."""
+    """Every agent id ``msg`` names (its sender ``id``, its ``links`` and ``ids``, its target
+    estimate's ``source``) is in ``known``: compiled once per type."""
     fn = _IDS.get(type(msg))
     if fn is None:
         names = {f.name for f in msgspec.inspect.type_info(type(msg)).fields}
@@ -457,17 +458,6 @@ def _ids_known(msg: Any, known: Collection[int]) -> bool:
         lines.append("return True")
         fn = _IDS[type(msg)] = _compile(type(msg), "ids", "m, known", lines, {"TargetEstimate": TargetEstimate})
     return fn(msg, known)
-
-
-def _ids_in(msg: Msg) -> Iterable[int]:
-    """Every agent id a message refers to (sender and ids it names)."""
-    if (i := getattr(msg, "id", None)) is not None:
-        yield i
-    yield from getattr(msg, "links", ())
-    yield from getattr(msg, "ids", ())
-    target = getattr(msg, "target", None)
-    if isinstance(target, TargetEstimate):
-        yield target.source
 
 
 M = TypeVar("M")

@@ -1,5 +1,5 @@
 """The compiled validators of agent/protocol.py (`_check`, `_dims_check`, `_ids_known`) give
-exactly what the generic walks give (`_scan`, `_dims_ok`, `_ids_in`), message type by message
+exactly what the generic walks give (`_scan`, `_dims_ok`, and `_ids_in` below), message type by message
 type: on random messages of every channel's type, with NaN, inf, huge floats, huge ints, wrong
 lengths and unknown ids planted at random places."""
 
@@ -59,6 +59,18 @@ def _types() -> list[type]:
 TYPES = _types()
 
 
+def _ids_in(msg):
+    """Every agent id a message refers to, by the generic walk the decoder used before
+    `_ids_known` (its sender, the ids it names, its target estimate's source)."""
+    if (i := getattr(msg, "id", None)) is not None:
+        yield i
+    yield from getattr(msg, "links", ())
+    yield from getattr(msg, "ids", ())
+    target = getattr(msg, "target", None)
+    if isinstance(target, p.TargetEstimate):
+        yield target.source
+
+
 def test_every_channel_type_is_covered():
     names = {t.__name__ for t in TYPES}
     assert {"Obs", "State", "Cmd", "Belief", "Truth", "Control", "SggpRound", "CfMsg", "ConsensusValues"} <= names
@@ -83,7 +95,7 @@ def test_compiled_checks_equal_the_generic_walks(tp):
             assert p._dims_check(got, dim) == want
             dims.add(want)
         for known in (range(4), range(12)):
-            assert p._ids_known(got, known) == all(i in known for i in p._ids_in(got))
+            assert p._ids_known(got, known) == all(i in known for i in _ids_in(got))
     numeric = [f for f in info.fields if not isinstance(f.type, (mi.StrType, mi.BoolType))]
     if numeric:  # every type with a number in it met a clean message and a planted problem
         assert None in reasons and len(reasons) >= 2, reasons
