@@ -61,24 +61,25 @@ def test_crazyflie_cflib_connects_logs_and_flies_the_simulator(tmp_path):
             assert cf.param.get_value("stabilizer.controller") == "1"
             cf.param.set_value("stabilizer.controller", "2")
             assert _wait(lambda: sim.params["stabilizer.controller"] == 2, 10.0)
-            got: list[tuple[float, np.ndarray]] = []
+            # (receive time [monotonic s], firmware timestamp [ms], position)
+            got: list[tuple[float, int, np.ndarray]] = []
             conf = LogConfig("s", 10)
             for v in ("x", "y", "z"):
                 conf.add_variable(f"stateEstimate.{v}", "float")
             cf.log.add_config(conf)
             conf.data_received_cb.add_callback(lambda ts, d, c: got.append(
-                (time.monotonic(), np.array([d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"]]))))
+                (time.monotonic(), ts, np.array([d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"]]))))
             conf.start()
             assert not cf.supervisor.is_armed
             cf.supervisor.send_arming_request(True)
             assert _wait(lambda: sim.armed, 10.0)
             cf.high_level_commander.takeoff(0.5, 1.5)
-            assert _wait(lambda: got and got[-1][1][2] > 0.45, 20.0)
+            assert _wait(lambda: got and got[-1][2][2] > 0.45, 20.0)
             time.sleep(0.5)
             # an agent's commands for 10 s: a = -w^2 (p - c), a circle of radius 0.4 m, sent as
             # full-state setpoints with the acceleration as feed-forward
             w, r = 2 * math.pi / 5.0, 0.4
-            p0 = got[-1][1].copy()
+            p0 = got[-1][2].copy()
             center = p0 - np.array([r, 0.0, 0.0])
             ref = []
             t0 = time.monotonic()
@@ -94,7 +95,12 @@ def test_crazyflie_cflib_connects_logs_and_flies_the_simulator(tmp_path):
             cf.high_level_commander.land(0.0, 1.5)
             assert _wait(lambda: not sim.motors, 20.0)
             conf.stop()
-        # the logged position follows the commanded motion (after the first second)
+        # the logged position follows the commanded motion (after the first second). Each sample is
+        # placed in time by its firmware timestamp, not by when this busy process got round to
+        # receiving it: the offset between the two clocks is the least delay seen (a log packet
+        # held up 0.4 s in a loaded machine's scheduler is late news, not a tracking error)
+        offset = min(t - ts / 1000.0 for t, ts, _ in got)
+        got = [(ts / 1000.0 + offset, p) for _t, ts, p in got]
         ref_t = np.array([t for t, _ in ref])
         ref_p = np.array([p for _, p in ref])
         errs = []
