@@ -40,6 +40,15 @@ def hosts():
         h.down()
 
 
+def _wait_for(pred, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
     agents_hosts = [f"a{k}" for k in range(N_HOSTS)]
     hosts.up(["w", *agents_hosts])
@@ -52,10 +61,13 @@ def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
         return logs[name]
 
     try:
-        router = hosts.run("r", [PY, "-m", "world.net.router", *listen, *LEASE], stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
+        # The router's output goes to a file, never to a pipe nobody reads after its first line
+        # (a full pipe would stall the router's logging, and with it the router).
+        router = hosts.run("r", [PY, "-m", "world.net.router", *listen, *LEASE], stdout=log("router"),
+                           stderr=subprocess.STDOUT)
         procs.append(router)
-        assert "listening" in router.stdout.readline()
+        assert _wait_for(lambda: "listening" in (tmp_path / "router.log").read_text(), 60), \
+            (tmp_path / "router.log").read_text()
         out = tmp_path / "out"
         world = hosts.run("w", [PY, "-m", "world.cli.swarm_world", "--scenario", "ch2_sine", *SET, "--run", "netns",
                                 "--connect", f"tcp/{hosts.addr['w'][0]}:7447", "--out", str(out), "--progress",
@@ -72,10 +84,12 @@ def test_netns_hosts_run_and_survive_a_cut_link(hosts, tmp_path):
         # Cut agent host a2's link once the run is well under way.
         cut_role, cut_ids = agents_hosts[-1], [k for k in agents if k // PER_HOST == N_HOSTS - 1]
         err_lines = []
+        log("world")
         t_cut = None
         deadline = time.monotonic() + 300
         for line in world.stderr:
             err_lines.append(line)
+            logs["world"].write(f"{time.monotonic():.3f} {line}")
             if t_cut is None and line.startswith("swarm-world: tick") and int(line.split()[2].split("/")[0]) >= STEPS // 4:
                 hosts.cut(cut_role)
                 t_cut = time.monotonic()

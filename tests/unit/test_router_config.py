@@ -1,11 +1,19 @@
 """The router's Zenoh configuration (world/net/router.py, agent/runtime/transport.py): session
-limits for hundreds of nodes, and mutual TLS on the links a chained router opens itself."""
+limits for hundreds of nodes, mutual TLS on the links a chained router opens itself, and what
+keeps a cut peer from freezing the router (its threads, its BLOCK wait)."""
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
 
 from agent.runtime.transport import make_config
+from world.engines.spawn import free_port
 from world.net.certs import ROUTER_MESSAGES, acl_config
-from world.net.router import ACCEPT_PENDING, MAX_SESSIONS, Router
+from world.net.router import ACCEPT_PENDING, MAX_SESSIONS, RX_THREADS, Router, block_wait_us
 
 TLS = ("/c/ca.crt", "/c/router.crt", "/c/router.key")
 
@@ -43,3 +51,36 @@ def test_between_routers_everything_under_swarm_passes_and_nothing_else():
     assert rule["key_exprs"] == ["swarm/**"] and sorted(rule["flows"]) == ["egress", "ingress"]
     assert rule["messages"] == ROUTER_MESSAGES and rule["permission"] == "allow"
     assert {"id": "router", "cert_common_names": ["router"]} in acl["subjects"]
+
+
+def test_a_router_closes_a_stuck_peer_before_a_blocked_sender_loses_its_lease():
+    # a BLOCK message into a cut peer's full queue holds the sender's link unread until then
+    assert _get(Router(["tcp/127.0.0.1:1"], lease_ms=2000)._config,
+                "transport/link/tx/queue/congestion_control")["block"]["wait_before_close"] == 1_000_000
+    assert block_wait_us(None) == 5_000_000 and block_wait_us(3000) == 1_500_000
+
+
+_THREADS = """
+import collections, glob, os, sys, time
+import zenoh
+from agent.runtime.transport import make_config
+from world.net.router import Router
+r = Router(["tcp/127.0.0.1:%d"]).open()
+leaked = os.environ.get("ZENOH_RUNTIME")
+c = zenoh.open(make_config("client", ["tcp/127.0.0.1:%d"]))
+time.sleep(0.3)
+names = collections.Counter(open(f).read().split("-")[0] for f in glob.glob("/proc/self/task/*/comm"))
+print(names["rx"], leaked)
+c.close(); r.close()
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts threads in /proc")
+def test_a_router_process_reads_its_links_on_sixteen_threads_and_its_children_keep_two():
+    """Closing a cut peer's session blocks one Zenoh thread up to 10 s (SO_LINGER): the router
+    needs more than Zenoh's 2, and the environment its later children inherit stays clean."""
+    port = free_port()
+    out = subprocess.run([sys.executable, "-c", _THREADS % (port, port)], capture_output=True, text=True,
+                         timeout=60, env={k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [str(RX_THREADS), "None"] and RX_THREADS == 16

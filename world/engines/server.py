@@ -250,7 +250,7 @@ class WorldServer:
                 return box
             if elapsed >= s.recovery_after_s and tick >= 0:  # a handshake ack (tick < 0) has no history
                 for i in missing:
-                    if i not in asked:
+                    if i not in asked and i in self.alive:  # one that vanished meanwhile has nothing to give
                         asked.add(i)
                         for _, payload in await self.tr.get(proto.hist_key(self.run_id, i, "cmd", tick), timeout_s=1.0):
                             msg = proto.decode("cmd", payload, self.drops, known_ids=self._known)

@@ -20,20 +20,44 @@ import sys
 import threading
 from collections.abc import Sequence
 
-import zenoh
-
+import os
 from pathlib import Path
+
+import zenoh
 
 from agent.runtime.transport import TlsError, make_config, tls_files
 from world.net.certs import acl_json, agent_ids_in
 
-__all__ = ["Router", "main", "DEFAULT_LISTEN", "MAX_SESSIONS", "ACCEPT_PENDING"]
+__all__ = ["Router", "main", "DEFAULT_LISTEN", "MAX_SESSIONS", "ACCEPT_PENDING", "RX_THREADS", "block_wait_us"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 MAX_SESSIONS = 10000
 """``transport/unicast/max_sessions`` of every router (Zenoh's default: 1000)."""
 ACCEPT_PENDING = 10000
 """``transport/unicast/accept_pending``: sessions in their handshake at once (Zenoh's default: 100)."""
+
+
+RX_THREADS = 16
+"""Zenoh worker threads that read links, in a process that opens a router (Zenoh's default: 2).
+Zenoh sets SO_LINGER = 10 s on its TCP links, so closing the session of a peer whose link is cut
+with data still unsent blocks the closing thread for up to 10 s. With 2 such threads, two agents
+cut at once froze the router for 10 s (no link read, nothing routed) and could let healthy
+sessions' leases lapse: the false losses of issue 22. Each cut peer now holds one thread of 16."""
+RUNTIME_ENV = "ZENOH_RUNTIME"
+"""Zenoh reads its thread counts from this variable once, when the process opens its first
+session; a value the user sets is kept."""
+
+DEFAULT_LEASE_MS = 10000
+"""Zenoh's own ``transport/link/tx/lease``."""
+
+
+def block_wait_us(lease_ms: int | None) -> int:
+    """``block/wait_before_close`` of a router [us]: half the lease (Zenoh's default, 5 s, is longer
+    than the leases used here). A router forwarding a BLOCK message into the full queue of a
+    session whose link is cut waits this long before it closes that session; while it waits, the
+    task that reads the sender's link is stuck, so the sender's keep-alives go unread, and with a
+    wait longer than the lease a healthy sender could lose its own lease first."""
+    return (lease_ms or DEFAULT_LEASE_MS) * 1000 // 2
 
 
 class Router:
@@ -54,6 +78,8 @@ class Router:
         self._config = make_config("router", self.connect, self.listen, lease_ms, tls=tls)
         self._config.insert_json5("transport/unicast/max_sessions", str(MAX_SESSIONS))
         self._config.insert_json5("transport/unicast/accept_pending", str(ACCEPT_PENDING))
+        self._config.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                                  str(block_wait_us(lease_ms)))
         if tls_dir is not None and acl:
 
             self._config.insert_json5("access_control", acl_json(agent_ids_in(Path(tls_dir))))
@@ -66,7 +92,16 @@ class Router:
 
     def open(self) -> Router:
         if self._session is None:
-            self._session = zenoh.open(self._config)
+            # Set for this process only, and only while it opens: the agent processes it starts
+            # later keep Zenoh's 2 threads (they have one link each).
+            mine = RUNTIME_ENV not in os.environ
+            if mine:
+                os.environ[RUNTIME_ENV] = f"(rx: (worker_threads: {RX_THREADS}))"
+            try:
+                self._session = zenoh.open(self._config)
+            finally:
+                if mine:
+                    del os.environ[RUNTIME_ENV]
         return self
 
     def close(self) -> None:
@@ -103,6 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "and access control by certificate: each agent-K may use only its own keys")
     p.add_argument("--no-acl", action="store_true", help="with --tls: mutual TLS only, no access control")
     args = p.parse_args(argv)
+    # Zenoh's own log (Rust), to stderr: errors by default, more with e.g. RUST_LOG=zenoh=debug.
+    zenoh.init_log_from_env_or("error")
 
     stop = threading.Event()
 
