@@ -232,6 +232,9 @@ class NullTransport:
     def declare_token(self, key: str) -> _Handle:
         return _Handle()
 
+    def declare_keys(self, keys) -> None:
+        pass
+
     def watch_alive(self, key: str, on_change) -> _Handle:
         return _Handle()
 

@@ -56,6 +56,9 @@ class _StubTransport:
     def declare_token(self, key):
         return _Handle()
 
+    def declare_keys(self, keys) -> None:
+        pass
+
     def watch_alive(self, key, cb):
         return _Handle()
 

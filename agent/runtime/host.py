@@ -70,6 +70,8 @@ class Host:
             if len(self._routes) >= ROUTE_CACHE_MAX:
                 self._routes.clear()
             self._routes[key] = hit
+            if parsed:  # it will come again every tick: let Zenoh route it from a cache
+                self.tr.declare_keys((key,))
         return hit
 
     def _dispatch(self, key: str, payload: bytes, listeners, channel: str | None = None) -> None:
@@ -118,6 +120,7 @@ class Host:
         self._global = [node for node in self.nodes if node.s.needs_global_com]
         if self._global:
             self.tr.subscribe(proto.all_sub(self.run, "state"), self._on_all)
+            self.tr.declare_keys(proto.all_key(self.run, j, "state") for j in self._known)
         for node in self.nodes:
             node.start()
         if self.shared_plan and can_share(self.nodes):

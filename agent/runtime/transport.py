@@ -43,6 +43,8 @@ QueryHandler = Callable[[str], "bytes | Iterable[tuple[str, bytes]] | None"]
 
 _PUBLISHER_CACHE_MAX = 8192
 """Publishers kept per session (the world has one per agent obs key: N = 1,000 must fit)."""
+_DECLARED_KEYS_MAX = 8192
+"""Exact keys declared per session (`Transport.declare_keys`); the oldest go first beyond it."""
 
 
 # --------------------------------------------------------------------------- config
@@ -291,6 +293,7 @@ class Transport:
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._declared: dict[str, zenoh.KeyExpr] = {}
         self._entities: set[Handle] = set()
         self._inbound: collections.deque = collections.deque()
         """(callback, args) handed from Zenoh threads to the loop, in arrival order (`_to_loop`)."""
@@ -324,6 +327,7 @@ class Transport:
             except zenoh.ZError:
                 pass
         self._publishers.clear()
+        self._declared.clear()  # undeclared with the session
         session, self._session = self._session, None
         if session is not None:
             try:
@@ -353,6 +357,27 @@ class Transport:
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
         return pub
+
+    def declare_keys(self, keys: Iterable[str]) -> None:
+        """Declare exact keys that will arrive at this session often (``declare_keyexpr``).
+
+        A sample whose key is no declared resource has its route computed afresh, by matching
+        the key against every resource the session (and its router) holds, each time it arrives:
+        with a wildcard subscription (``agent/*/cmd``, a cell's ``nbr/<cell>/*/state``) that is
+        every sample, at a cost that grows with the resources (the world's ~4 per agent: 0.44 ms
+        a sample with 3,000 of them). A declared key has its route cached by both the session
+        and its router (35 us a sample there). Only in the loop thread, never in a callback."""
+        declared, session = self._declared, self.session
+        for key in keys:
+            if key in declared:
+                continue
+            if len(declared) >= _DECLARED_KEYS_MAX:
+                old = next(iter(declared))
+                try:
+                    session.undeclare(declared.pop(old))
+                except zenoh.ZError:
+                    pass
+            declared[key] = session.declare_keyexpr(key)
 
     def put(self, key: str, payload: bytes) -> None:
         """Publish; may block the caller briefly if the link's queue is full (BLOCK)."""

@@ -169,7 +169,10 @@ def test_routers_three_chained_sites_give_the_batch_engines_bits(hosts, tmp_path
 
 
 def test_routers_a_site_router_killed_and_restarted(hosts, tmp_path):
-    steps = 300
+    # Long enough for the victims to be reported lost (process.loss_confirm_s after the kill),
+    # their router restarted, and their sessions back (Zenoh retries each second) before the end
+    # of the run, on a quiet machine too (~100 ticks/s).
+    steps = 900
     sw = Swarm(hosts, tmp_path, steps)
     victim = sw.sites[1]
     victims = [k for k in range(N) if k // PER_SITE == 1]
@@ -189,7 +192,10 @@ def test_routers_a_site_router_killed_and_restarted(hosts, tmp_path):
             if killed_at is not None and restarted_at is None:
                 if tick is not None and tick > killed_at:
                     ticks_while_down.append(tick)
-                if len(ticks_while_down) >= 2:  # the other sites stepped on for 2 progress lines
+                # Restart once the other sites stepped on for 2 progress lines and the world has
+                # reported every victim lost: a router back within process.loss_confirm_s would
+                # make its agents' drop a blip, not a loss (the faster the run, the sooner).
+                if len(ticks_while_down) >= 2 and all(f"agent {j} lost at tick" in "".join(err_lines) for j in victims):
                     sw.start_site_router(victim)
                     restarted_at = ticks_while_down[-1]
             assert time.monotonic() < deadline, "".join(err_lines)

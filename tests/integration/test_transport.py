@@ -56,6 +56,31 @@ async def test_put_subscribe_delivers_on_loop_thread(router):
     assert {t for _, _, t in got} == {threading.get_ident()}  # all on the loop thread
 
 
+async def test_declared_keys_still_deliver_every_sample_and_stay_bounded(router, monkeypatch):
+    """`declare_keys` only lets Zenoh cache the route of a key that arrives often: the wildcard
+    subscriber still gets every sample under its own key, in order, declared or not, and the
+    oldest declarations go once the session holds `_DECLARED_KEYS_MAX`."""
+    import agent.runtime.transport as tmod
+
+    monkeypatch.setattr(tmod, "_DECLARED_KEYS_MAX", 8)
+    got: list[tuple[str, bytes]] = []
+    keys = [f"swarm/{RUN}/d/{i}/cmd" for i in range(12)]
+    async with Transport.client([router]) as a, Transport.client([router]) as b:
+        b.subscribe(f"swarm/{RUN}/d/*/cmd", lambda k, v: got.append((k, v)))
+        b.declare_keys(keys[:6])
+        b.declare_keys(keys[:6])  # again: nothing new
+        assert list(b._declared) == keys[:6]
+        await wait_routed(a, keys[0], lambda: got)
+        got.clear()
+        b.declare_keys(keys[6:])  # 12 > 8: the first 4 are undeclared
+        assert list(b._declared) == keys[4:]
+        for rep in range(3):
+            for i, k in enumerate(keys):
+                a.put(k, bytes([rep, i]))
+        await until(lambda: len(got) >= 36)
+    assert got == [(k, bytes([rep, i])) for rep in range(3) for i, k in enumerate(keys)]
+
+
 async def test_burst_of_2000_delivered_in_order_with_block(router):
     n = 2000
     key = p.nbr_key(RUN, (0, -1), 5, "state")

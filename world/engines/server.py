@@ -198,6 +198,8 @@ class WorldServer:
             self.tr.subscribe(proto.belief_sub(self.run_id), self._on_belief)
         self.tr.watch_alive(proto.alive_sub(self.run_id), self._on_alive)
         self.tr.subscribe(proto.cmd_sub(self.run_id), self._on_cmd)
+        # every agent's cmd key, declared: each of the N cmds a tick is then routed from a cache
+        self.tr.declare_keys(proto.cmd_key(self.run_id, i) for i in range(self.n))
         self.tr.subscribe(proto.stats_sub(self.run_id), self._on_stats)
 
     async def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
