@@ -20,7 +20,10 @@ discovery pattern instead of link keys: each actor publishes its state on the no
 range) and its process subscribes to every cell within the node's listen radius (comm range x
 (1 + ``CELL_MARGIN``), ``nbr_cell_sub``), one subscription per cell shared by the actors that
 listen to it, as ``Host.hold_cell`` does; each actor still waits for exactly its links' states,
-filing every state of its cells as a node does. Same positions and links as the links floor
+filing every state of its cells as a node does, and declaring each neighbour's key on its
+first state as a node's host does (as the world of both floors declares the N cmd keys: a key
+that arrives on a wildcard subscription undeclared has its route recomputed at every sample,
+docs/benchmarks.md "Routes from a cache"). Same positions and links as the links floor
 (one ``layout``). The gap links floor -> discovery floor is what discovery costs (the extra
 states a cell brings); discovery floor -> engine is the node runtime's own cost.
 
@@ -220,6 +223,8 @@ def _cells_agent_main(ids: list[int], connect: str, run: str, comm_m: float) -> 
         pending: dict[int, Obs] = {}
         inbox: dict[int, dict[int, dict[int, State]]] = {}
         """Actor -> tick -> sender -> its state: each actor files what its cells bring, as a node."""
+        declared: dict[tuple[tuple[int, ...], int], object] = {}
+        """(cell, sender) -> its state key, declared on its first state (the engine's Host does the same)."""
 
         def finish(i: int) -> None:
             o = pending[i]
@@ -257,6 +262,8 @@ def _cells_agent_main(ids: list[int], connect: str, run: str, comm_m: float) -> 
                 finish(o.id)
             else:
                 m = state_dec.decode(payload)
+                if (kind[1], m.id) not in declared:  # as a node's host does with a new neighbour key
+                    declared[(kind[1], m.id)] = s.declare_keyexpr(proto.nbr_key(run, kind[1], m.id, "state"))
                 for i in cells[kind[1]]:
                     if m.id != i:
                         inbox[i].setdefault(m.tick, {})[m.id] = m
@@ -283,6 +290,8 @@ def _world(connect: str, run: str, q: np.ndarray, links: list[list[int]], steps:
         keep = [s.liveliness().declare_subscriber(f"{root}/alive/*", zenoh.handlers.Callback(on_alive, indirect=False),
                                                   history=True),
                 s.declare_subscriber(f"{root}/cmd/*", _callback(box, "cmd"))]
+        # the cmd keys declared, as the engine's world declares its own (Transport.declare_keys)
+        keep += [s.declare_keyexpr(f"{root}/cmd/{i}") for i in range(n)]
         obs_pub = [_pub(s, f"{root}/obs/{i}") for i in range(n)]
         ctl = _pub(s, f"{root}/ctl")
         deadline = time.monotonic() + timeout_s
