@@ -176,6 +176,10 @@ def _child(argv: list[str], env: dict[str, str], log: str) -> NoReturn:
     with its status; never returns into the server's loop."""
     code: object = 1
     try:
+        signal.set_wakeup_fd(-1)  # the server's SIGCHLD wake-up is not the agent's
+        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        for fd in _WAKE:
+            os.close(fd)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         null = os.open(os.devnull, os.O_RDONLY)
         out = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
@@ -208,11 +212,22 @@ def _child(argv: list[str], env: dict[str, str], log: str) -> NoReturn:
             os._exit(0 if code is None else code if isinstance(code, int) else 1)
 
 
+_WAKE: tuple[int, ...] = ()
+"""The fork server's SIGCHLD wake-up pipe (read end, write end); closed in each child."""
+
+
 def _serve() -> None:
-    """The fork server's loop (``python -m world.engines.spawn``): fork on request, report exits."""
+    """The fork server's loop (``python -m world.engines.spawn``): fork on request, report exits.
+    It sleeps until a request or a child's exit (SIGCHLD, through a wake-up pipe), not on a poll."""
+    global _WAKE
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the launcher and the agents, not for us
     requests, answers = sys.stdin.buffer, sys.stdout
     children: set[int] = set()
+    wake_r, wake_w = _WAKE = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    signal.signal(signal.SIGCHLD, lambda *_: None)  # the handler does nothing: the wake-up byte is the point
+    signal.set_wakeup_fd(wake_w)
 
     def reap() -> None:
         while children:
@@ -227,9 +242,15 @@ def _serve() -> None:
             answers.flush()
 
     while True:
-        ready, _, _ = select.select([requests], [], [], 0.05)
+        ready, _, _ = select.select([requests, wake_r], [], [], 5.0)  # 5 s: a missed wake-up costs no more
+        if wake_r in ready:
+            try:
+                while os.read(wake_r, 512):
+                    pass
+            except BlockingIOError:
+                pass
         reap()
-        if not ready:
+        if requests not in ready:
             continue
         line = requests.readline()
         if not line:  # the launcher is gone: so are we (the children get SIGTERM, PR_SET_PDEATHSIG)
