@@ -317,8 +317,14 @@ class Children:
         self.env = child_env()
         self.procs: list[tuple[str, subprocess.Popen]] = []
 
+    def _fresh_log(self, name: str) -> Path:
+        """``<logs>/<name>.log``, emptied: where a child's stdout and stderr go, started either way."""
+        log = self.logs / f"{name}.log"
+        log.write_bytes(b"")
+        return log
+
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
-        out = open(self.logs / f"{name}.log", "wb")
+        out = open(self._fresh_log(name), "ab")
         pr = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, env=self.env)
         out.close()  # the child holds its own copy
         self.procs.append((name, pr))
@@ -332,9 +338,7 @@ class Children:
             raise ValueError(f"{AGENT_START_ENV}={how!r}: must be 'fork' or 'exec'")
         if how == "exec":
             return self.start(name, [sys.executable, "-m", "agent.cli", *argv])
-        log = self.logs / f"{name}.log"
-        log.write_bytes(b"")
-        pr = Forked(argv, self.env, log)
+        pr = Forked(argv, self.env, self._fresh_log(name))
         self.procs.append((name, pr))
         return pr
 
