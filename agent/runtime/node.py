@@ -175,6 +175,8 @@ class Node:
         self.deadline_drops = 0
         self.dead_drops = 0
         self.tick = -2
+        self._cmd_key = proto.cmd_key(s.run, s.id)
+        """Built (and checked) once: the tick's cmd goes to it."""
         self._last_obs_tick = -2
         self._id = s.id
         self._lockstep = s.clock == "lockstep"
@@ -626,7 +628,7 @@ class Node:
         cmd = proto.Cmd(k, s.id, u.tolist(), int(self.rows.group[self.row]))
         cmd_payload = proto.encode(cmd)
         self._remember("cmd", k, 0, cmd_payload)
-        self.tr.put(proto.cmd_key(s.run, s.id), cmd_payload)
+        self.tr.put(self._cmd_key, cmd_payload)
         self.sent["cmd"] += 1
         if com_q is not None:
             self._publish_belief(k, law, com_q, n_nbrs)

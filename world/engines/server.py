@@ -84,6 +84,8 @@ class WorldServer:
         self._latest_cmd: dict[int, proto.Cmd] = {}
         self._wake = Wake()
         self._known = range(self.n)
+        self._obs_keys = [proto.obs_key(run, i) for i in range(self.n)]
+        """Every agent's obs key, built (and checked) once, not once per agent per tick."""
         self._law: dict[int, dict[str, float]] = {}
         """Observers only: each agent's newest law report (``Belief.extra``)."""
         self.lost: dict[int, int] = {}
@@ -281,14 +283,14 @@ class WorldServer:
                 seen[i].append(rings[k])
         extra = {'config_hash': self.config_hash, 'protocol': proto.PROTOCOL_VERSION,
                  'config': self.config_fields} if handshake else {}
-        put, key, encode, Obs = self.tr.put, proto.obs_key, proto.encode, proto.Obs
+        put, keys, encode, Obs = self.tr.put, self._obs_keys, proto.encode, proto.Obs
         for i in live:
             links = nbrs[bounds[i]:bounds[i + 1]]
             if live_set is not None:
                 links = [j for j in links if j in live_set]
             msg = Obs(tick, i, t_s, q[i], p[i], links, targets[i], seen[i], predators[i] if predators is not None else [],
                       episode, handshake, cells=cells[i] if cells is not None else [], **extra)
-            put(key(self.run_id, i), encode(msg))
+            put(keys[i], encode(msg))
 
     def _publish_truth(self, tick: int, t_s: float, q: np.ndarray, p: np.ndarray, paths, predators=None) -> None:
         """``predators``: ``Sensors.predator_truth()`` (None: the scenario has none)."""
