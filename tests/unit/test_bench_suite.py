@@ -17,7 +17,7 @@ from bench.suite import Row
 def test_every_bench_module_with_rows_is_a_part_in_order():
     names = [name for name, _ in suite.parts()]
     assert names[0] == "batch"  # ORDER 10
-    assert {"runtime.processes", "runtime.apps", "runtime.startup", "runtime.mocap", "runtime.mavlink", "routers"} <= set(names)
+    assert {"runtime.processes", "runtime.apps", "runtime.startup", "runtime.mocap", "runtime.mavlink", "routers", "routers.hop"} <= set(names)
     assert "reference" not in names and "mocap" not in names  # helpers without rows()
 
 
