@@ -5,6 +5,8 @@ talking through a real router on 127.0.0.1."""
 from __future__ import annotations
 
 import asyncio
+import os
+import re
 
 import numpy as np
 import pytest
@@ -119,6 +121,28 @@ def test_a_node_that_fails_to_start_is_a_clear_error():
     sc = load_scenario("ch2_sine", BASE + ["sim.steps=10", "process.startup_timeout_s=20"])
     with pytest.raises(LaunchError, match="exited with status 2"):
         run_processes(sc, agents_per_process=4, extra_agent_args=["--no-such-flag"])
+
+
+def test_a_node_that_crashes_mid_run_is_a_clear_error(tmp_path, monkeypatch):
+    """Every node raising at its first tick ends the run with an error that shows why: the end of
+    a crashed node's own log (its traceback), which otherwise is gone with the run's temporary
+    folder. The crash is injected into the launched processes only (``sitecustomize``)."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os\n"
+        "if os.environ.get('SWARM_LAUNCHER_PID'):\n"
+        "    from agent.runtime import node\n"
+        "    def finish(self, *args, **kw):\n"
+        "        raise ZeroDivisionError('injected: the law blew up')\n"
+        "    node.Node.finish = finish\n")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(tmp_path), os.environ.get("PYTHONPATH")) if p))
+    monkeypatch.setenv("SWARM_AGENT_START", "exec")  # new interpreters (the fork server predates the patch)
+    sc = load_scenario("ch2_sine", BASE + ["sim.steps=20", "process.round_deadline_s=5.0", "process.lease_ms=1000"])
+    with pytest.raises(LaunchError) as err:
+        run_processes(sc, agents_per_process=4)
+    text = str(err.value)
+    assert "every agent is gone" in text
+    assert re.search(r"the agent process for ids [0-9,-]+ exited with status 1; the end of its log:", text), text
+    assert "ZeroDivisionError: injected: the law blew up" in text, text
 
 
 def test_lost_round_messages_are_recovered_round_by_round():

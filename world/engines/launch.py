@@ -164,6 +164,15 @@ def launch(sc: Scenario, body, progress: Callable[[int, int], None] | None = Non
             return res
         except StartupError as exc:
             raise LaunchError(str(exc)) from None
+        except LaunchError:
+            raise
+        except RuntimeError as exc:  # e.g. every agent gone: say why, from a crashed node's own log
+            if (crash := children.crashed()) is None:
+                raise
+            name, code, tail = crash
+            ids = next((ids for ids, _ in procs if f"agent-{ids[0]}" == name), [])
+            raise LaunchError(f"{exc}\nthe agent process for ids {ids_arg(ids)} exited with status {code}; the end "
+                              f"of its log:\n{tail}") from None
         finally:
             for name, pr in children.procs:  # site routers never stop on their own: the run is over
                 if name.startswith("site-router-") and pr.poll() is None:

@@ -345,6 +345,20 @@ class Children:
     def tail(self, name: str, chars: int = 800) -> str:
         return (self.logs / f"{name}.log").read_text(errors="replace")[-chars:]
 
+    def crashed(self, prefix: str = "agent-", wait_s: float = 1.0) -> tuple[str, int, str] | None:
+        """(name, status, log tail) of the first child named ``prefix...`` that exited with an
+        error of its own (status > 0: a traceback, not a signal such as an injected kill),
+        waiting up to ``wait_s`` for one whose session is already gone to be reaped."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            for name, pr in self.procs:
+                code = pr.poll()
+                if name.startswith(prefix) and code is not None and code > 0:
+                    return name, code, self.tail(name, 2000)  # room for a traceback
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.05)
+
     def check(self, error: Callable[[str, int, str], Exception]) -> None:
         """Raise ``error(name, status, log tail)`` for the first child that has exited."""
         for name, pr in self.procs:
