@@ -66,6 +66,10 @@ class CfLink:
             if not done.done():
                 done.set_exception(exc) if exc is not None else done.set_result(None)
 
+        if self.cache_dir:
+            # cflib makes the folder after checking that it is missing: bridges started together
+            # with one cache folder raced there (FileExistsError). It exists before cflib looks.
+            os.makedirs(self.cache_dir, exist_ok=True)
         cf = self.cf = Crazyflie(rw_cache=self.cache_dir) if self.cache_dir else Crazyflie()
         cf.fully_connected.add_callback(lambda uri: loop.call_soon_threadsafe(settle, None))
         cf.connection_failed.add_callback(lambda uri, msg: loop.call_soon_threadsafe(
