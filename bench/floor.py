@@ -50,7 +50,7 @@ from world.engines.spawn import STAGGER_S, child_env, descendants, free_port, re
 from world.net.router import Router
 from bench.suite import Row
 
-__all__ = ["run_floor", "layout", "rows", "main", "CONFIGS"]
+__all__ = ["run_floor", "layout", "rows", "main", "CONFIGS", "proc_cpu_s", "children_cpu_s"]
 
 ORDER = 15
 """Place in ``swarm bench`` (a part of the suite: ``rows``), before the processes engine's part."""
@@ -105,17 +105,21 @@ def layout_range(n: int, seed: int = 1, degree: float = DEGREE) -> tuple[np.ndar
     return q, links, hi
 
 
+def proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds so far of process ``pid`` (/proc; OSError if it is gone)."""
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def children_cpu_s(parent: int | None = None) -> dict[int, float]:
     """User + system CPU seconds so far of every live process below ``parent`` (default: this one):
     its children and theirs (the processes engine's agents are children of its fork server)."""
-    tick = os.sysconf("SC_CLK_TCK")
     out = {}
     for pid in descendants(parent):
         try:
-            f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+            out[pid] = proc_cpu_s(pid)
         except OSError:
             continue
-        out[pid] = (int(f[11]) + int(f[12])) / tick
     return out
 
 

@@ -36,7 +36,6 @@ the ratio is forwarded / direct.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
@@ -45,6 +44,7 @@ import msgspec
 import zenoh
 
 from bench.batch import scenario as batch_scenario
+from bench.floor import proc_cpu_s
 from bench.suite import Log, Row
 from agent.runtime.transport import make_config
 from world.engines.launch import run_processes
@@ -91,11 +91,6 @@ PAYLOAD = b"x" * 80
 
 def _key(i: int, cells: int) -> str:
     return f"swarm/hops/nbr/{i % cells}/{i}/state"
-
-
-def _cpu_s(pid: int) -> float:
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _start(args: list[str]) -> subprocess.Popen:
@@ -150,14 +145,14 @@ def measure_hop(cells: int, keys: int, seconds: float, forwarded: bool) -> dict:
         pubs = [session.declare_publisher(session.declare_keyexpr(_key(i, cells)),
                                           congestion_control=zenoh.CongestionControl.BLOCK) for i in range(keys)]
         time.sleep(2.0)  # the subscriptions reach both routers, the routes settle
-        c_core, c_site, t0, sent = _cpu_s(core.pid), _cpu_s(site.pid), time.perf_counter(), 0
+        c_core, c_site, t0, sent = proc_cpu_s(core.pid), proc_cpu_s(site.pid), time.perf_counter(), 0
         while time.perf_counter() - t0 < seconds:
             for p in pubs:
                 p.put(PAYLOAD)
             sent += keys
             time.sleep(0.002)  # bursts, as ticks are
         time.sleep(0.5)  # what is queued reaches the core
-        d_core, d_site = _cpu_s(core.pid) - c_core, _cpu_s(site.pid) - c_site
+        d_core, d_site = proc_cpu_s(core.pid) - c_core, proc_cpu_s(site.pid) - c_site
     finally:
         if session is not None:
             session.close()
